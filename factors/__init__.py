@@ -1,0 +1,11 @@
+"""Custom gtsam factors for robot-world hand-eye calibration, usable in any gtsam graph.
+
+Each factory returns a ``gtsam.CustomFactor`` with analytic Jacobians; the
+residuals are pure numpy functions of 4x4 poses (see each module).
+"""
+
+from .loop import (c1_residual, c2_residual, geodesic_residual, make_c1_factor,
+                   make_c2_factor, make_geodesic_factor, make_loop_factor)
+
+__all__ = ["c1_residual", "c2_residual", "geodesic_residual", "make_c1_factor",
+           "make_c2_factor", "make_geodesic_factor", "make_loop_factor"]

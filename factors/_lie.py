@@ -1,0 +1,26 @@
+"""Generators of se(3) and so(3) in gtsam's tangent order (rotation first)."""
+
+import numpy as np
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+#: (3, 3, 3): SO3_GENERATORS[k] = [e_k]_x, so Rot3.retract(w) ~ R (I + sum w_k G_k).
+SO3_GENERATORS = np.stack([skew(e) for e in np.eye(3)])
+
+#: (6, 4, 4): hat of the unit tangent vectors [w, v]; Pose3.retract(xi) ~ T (I + sum xi_k G_k).
+SE3_GENERATORS = np.zeros((6, 4, 4))
+SE3_GENERATORS[:3, :3, :3] = SO3_GENERATORS
+SE3_GENERATORS[3:, :3, 3] = np.eye(3)
+
+
+def columns(products: np.ndarray, rows: int = 3) -> np.ndarray:
+    """Stack (6, 4, 4) perturbed products into a (4*rows... ) Jacobian: one column per generator.
+
+    Takes the top ``rows`` rows of each 4x4, flattened row-major, so the
+    residual ordering matches ``matrix[:rows].ravel()``.
+    """
+    k = products.shape[0]
+    return products[:, :rows].reshape(k, -1).T

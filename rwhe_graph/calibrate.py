@@ -1,0 +1,232 @@
+"""One calibration run: problem -> (detection) -> graph -> solution -> result document.
+
+The paper's unknowns map to frames by mount:
+
+=============  ===================  ===================  ==================
+mount          B_i (per stop)       X                    Z_d
+=============  ===================  ===================  ==================
+eye-in-hand    hand_T_base          world_T_base         camera_T_hand
+eye-to-hand    base_T_hand          board_T_hand         camera_T_base
+=============  ===================  ===================  ==================
+
+so that ``A_i X = Z_d B_i`` (``A_i = camera_T_world``) holds in both, and the
+same graph serves both.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import graph as graph_mod
+from . import metrics
+from .detect import DetectionReport, detect
+from .errors import CalibrationError
+from .geometry import invert
+from .init import STARTS, closed_form_start, identity_start
+from .problem import Problem
+
+METHODS = ("c1", "c2")
+
+
+@dataclass
+class Calibration:
+    """Everything a run produced; ``document()`` is the result.json contract."""
+
+    method: str
+    problem: Problem                   # after detection
+    world_T_base: np.ndarray           # the paper's X (see module doc for eye-to-hand)
+    camera_T_hand: list[np.ndarray]    # the paper's Z_d
+    solution: graph_mod.Solution
+    detection: DetectionReport | None
+    timing_s: dict
+    metrics: dict = field(default_factory=dict)
+    start: str = "closed-form"
+
+    def robot_poses(self) -> list[np.ndarray]:
+        """The B_i the graph used, by mount."""
+        return loop_robot_poses(self.problem)
+
+    def document(self) -> dict:
+        p = self.problem
+        doc = {"method": self.method, "mount": p.mount, "units": p.units,
+               "cameras": p.camera_names, "start": self.start}
+        if p.mount == "eye-in-hand":
+            doc["world_T_base"] = self.world_T_base.tolist()
+            doc["camera_T_hand"] = [z.tolist() for z in self.camera_T_hand]
+        else:
+            doc["hand_T_board"] = invert(self.world_T_base).tolist()
+            doc["camera_T_base"] = [z.tolist() for z in self.camera_T_hand]
+        doc["intrinsics"] = [{"K": c.K.tolist() if c.K is not None else None,
+                              "dist": c.dist.tolist() if c.dist is not None else None}
+                             for c in p.cameras]
+        doc["metrics"] = self.metrics
+        sol = self.solution
+        if sol.covariance is not None:
+            names = ["X"] + [f"Z{d}" for d in range(len(self.camera_T_hand))]
+            doc["covariance"] = {
+                "tangent": "right perturbation [rx, ry, rz (rad), tx, ty, tz (units)] of X"
+                           " and each Z_d (the paper's symbols; see README Frames)",
+                "variance_scale": sol.covariance["variance_scale"],
+                **{n: c.tolist() for n, c in zip(names, sol.covariance["blocks"])},
+                "sigma": {n: np.sqrt(np.diag(c)).tolist()
+                          for n, c in zip(names, sol.covariance["blocks"])}}
+        doc["optimizer"] = {"iterations": sol.iterations, "initial_error": sol.initial_error,
+                            "final_error": sol.final_error}
+        doc["timing_s"] = self.timing_s
+        if self.detection is not None:
+            doc["detection"] = {r.name: {"found_stops": r.found, "missing_images": r.missing,
+                                         "internal_found": r.internal_found,
+                                         "calibration_rms_px": r.calibration_rms_px,
+                                         "intrinsics_from": r.intrinsics_from}
+                                for r in self.detection.cameras}
+        return doc
+
+
+def loop_robot_poses(problem: Problem) -> list[np.ndarray]:
+    if problem.mount == "eye-in-hand":
+        return [s.hand_T_base for s in problem.stops]
+    return [invert(s.hand_T_base) for s in problem.stops]
+
+
+def needs_detection(problem: Problem) -> bool:
+    return any(o.image is not None and (o.corners is None or o.camera_T_world is None)
+               for s in problem.stops for o in s.observations.values()) or \
+        any(c.K is None for c in problem.cameras if problem.corner_stops(c.name))
+
+
+def loops_of(problem: Problem) -> list[graph_mod.Loop]:
+    robot = loop_robot_poses(problem)
+    return [graph_mod.Loop(d, problem.stops[i].observations[name].camera_T_world, robot[i])
+            for d, name in enumerate(problem.camera_names) for i in problem.pose_stops(name)]
+
+
+def check_motions(problem: Problem) -> None:
+    """Detect robot motions that leave X or Z unobservable before solving.
+
+    AX = ZB needs relative rotations about at least two distinct axes.
+    """
+    rotations = [s.hand_T_base[:3, :3] for s in problem.stops]
+    axes = []
+    for r in rotations[1:]:
+        rel = r @ rotations[0].T
+        angle = np.radians(
+            np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))))
+        if angle > np.radians(1.0):
+            axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
+            if np.linalg.norm(axis) > 1e-9:
+                axes.append(axis / np.linalg.norm(axis))
+    if not axes:
+        raise CalibrationError(
+            f"{problem.source}: the robot never rotates by more than 1 degree between stops;"
+            " X and Z are unobservable. Record stops with varied hand orientations")
+    spread = max(np.degrees(np.arccos(min(1.0, abs(a @ b)))) for a in axes for b in axes)
+    if spread < 5.0:
+        raise CalibrationError(
+            f"{problem.source}: all robot rotations share one axis (spread {spread:.1f} deg);"
+            " the rotation about it leaves X and Z unobservable. Add stops that rotate the hand"
+            " about at least two different axes")
+
+
+def starting_point(problem: Problem, loops, start: str):
+    n = len(problem.cameras)
+    if start == "identity":
+        return identity_start(n)
+    if start == "closed-form":
+        per_camera = [([lp.camera_T_world for lp in loops if lp.camera == d],
+                       [lp.hand_T_base for lp in loops if lp.camera == d]) for d in range(n)]
+        return closed_form_start(per_camera)
+    raise CalibrationError(f"unknown start {start!r}; use one of {STARTS}")
+
+
+def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
+              weights: bool = True, distortion: str = "k1k2p1p2",
+              record_history: bool = False) -> Calibration:
+    """Run ``method`` on ``problem``; detects boards first when the problem has images."""
+    if method not in METHODS:
+        raise CalibrationError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
+    t_start = time.perf_counter()
+    report = None
+    if needs_detection(problem):
+        problem, report = detect(problem, distortion=distortion)
+    check_motions(problem)
+    loops = loops_of(problem)
+    counts = [len(problem.pose_stops(n)) for n in problem.camera_names]
+    for name, count in zip(problem.camera_names, counts):
+        if count < 3:
+            raise CalibrationError(
+                f"{problem.source}: camera {name} has {count} stops with a board pose;"
+                " at least 3 are needed")
+    world_T_base0, camera_T_hand0 = starting_point(problem, loops, start)
+    solution = graph_mod.solve_loops(method, loops, len(problem.cameras), world_T_base0,
+                                     camera_T_hand0, graph_mod.camera_weights(counts, weights),
+                                     record_history=record_history)
+    timing = {"detection": report.detection_s if report else 0.0,
+              "intrinsics": report.intrinsics_s if report else 0.0,
+              "solve": solution.solve_s}
+    result = Calibration(method, problem, solution.world_T_base, solution.camera_T_hand,
+                         solution, report, timing, start=start)
+    result.metrics = compute_metrics(result)
+    timing["total"] = time.perf_counter() - t_start
+    return result
+
+
+def compute_metrics(result: Calibration) -> dict:
+    p = result.problem
+    robot = result.robot_poses()
+    X = result.world_T_base
+    a_all, b_all, z_all = [], [], []
+    rrmse, per_stop = [], []
+    corners = p.board.world_t_corners()
+    for d, cam in enumerate(p.cameras):
+        for i in p.pose_stops(cam.name):
+            a_all.append(p.stops[i].observations[cam.name].camera_T_world)
+            b_all.append(robot[i])
+            z_all.append(result.camera_T_hand[d])
+        idx = p.corner_stops(cam.name)
+        if idx and cam.K is not None:
+            res = metrics.reprojection_residuals(
+                cam.K, cam.dist, X, result.camera_T_hand[d], [robot[i] for i in idx],
+                [p.stops[i].observations[cam.name].corners for i in idx], corners)
+            rrmse.append(float(np.sqrt(np.mean(res ** 2))))
+            per_stop.append({int(i): float(np.sqrt(np.mean(r ** 2))) for i, r in zip(idx, res)})
+        else:
+            rrmse.append(None)
+            per_stop.append({})
+    a_all, b_all = np.array(a_all), np.array(b_all)
+    # Per-loop metrics with each loop's own Z (multi-camera: Eq. 22's sum over d).
+    left = a_all @ X
+    right = np.array(z_all) @ b_all
+    m = {"rrmse_px": rrmse, "rrmse_per_stop_px": per_stop}
+    m["e_R1"] = float(np.mean(np.sum((left[:, :3, :3] - right[:, :3, :3]) ** 2, axis=(1, 2))))
+    m["e_R2_deg"] = float(np.mean([metrics.rotation_angle_deg(r[:3, :3].T @ l[:3, :3])
+                                   for l, r in zip(left, right)]))
+    m["e_t"] = float(np.mean(np.linalg.norm(left[:, :3, 3] - right[:, :3, 3], axis=1)))
+    m["e_C"] = float(np.mean(np.sum((left - right) ** 2, axis=(1, 2))))
+    if any(p.corner_stops(c.name) for c in p.cameras) and all(c.K is not None for c in p.cameras):
+        stops = [type(s)(hand_T_base=robot[i], observations=s.observations)
+                 for i, s in enumerate(p.stops)]
+        m["rae"] = metrics.rae([(c.name, c.K, c.dist) for c in p.cameras], X,
+                               result.camera_T_hand, stops, corners)
+    else:
+        m["rae"] = None
+    gt = p.ground_truth
+    if gt:
+        m["ground_truth"] = ground_truth_errors(result, gt)
+    return m
+
+
+def ground_truth_errors(result: Calibration, gt: dict) -> dict | None:
+    p = result.problem
+    if p.mount == "eye-in-hand" and "world_T_base" in gt and "camera_T_hand" in gt:
+        true_x, true_z = np.asarray(gt["world_T_base"]), [np.asarray(z) for z in gt["camera_T_hand"]]
+    elif p.mount == "eye-to-hand" and "hand_T_board" in gt and "camera_T_base" in gt:
+        true_x = invert(np.asarray(gt["hand_T_board"]))
+        true_z = [np.asarray(z) for z in gt["camera_T_base"]]
+    else:
+        return None
+    out = {"X": metrics.ground_truth_errors(result.world_T_base, true_x),
+           "Z": [metrics.ground_truth_errors(z, t) for z, t in zip(result.camera_T_hand, true_z)]}
+    return out

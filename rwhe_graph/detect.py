@@ -1,0 +1,182 @@
+"""Board detection, intrinsic calibration and PnP with OpenCV.
+
+Distortion model: OpenCV's k1 k2 p1 p2 with k3 held at 0 by default, which is
+exactly gtsam's ``Cal3DS2`` (zero skew), so the reprojection factors use the
+very model that calibrated the camera.  ``--distortion k1k2p1p2k3`` frees k3.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import CalibrationError
+from .geometry import invert, make_pose
+from .problem import MIN_STOPS, Camera, Observation, Problem, Stop
+
+DISTORTION_MODELS = {
+    "k1k2p1p2": cv2.CALIB_FIX_K3,
+    "k1k2p1p2k3": 0,
+}
+SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
+
+
+@dataclass
+class CameraReport:
+    """What detection found for one camera."""
+
+    name: str
+    found: list[int] = field(default_factory=list)           # stops with the board
+    missing: list[str] = field(default_factory=list)         # image files without it
+    internal_found: int = 0
+    calibration_rms_px: float | None = None
+    intrinsics_from: str = "file"                            # "file" or "calibrateCamera"
+
+
+@dataclass
+class DetectionReport:
+    cameras: list[CameraReport]
+    detection_s: float = 0.0
+    intrinsics_s: float = 0.0
+
+
+def order_corners(corners: np.ndarray) -> np.ndarray:
+    """Put corner 0 below the last one in the image, the paper program's rule.
+
+    A chessboard looks alike turned by 180 degrees, so OpenCV may return either
+    order; the rule fixes the world frame as long as the camera does not roll
+    more than 90 degrees relative to the board.
+    """
+    return corners[::-1].copy() if corners[0, 1] < corners[-1, 1] else corners
+
+
+def find_corners(image_path: Path, pattern_size: tuple[int, int]) -> tuple[np.ndarray | None, tuple]:
+    """(m, 2) sub-pixel corners in board order, or None; and the image (w, h)."""
+    gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        raise CalibrationError(f"{image_path}: cannot read the image (missing or not an image)")
+    size = (gray.shape[1], gray.shape[0])
+    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    found, corners = cv2.findChessboardCorners(gray, pattern_size, flags=flags)
+    if not found:
+        found, corners = cv2.findChessboardCornersSB(gray, pattern_size,
+                                                     flags=cv2.CALIB_CB_EXHAUSTIVE)
+        if not found:
+            return None, size
+    else:
+        corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
+    return order_corners(corners.reshape(-1, 2).astype(float)), size
+
+
+def solve_pnp(world_t_corners, corners, K, dist) -> np.ndarray:
+    """camera_T_world (4, 4) of a planar board from its corners (IPPE, then LM refinement)."""
+    obj = world_t_corners.reshape(-1, 1, 3).astype(np.float64)
+    img = corners.reshape(-1, 1, 2).astype(np.float64)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
+    if not ok:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
+    return make_pose(cv2.Rodrigues(rvec)[0], tvec)
+
+
+def calibrate_intrinsics(world_t_corners, corner_sets, image_size, distortion="k1k2p1p2"):
+    """OpenCV's calibrateCamera (Zhang) over all views; returns (K, dist, rms_px)."""
+    obj = [world_t_corners.astype(np.float32)] * len(corner_sets)
+    img = [c.astype(np.float32).reshape(-1, 1, 2) for c in corner_sets]
+    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
+                                             flags=DISTORTION_MODELS[distortion])
+    return K, dist.ravel()[:5], float(rms)
+
+
+def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tuple[Problem, DetectionReport]:
+    """Fill corners, intrinsics and camera_T_world for every image of ``problem``.
+
+    Observations that already carry a pose and no image are kept as they are.
+    Raises CalibrationError when a camera ends with fewer than 3 usable stops.
+    """
+    if distortion not in DISTORTION_MODELS:
+        raise CalibrationError(f"unknown distortion model {distortion!r};"
+                               f" use one of {sorted(DISTORTION_MODELS)}")
+    world_t_corners = problem.board.world_t_corners()
+    stops = [Stop(hand_T_base=s.hand_T_base,
+                  observations={k: Observation(o.image, o.corners, o.camera_T_world)
+                                for k, o in s.observations.items()}) for s in problem.stops]
+    cameras, reports = [], []
+    t_detect = t_intr = 0.0
+    for cam in problem.cameras:
+        report = CameraReport(cam.name)
+        t0 = time.perf_counter()
+        image_size = cam.image_size
+        for i, stop in enumerate(stops):
+            obs = stop.observations.get(cam.name)
+            if obs is None or obs.image is None or obs.corners is not None:
+                continue
+            corners, image_size = find_corners(obs.image, problem.board.pattern_size)
+            if corners is None:
+                report.missing.append(str(obs.image))
+                del stop.observations[cam.name]
+            else:
+                obs.corners = corners
+                report.found.append(i)
+            if progress:
+                progress(cam.name, i)
+        internal = []
+        for path in problem.internal_images.get(cam.name, []):
+            corners, image_size = find_corners(path, problem.board.pattern_size)
+            if corners is None:
+                report.missing.append(str(path))
+            else:
+                internal.append(corners)
+        report.internal_found = len(internal)
+        t_detect += time.perf_counter() - t0
+        with_corners = [i for i, s in enumerate(stops)
+                        if cam.name in s.observations and s.observations[cam.name].corners is not None]
+        with_pose = [i for i, s in enumerate(stops) if cam.name in s.observations
+                     and s.observations[cam.name].camera_T_world is not None]
+        if not with_corners and not with_pose:
+            raise CalibrationError(
+                f"{problem.source}: camera {cam.name}: the {problem.board.cols}x"
+                f"{problem.board.rows} chessboard was found in none of its images; check the"
+                " board size in the dataset (inner corners, cols x rows) and the images")
+        t0 = time.perf_counter()
+        K, dist = cam.K, cam.dist
+        if with_corners and K is None:
+            sets = [stops[i].observations[cam.name].corners for i in with_corners] + internal
+            if len(sets) < 3:
+                raise CalibrationError(
+                    f"{problem.source}: camera {cam.name}: board found in only {len(sets)} images;"
+                    " calibrating intrinsics needs at least 3")
+            K, dist, report.calibration_rms_px = calibrate_intrinsics(
+                world_t_corners, sets, image_size, distortion)
+            report.intrinsics_from = "calibrateCamera"
+        if K is not None and dist is None:
+            dist = np.zeros(5)
+        for i in with_corners:
+            obs = stops[i].observations[cam.name]
+            obs.camera_T_world = solve_pnp(world_t_corners, obs.corners, K, dist)
+        t_intr += time.perf_counter() - t0
+        usable = len(set(with_corners) | set(with_pose))
+        if usable < MIN_STOPS:
+            raise CalibrationError(
+                f"{problem.source}: camera {cam.name}: only {usable} usable stops (board not"
+                f" found in {len(report.missing)} images); at least {MIN_STOPS} are needed")
+        cameras.append(Camera(cam.name, image_size, K, dist))
+        reports.append(report)
+    detected = problem.replace(cameras=cameras, stops=stops)
+    return detected, DetectionReport(reports, t_detect, t_intr)
+
+
+def reprojection_px(camera: Camera, camera_T_world: np.ndarray, world_t_points: np.ndarray) -> np.ndarray:
+    """(m, 2) pixels of world points seen through ``camera_T_world`` with OpenCV's model."""
+    rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
+    px, _ = cv2.projectPoints(world_t_points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3],
+                              camera.K, camera.dist)
+    return px.reshape(-1, 2)
+
+
+__all__ = ["detect", "find_corners", "order_corners", "solve_pnp", "calibrate_intrinsics",
+           "reprojection_px", "DetectionReport", "CameraReport", "invert"]

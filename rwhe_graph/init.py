@@ -1,0 +1,51 @@
+"""Closed-form starting points for the iterative methods.
+
+``identity`` is the paper's start (Sect. 2.1); ``closed-form`` runs OpenCV's
+``calibrateRobotWorldHandEye`` (Shah's Kronecker method) per camera.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .errors import CalibrationError
+from .geometry import invert, make_pose, project_to_so3
+
+STARTS = ("closed-form", "identity")
+
+
+def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases, method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH):
+    """OpenCV's closed form on one camera: returns (world_T_base, camera_T_hand), (4, 4) each."""
+    if len(camera_T_worlds) < 3:
+        raise CalibrationError(
+            f"closed-form start needs at least 3 stops with a board pose, got {len(camera_T_worlds)}")
+    # OpenCV wants (3, 1) translations; 1-D ones trip a gemm assertion.
+    r_a = [np.ascontiguousarray(a[:3, :3]) for a in camera_T_worlds]
+    t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in camera_T_worlds]
+    r_b = [np.ascontiguousarray(b[:3, :3]) for b in hand_T_bases]
+    t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in hand_T_bases]
+    r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
+    return make_pose(r_x, t_x), make_pose(r_z, t_z)
+
+
+def closed_form_start(loops_per_camera):
+    """Per-camera Shah solutions; X from the camera with the most stops.
+
+    ``loops_per_camera``: list over cameras of (camera_T_worlds, hand_T_bases).
+    Returns (world_T_base, [camera_T_hand per camera]).
+    """
+    best = int(np.argmax([len(a) for a, _ in loops_per_camera]))
+    world_T_base, _ = opencv_robot_world_hand_eye(*loops_per_camera[best])
+    # Every Z from the same X keeps the start consistent across cameras.
+    return world_T_base, [hand_eye_given_world(world_T_base, a, b) for a, b in loops_per_camera]
+
+
+def hand_eye_given_world(world_T_base, camera_T_worlds, hand_T_bases):
+    """Least-squares camera_T_hand for a known world_T_base: mean of A X B^-1 on SE(3)."""
+    samples = np.array([a @ world_T_base @ invert(b) for a, b in zip(camera_T_worlds, hand_T_bases)])
+    return make_pose(project_to_so3(samples[:, :3, :3].sum(axis=0)), samples[:, :3, 3].mean(axis=0))
+
+
+def identity_start(n_cameras: int):
+    return np.eye(4), [np.eye(4) for _ in range(n_cameras)]

@@ -1,0 +1,143 @@
+"""The paper's error metrics (Sect. 3.2, 4.1) and ground-truth errors.
+
+Arrays: ``camera_T_worlds`` (n, 4, 4) are the A_i, ``hand_T_bases`` (n, 4, 4)
+the B_i, ``world_T_base`` X and ``camera_T_hand`` Z, all in dataset units.
+
+Where the paper's formulas square a norm that its prose calls a distance
+(Eq. 27 e_t, Eq. 31 rae), the default here is the unsquared distance, in
+millimetres, which is what the paper's tables evidently report (their e_t and
+rae are of the size of the corner errors, not of their squares); pass
+``squared=True`` for the formula as printed.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .geometry import invert, rotation_angle_deg
+
+
+def _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
+    a = np.asarray(camera_T_worlds, dtype=float)
+    b = np.asarray(hand_T_bases, dtype=float)
+    return a @ world_T_base, camera_T_hand @ b
+
+
+def e_r1(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
+    """Eq. 24: mean ||R_A R_X - R_Z R_B||_F^2 (no unit)."""
+    left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
+    return float(np.mean(np.sum((left[:, :3, :3] - right[:, :3, :3]) ** 2, axis=(1, 2))))
+
+
+def e_r2_deg(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
+    """Eq. 25-26: mean angle of (R_Z R_B)^T R_A R_X, degrees."""
+    left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
+    return float(np.mean([rotation_angle_deg(r[:3, :3].T @ l[:3, :3])
+                          for l, r in zip(left, right)]))
+
+
+def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=False) -> float:
+    """Eq. 27: mean ||(R_A t_X + t_A) - (R_Z t_B + t_Z)||, dataset units (squared on request)."""
+    left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
+    d = np.linalg.norm(left[:, :3, 3] - right[:, :3, 3], axis=1)
+    return float(np.mean(d ** 2 if squared else d))
+
+
+def e_c(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
+    """Eq. 28: mean ||A X - Z B||_F^2 (mixes units, as in the paper)."""
+    left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
+    return float(np.mean(np.sum((left - right) ** 2, axis=(1, 2))))
+
+
+def project(K, dist, camera_T_world, world_t_points) -> np.ndarray:
+    """(m, 2) pixels with OpenCV's camera model."""
+    rvec, _ = cv2.Rodrigues(np.ascontiguousarray(camera_T_world[:3, :3]))
+    px, _ = cv2.projectPoints(np.asarray(world_t_points, float).reshape(-1, 1, 3), rvec,
+                              np.ascontiguousarray(camera_T_world[:3, 3]), K,
+                              np.zeros(5) if dist is None else dist)
+    return px.reshape(-1, 2)
+
+
+def chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base) -> np.ndarray:
+    """The calibrated chain Z B X^-1 (paper Eq. 13)."""
+    return camera_T_hand @ hand_T_base @ invert(world_T_base)
+
+
+def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
+                           world_t_corners) -> np.ndarray:
+    """(n, m) pixel distances between detected corners and the chain's reprojections."""
+    out = []
+    for hand_T_base, corners in zip(hand_T_bases, corner_sets):
+        px = project(K, dist, chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base),
+                     world_t_corners)
+        out.append(np.linalg.norm(px - corners, axis=1))
+    return np.array(out)
+
+
+def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets, world_t_corners) -> float:
+    """Eq. 29: reprojection RMS error through the calibrated chain, pixels."""
+    res = reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
+                                 world_t_corners)
+    return float(np.sqrt(np.mean(res ** 2))) if res.size else float("nan")
+
+
+def triangulate(views) -> np.ndarray:
+    """Least-squares 3-D point (3,) from ``views`` = [(K, dist, camera_T_world, pixel (2,))].
+
+    Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e.
+    the minimiser of the paper's Eq. 30 for one point.
+    """
+    rows = []
+    for K, dist, camera_T_world, px in views:
+        ray = cv2.undistortPoints(np.asarray(px, float).reshape(1, 1, 2), K,
+                                  np.zeros(5) if dist is None else dist).ravel()
+        P = camera_T_world[:3]
+        rows += [ray[0] * P[2] - P[0], ray[1] * P[2] - P[1]]
+    _, _, vt = np.linalg.svd(np.array(rows))
+    point = vt[-1][:3] / vt[-1][3]
+    for _ in range(5):
+        residuals, jac = [], []
+        for K, dist, camera_T_world, px in views:
+            rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
+            proj, d = cv2.projectPoints(point.reshape(1, 1, 3), rvec, camera_T_world[:3, 3], K,
+                                        np.zeros(5) if dist is None else dist)
+            residuals.append(proj.ravel() - px)
+            # d/d(point) = d/d(tvec) for a point in the world frame times R.
+            jac.append(d[:, 3:6] @ camera_T_world[:3, :3])
+        r, J = np.concatenate(residuals), np.vstack(jac)
+        step = np.linalg.lstsq(J, -r, rcond=None)[0]
+        point = point + step
+        if np.linalg.norm(step) < 1e-10:
+            break
+    return point
+
+
+def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=False) -> float:
+    """Eq. 30-31: triangulate each corner from every (stop, camera) that saw it through
+    the calibrated chain; mean distance to the true corner, dataset units.
+
+    ``cameras``: list of (name, K, dist); ``stops``: the problem's stops (with corners).
+    """
+    errors = []
+    for j, true_point in enumerate(world_t_corners):
+        views = []
+        for d, (name, K, dist) in enumerate(cameras):
+            for stop in stops:
+                obs = stop.observations.get(name)
+                if obs is None or obs.corners is None:
+                    continue
+                views.append((K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d],
+                                                            stop.hand_T_base), obs.corners[j]))
+        if len(views) >= 2:
+            dist_j = np.linalg.norm(triangulate(views) - true_point)
+            errors.append(dist_j ** 2 if squared else dist_j)
+    return float(np.mean(errors)) if errors else float("nan")
+
+
+def ground_truth_errors(estimate_T, true_T) -> dict:
+    """Eq. 33-34 for one transform: Frobenius rotation error, translation error, angle (deg)."""
+    estimate_T, true_T = np.asarray(estimate_T), np.asarray(true_T)
+    return {"e_R_frobenius": float(np.linalg.norm(estimate_T[:3, :3] - true_T[:3, :3])),
+            "e_t": float(np.linalg.norm(estimate_T[:3, 3] - true_T[:3, 3])),
+            "angle_deg": rotation_angle_deg(estimate_T[:3, :3].T @ true_T[:3, :3])}

@@ -1,0 +1,264 @@
+"""Simulated datasets: Shah's pose-only protocol and rendered chessboard images.
+
+Both return a :class:`~rwhe_graph.problem.Problem` with ``ground_truth`` set; the
+CLI writes them with :mod:`rwhe_graph.io`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from .geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
+                       rotation_to_quaternion)
+from .problem import Board, Camera, Observation, Problem, Stop
+
+
+def ground_truth_doc(world_T_base, camera_T_hands, cameras=None) -> dict:
+    doc = {"world_T_base": np.asarray(world_T_base).tolist(),
+           "camera_T_hand": [np.asarray(z).tolist() for z in camera_T_hands]}
+    if cameras is not None:
+        doc["intrinsics"] = [{"K": c.K.tolist(), "dist": c.dist.tolist()} for c in cameras]
+    return doc
+
+
+# -- Shah's protocol (paper Sect. 4) --------------------------------------------
+
+def shah_protocol(n_stops: int = 25, eta: float = 0.0, translation_scale: float = 1.0,
+                  seed: int = 0) -> Problem:
+    """Pose-only dataset: random A_i, X, Z; ``B_i = Z^-1 A_i X``; noise on B's rotation.
+
+    Translations are U(0, ``translation_scale``) per component (Simulated Dataset I:
+    1, II: 1000).  Noise: the unit quaternion of each B_i gets ``eta * N(0, I_4)``
+    added and is renormalised (Shah 2013, Sect. 5.1).
+    """
+    rng = np.random.default_rng(seed)
+
+    def random_pose():
+        return make_pose(random_rotation(rng), rng.uniform(0, translation_scale, 3))
+
+    world_T_base, camera_T_hand = random_pose(), random_pose()
+    stops = []
+    for _ in range(n_stops):
+        camera_T_world = random_pose()
+        hand_T_base = invert(camera_T_hand) @ camera_T_world @ world_T_base
+        if eta > 0:
+            q = rotation_to_quaternion(hand_T_base[:3, :3]) + eta * rng.normal(size=4)
+            hand_T_base = make_pose(quaternion_to_rotation(q), hand_T_base[:3, 3])
+        stops.append(Stop(hand_T_base=hand_T_base,
+                          observations={"camera0": Observation(camera_T_world=camera_T_world)}))
+    return Problem(board=Board(rows=6, cols=8, square=1.0), cameras=[Camera("camera0")],
+                   stops=stops, units="mm" if translation_scale > 1 else "m",
+                   source=f"shah(seed={seed}, eta={eta})",
+                   ground_truth=ground_truth_doc(world_T_base, [camera_T_hand]))
+
+
+# -- rendered images -----------------------------------------------------------
+
+@dataclass
+class RenderConfig:
+    """What the rendered simulator draws; defaults resemble the paper's Dataset 1."""
+
+    n_stops: int = 20
+    n_cameras: int = 1
+    image_size: tuple[int, int] = (640, 480)
+    board: Board = field(default_factory=lambda: Board(rows=6, cols=8, square=25.0))
+    distance_mm: tuple[float, float] = (330.0, 600.0)
+    max_tilt_deg: float = 40.0
+    max_roll_deg: float = 30.0
+    pixel_noise: float = 2.0        # grey-level std of additive image noise
+    blur_px: float = 0.7            # Gaussian blur sigma, pixels
+    robot_rotation_noise_deg: float = 0.0
+    robot_translation_noise_mm: float = 0.0
+    miss_fraction: float = 0.0      # stops at which cameras >= 1 are steered off the board
+    supersample: int = 3
+    seed: int = 0
+
+
+def _intrinsics(rng, width, height) -> Camera:
+    f = width * rng.uniform(0.85, 0.95)
+    K = np.array([[f * rng.uniform(0.998, 1.002), 0, width / 2 + rng.uniform(-8, 8)],
+                  [0, f, height / 2 + rng.uniform(-8, 8)], [0, 0, 1]])
+    # k1 k2 p1 p2 k3 with k3 = 0: the model gtsam's Cal3DS2 shares with OpenCV.
+    dist = np.array([rng.uniform(-0.2, -0.08), rng.uniform(0.02, 0.12),
+                     rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3), 0.0])
+    return K, dist
+
+
+def _rig(rng, n_cameras):
+    """camera_T_hand per camera: a forward-looking rig on the flange, 70 mm apart."""
+    camera_T_hands = []
+    for d in range(n_cameras):
+        hand_R_camera = quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.04, size=3)])
+        hand_t_camera = np.array([70.0 * d - 35.0 * (n_cameras - 1), 40.0, 90.0]) \
+            + rng.normal(scale=3.0, size=3)
+        camera_T_hands.append(invert(make_pose(hand_R_camera, hand_t_camera)))
+    return camera_T_hands
+
+
+def _look_at(camera_center, target, down_hint):
+    z = target - camera_center
+    z /= np.linalg.norm(z)
+    y = down_hint - z * (down_hint @ z)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    world_R_camera = np.column_stack([x, y, z])
+    return invert(make_pose(world_R_camera, camera_center))  # camera_T_world
+
+
+def _rays(K, dist, size, supersample):
+    """Undistorted normalised rays (3, H*s, W*s) of every sub-pixel centre."""
+    w, h = size
+    s = supersample
+    u, v = np.meshgrid((np.arange(w * s) + 0.5) / s - 0.5, (np.arange(h * s) + 0.5) / s - 0.5)
+    pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+    criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 60, 1e-12)
+    und = cv2.undistortPoints(pts, K, dist, None, None, None, criteria).reshape(-1, 2)
+    return np.vstack([und.T, np.ones(len(und))]).reshape(3, h * s, w * s)
+
+
+def _render(rays, camera_T_world, board: Board, rng, cfg: RenderConfig) -> np.ndarray:
+    w, h = cfg.image_size
+    s = cfg.supersample
+    world_R_camera = camera_T_world[:3, :3].T
+    center = -world_R_camera @ camera_T_world[:3, 3]
+    dirs = np.tensordot(world_R_camera, rays, axes=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = -center[2] / dirs[2]
+    x = center[0] + lam * dirs[0]
+    y = center[1] + lam * dirs[1]
+    sq = board.square
+    margin = 0.9 * sq
+    on_paper = (lam > 0) & (x > -sq - margin) & (x < board.cols * sq + margin) \
+        & (y > -sq - margin) & (y < board.rows * sq + margin)
+    on_squares = (x > -sq) & (x < board.cols * sq) & (y > -sq) & (y < board.rows * sq)
+    ix = np.floor(np.where(on_paper, x, 0) / sq).astype(int)
+    iy = np.floor(np.where(on_paper, y, 0) / sq).astype(int)
+    black = on_squares & ((ix + iy) % 2 == 0) & on_paper
+    # Background: smooth random clutter, so detection sees something like a real scene.
+    low = cv2.resize(rng.uniform(40, 200, size=(6, 8)), (w * s, h * s),
+                     interpolation=cv2.INTER_CUBIC)
+    img = np.where(on_paper, np.where(black, 25.0, 215.0), low)
+    gy, gx = np.mgrid[0:h * s, 0:w * s] / (s * max(w, h))
+    img *= 1.0 + 0.12 * (rng.uniform(-1, 1) * gx + rng.uniform(-1, 1) * gy)
+    img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+    if cfg.blur_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), cfg.blur_px)
+    img += rng.normal(scale=cfg.pixel_noise, size=img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _sees_board(camera_T_world, K, dist, board, size, pad):
+    sq = board.square
+    outline = np.array([[-sq, -sq, 0], [board.cols * sq, -sq, 0],
+                        [board.cols * sq, board.rows * sq, 0], [-sq, board.rows * sq, 0]])
+    pts = np.vstack([board.world_t_corners(), outline])
+    cam = (camera_T_world[:3, :3] @ pts.T).T + camera_T_world[:3, 3]
+    if np.any(cam[:, 2] < 50):
+        return None
+    px = _project(camera_T_world, K, dist, pts)
+    w, h = size
+    inside = (px[:, 0] > pad) & (px[:, 0] < w - pad) & (px[:, 1] > pad) & (px[:, 1] < h - pad)
+    return px[:board.n_corners] if inside.all() else None
+
+
+def _project(camera_T_world, K, dist, world_t_points):
+    rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
+    px, _ = cv2.projectPoints(world_t_points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3],
+                              K, dist)
+    return px.reshape(-1, 2)
+
+
+def _ordering_is_unambiguous(corners_px, min_dv=15.0):
+    """The paper's rule puts corner 0 below the last corner; keep a clear margin."""
+    return corners_px[0, 1] - corners_px[-1, 1] > min_dv
+
+
+def rendered(cfg: RenderConfig):
+    """Render a multi-camera eye-in-hand dataset.
+
+    Returns (problem, images) where ``images[d][i]`` is camera d's uint8 image at
+    stop i.  Every camera has an image at every stop (the paper's layout needs
+    one); where a camera does not see the whole board the image shows it partly
+    or not at all, and detection reports it missing.
+    """
+    rng = np.random.default_rng(cfg.seed)
+    board = cfg.board
+    w, h = cfg.image_size
+    cams = []
+    for d in range(cfg.n_cameras):
+        K, dist = _intrinsics(rng, w, h)
+        cams.append(Camera(name=f"camera{d}", image_size=(w, h), K=K, dist=dist))
+    camera_T_hands = _rig(rng, cfg.n_cameras)
+    # Board flat in front of the robot: world z points down into the table.
+    base_T_world = make_pose(np.diag([1.0, -1.0, -1.0]) @ quaternion_to_rotation(
+        np.r_[1.0, rng.normal(scale=0.05, size=3)]), np.array([550.0, -100.0, 20.0]))
+    world_T_base = invert(base_T_world)
+    board_center = np.array([(board.cols - 1) * board.square / 2,
+                             (board.rows - 1) * board.square / 2, 0.0])
+    rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) for c in cams]
+    stops, images = [], [[] for _ in cams]
+    true_hand_T_bases = []
+    attempts = 0
+    while len(stops) < cfg.n_stops:
+        attempts += 1
+        if attempts > 200 * cfg.n_stops:
+            raise RuntimeError("could not sample enough stops that see the board")
+        lead = int(rng.integers(cfg.n_cameras))
+        tilt = np.radians(rng.uniform(0, cfg.max_tilt_deg))
+        azimuth = rng.uniform(0, 2 * np.pi)
+        distance = rng.uniform(*cfg.distance_mm)
+        view = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
+                         -np.cos(tilt)])
+        target = board_center + np.r_[rng.normal(scale=0.12 * board.cols * board.square, size=2), 0]
+        roll = np.radians(rng.uniform(-cfg.max_roll_deg, cfg.max_roll_deg))
+        down = np.array([np.sin(roll), -np.cos(roll), 0.0])  # image down ~ world -y
+        lead_T_world = _look_at(target + distance * view, target, down)
+        hand_T_base = invert(camera_T_hands[lead]) @ lead_T_world @ world_T_base
+        miss = cfg.n_cameras > 1 and rng.uniform() < cfg.miss_fraction
+        camera_T_worlds = [z @ hand_T_base @ base_T_world for z in camera_T_hands]
+        seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12)
+                for a, c in zip(camera_T_worlds, cams)]
+        seen = [px if px is not None and _ordering_is_unambiguous(px) else None for px in seen]
+        if seen[lead] is None:
+            continue
+        if not miss and any(px is None for px in seen):
+            continue
+        if miss and all(px is not None for px in seen):
+            continue  # a "miss" stop must really miss with some camera
+        true_hand_T_bases.append(hand_T_base)
+        observed = hand_T_base
+        if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
+            axis = rng.normal(size=3)
+            axis *= np.radians(rng.normal(scale=cfg.robot_rotation_noise_deg)) / np.linalg.norm(axis)
+            noise_R, _ = cv2.Rodrigues(axis)
+            observed = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm, size=3)) \
+                @ hand_T_base
+        stops.append(Stop(hand_T_base=observed, observations={}))
+        for d, cam in enumerate(cams):
+            images[d].append(_render(rays[d], camera_T_worlds[d], board, rng, cfg))
+    gt = ground_truth_doc(world_T_base, camera_T_hands, cams)
+    gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
+    gt["render"] = {k: (v if not isinstance(v, Board) else None) for k, v in vars(cfg).items()}
+    problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
+                      stops=stops, source=f"rendered(seed={cfg.seed})", ground_truth=gt)
+    return problem, images
+
+
+def write_rendered(cfg: RenderConfig, folder) -> Problem:
+    """Render and write in the paper's layout plus ``ground_truth.json``."""
+    from pathlib import Path
+
+    from .io import load_paper_layout, write_paper_layout
+
+    problem, images = rendered(cfg)
+    folder = Path(folder)
+    for d, cam in enumerate(problem.cameras):
+        cam_dir = folder / "images" / cam.name
+        cam_dir.mkdir(parents=True, exist_ok=True)
+        for i, img in enumerate(images[d]):
+            cv2.imwrite(str(cam_dir / f"{i:03d}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    write_paper_layout(problem, folder)
+    return load_paper_layout(folder)
