@@ -1,0 +1,31 @@
+"""Shared checks for factors: analytic vs numerical Jacobians, zero residual at truth."""
+
+import gtsam
+import numpy as np
+from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
+
+
+def random_pose(rng, translation_scale=100.0) -> gtsam.Pose3:
+    return gtsam.Pose3.Expmap(np.r_[rng.normal(size=3), rng.normal(scale=translation_scale,
+                                                                      size=3)])
+
+
+def check_pose_pair_jacobians(residual_fn, world_T_base, camera_T_hand, *measurements, rtol=1e-6):
+    """Compare ``residual_fn(X, Z, *measurements, jacobians=True)`` with central differences."""
+    def f(x, z):
+        return residual_fn(x.matrix(), z.matrix(), *measurements)
+
+    _, d_x, d_z = residual_fn(world_T_base.matrix(), camera_T_hand.matrix(), *measurements,
+                              jacobians=True)
+    num_x = numericalDerivative21(f, world_T_base, camera_T_hand, delta=1e-6)
+    num_z = numericalDerivative22(f, world_T_base, camera_T_hand, delta=1e-6)
+    scale = max(1.0, np.abs(num_x).max(), np.abs(num_z).max())
+    np.testing.assert_allclose(d_x, num_x, atol=rtol * scale)
+    np.testing.assert_allclose(d_z, num_z, atol=rtol * scale)
+
+
+def check_factor_matches_residual(factor, values, residual):
+    """The CustomFactor's unwhitened error equals the pure residual, and linearises."""
+    np.testing.assert_allclose(factor.unwhitenedError(values), residual, atol=1e-9)
+    linear = factor.linearize(values)
+    assert linear is not None
