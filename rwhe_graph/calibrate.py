@@ -28,7 +28,10 @@ from .geometry import invert
 from .init import STARTS, closed_form_start, identity_start
 from .problem import Problem
 
-METHODS = ("c1", "c2")
+LOOP_METHODS = ("c1", "c2", "geodesic")
+SEPARABLE_METHODS = ("c1-separable", "c2-separable")
+REPROJECTION_METHODS = ("rp1", "rp2")
+METHODS = LOOP_METHODS + SEPARABLE_METHODS + REPROJECTION_METHODS
 
 
 @dataclass
@@ -160,17 +163,69 @@ def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
                 f"{problem.source}: camera {name} has {count} stops with a board pose;"
                 " at least 3 are needed")
     world_T_base0, camera_T_hand0 = starting_point(problem, loops, start)
-    solution = graph_mod.solve_loops(method, loops, len(problem.cameras), world_T_base0,
-                                     camera_T_hand0, graph_mod.camera_weights(counts, weights),
-                                     record_history=record_history)
+    solution, stages = solve(problem, method, loops, world_T_base0, camera_T_hand0,
+                             weights, record_history)
+    if solution.calibrations is not None:
+        problem = problem.replace(cameras=[
+            type(c)(c.name, c.image_size, cal.K(), np.r_[cal.k(), c.dist[4:] if c.dist is not
+                                                        None else []])
+            for c, cal in zip(problem.cameras, solution.calibrations)])
     timing = {"detection": report.detection_s if report else 0.0,
               "intrinsics": report.intrinsics_s if report else 0.0,
-              "solve": solution.solve_s}
+              "solve": sum(stages.values()), "solve_stages": stages}
     result = Calibration(method, problem, solution.world_T_base, solution.camera_T_hand,
                          solution, report, timing, start=start)
     result.metrics = compute_metrics(result)
     timing["total"] = time.perf_counter() - t_start
     return result
+
+
+def corner_images(problem: Problem) -> list[graph_mod.ImageCorners]:
+    robot = loop_robot_poses(problem)
+    return [graph_mod.ImageCorners(d, robot[i], problem.stops[i].observations[name].corners)
+            for d, name in enumerate(problem.camera_names) for i in problem.corner_stops(name)]
+
+
+def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, weights: bool,
+          record_history: bool):
+    """Dispatch ``method``; rp1 starts from c2 and rp2 from rp1, as the paper does.
+
+    Returns (solution, {stage: solve seconds}).
+    """
+    n = len(problem.cameras)
+    counts = [len(problem.pose_stops(name)) for name in problem.camera_names]
+    loop_weights = graph_mod.camera_weights(counts, weights)
+    if method in LOOP_METHODS:
+        sol = graph_mod.solve_loops(method, loops, n, world_T_base0, camera_T_hand0, loop_weights,
+                                    record_history=record_history)
+        return sol, {method: sol.solve_s}
+    if method in SEPARABLE_METHODS:
+        sol = graph_mod.solve_separable(method.split("-")[0], loops, n, world_T_base0,
+                                        camera_T_hand0, loop_weights, record_history=record_history)
+        return sol, {method: sol.solve_s}
+    images = corner_images(problem)
+    if not images or any(c.K is None for c in problem.cameras):
+        raise CalibrationError(
+            f"{problem.source}: {method} needs detected corners and intrinsics for every camera;"
+            " this dataset has board poses only (use c1, c2, geodesic or a separable method)")
+    image_weights = graph_mod.camera_weights(
+        [len(problem.corner_stops(name)) for name in problem.camera_names], weights)
+    c2 = graph_mod.solve_loops("c2", loops, n, world_T_base0, camera_T_hand0, loop_weights,
+                               covariance=False)
+    intrinsics = [(c.K, c.dist) for c in problem.cameras]
+    corners = problem.board.world_t_corners()
+    rp1 = graph_mod.solve_reprojection(images, n, corners, intrinsics, c2.world_T_base,
+                                       c2.camera_T_hand, image_weights,
+                                       record_history=record_history and method == "rp1",
+                                       covariance=method == "rp1")
+    stages = {"c2": c2.solve_s, "rp1": rp1.solve_s}
+    if method == "rp1":
+        return rp1, stages
+    rp2 = graph_mod.solve_reprojection(images, n, corners, intrinsics, rp1.world_T_base,
+                                       rp1.camera_T_hand, image_weights, refine_intrinsics=True,
+                                       record_history=record_history)
+    stages["rp2"] = rp2.solve_s
+    return rp2, stages
 
 
 def compute_metrics(result: Calibration) -> dict:

@@ -50,6 +50,8 @@ class Solution:
     covariance: dict | None = None
     # (iteration, world_T_base, [camera_T_hand], error) for replaying the LM path.
     history: list = field(default_factory=list)
+    values: gtsam.Values | None = None
+    calibrations: list | None = None  # rp2: refined gtsam.Cal3DS2 per camera
 
 
 def camera_weights(stops_per_camera: list[int], enabled: bool = True) -> list[float]:
@@ -118,12 +120,12 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
     return optimizer.values(), iterations, error0, error
 
 
-def pose_covariances(graph, values, keys, residual_dim: int) -> dict:
+def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int = 0) -> dict:
     """Marginal 6x6 covariances ([rot rad, trans] tangent), scaled by the residual variance.
 
     A singular information matrix means the data leave a transform unobservable.
     """
-    n_params = 6 * len(keys)
+    n_params = 6 * len(keys) + 9 * extra_params
     dof = residual_dim - n_params
     variance = 2.0 * graph.error(values) / dof if dof > 0 else float("nan")
     try:
@@ -136,40 +138,220 @@ def pose_covariances(graph, values, keys, residual_dim: int) -> dict:
     return {"variance_scale": variance, "blocks": [np.asarray(c) * variance for c in covs]}
 
 
+def _solve(graph, initial, n_cameras, residual_dim, record_history, covariance,
+           extra_keys=()) -> Solution:
+    """LM on a built graph with X and the Z_d as Pose3; fills a Solution."""
+    keys = [key_world_T_base()] + [key_camera_T_hand(d) for d in range(n_cameras)]
+    history = []
+
+    def record(iteration, values, error):
+        history.append((iteration, values.atPose3(keys[0]).matrix(),
+                        [values.atPose3(k).matrix() for k in keys[1:]], error))
+
+    t0 = time.perf_counter()
+    values, iterations, e0, e1 = optimize(graph, initial, record=record if record_history else None)
+    solve_s = time.perf_counter() - t0
+    cov = pose_covariances(graph, values, keys, residual_dim, len(extra_keys)) if covariance else None
+    solution = Solution(world_T_base=values.atPose3(keys[0]).matrix(),
+                        camera_T_hand=[values.atPose3(k).matrix() for k in keys[1:]],
+                        iterations=iterations, initial_error=e0, final_error=e1, solve_s=solve_s,
+                        covariance=cov, history=history)
+    solution.values = values
+    return solution
+
+
+def _initial_poses(world_T_base0, camera_T_hand0) -> gtsam.Values:
+    initial = gtsam.Values()
+    initial.insert(key_world_T_base(), gtsam.Pose3(world_T_base0))
+    for d, z in enumerate(camera_T_hand0):
+        initial.insert(key_camera_T_hand(d), gtsam.Pose3(z))
+    return initial
+
+
+def _check_counts(loops, n_cameras):
+    counts = [sum(1 for lp in loops if lp.camera == d) for d in range(n_cameras)]
+    for d, count in enumerate(counts):
+        if count < 3:
+            raise CalibrationError(f"camera {d} has {count} usable stops; at least 3 are needed")
+    return counts
+
+
 def solve_loops(kind: str, loops: list[Loop], n_cameras: int, world_T_base0: np.ndarray,
                 camera_T_hand0: list[np.ndarray], weights: list[float] | None = None,
                 record_history: bool = False, covariance: bool = True, **sigmas) -> Solution:
     """Simultaneous c1 / c2 / geodesic over one X and ``n_cameras`` Z (paper Eq. 6, 10, 22-23)."""
     if kind not in LOOP_METHODS:
         raise CalibrationError(f"unknown loop method {kind!r}; use one of {LOOP_METHODS}")
-    counts = [sum(1 for lp in loops if lp.camera == d) for d in range(n_cameras)]
-    for d, count in enumerate(counts):
-        if count < 3:
-            raise CalibrationError(
-                f"camera {d} has {count} usable stops; at least 3 are needed")
+    counts = _check_counts(loops, n_cameras)
     weights = camera_weights(counts) if weights is None else weights
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
     add_loop_factors(graph, kind, loops, weights, **sigmas)
+    build_s = time.perf_counter() - t0
+    per_factor = 6 if kind == "geodesic" else 12
+    solution = _solve(graph, _initial_poses(world_T_base0, camera_T_hand0), n_cameras,
+                      per_factor * len(loops), record_history, covariance)
+    solution.solve_s += build_s
+    return solution
+
+
+def solve_separable(kind: str, loops: list[Loop], n_cameras: int, world_T_base0: np.ndarray,
+                    camera_T_hand0: list[np.ndarray], weights: list[float] | None = None,
+                    record_history: bool = False, covariance: bool = True) -> Solution:
+    """Separable c1 / c2 (paper Eq. 7-8, 11-12): rotations on a Rot3 graph, then the
+    translations, which are linear once the rotations are fixed, by least squares."""
+    from factors.rotation import make_rotation_factor
+
+    counts = _check_counts(loops, n_cameras)
+    weights = camera_weights(counts) if weights is None else weights
+    t0 = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    noises = {d: gtsam.noiseModel.Isotropic.Sigma(9, 1.0 / np.sqrt(w))
+              for d, w in enumerate(weights) if w > 0}
+    for lp in loops:
+        graph.add(make_rotation_factor(kind, noises[lp.camera], key_world_T_base(),
+                                       key_camera_T_hand(lp.camera), lp.camera_T_world[:3, :3],
+                                       lp.hand_T_base[:3, :3]))
     initial = gtsam.Values()
-    initial.insert(key_world_T_base(), gtsam.Pose3(world_T_base0))
+    initial.insert(key_world_T_base(), gtsam.Rot3(world_T_base0[:3, :3]))
     for d in range(n_cameras):
-        initial.insert(key_camera_T_hand(d), gtsam.Pose3(camera_T_hand0[d]))
+        initial.insert(key_camera_T_hand(d), gtsam.Rot3(camera_T_hand0[d][:3, :3]))
     history = []
 
     def record(iteration, values, error):
-        history.append((iteration, values.atPose3(key_world_T_base()).matrix(),
-                        [values.atPose3(key_camera_T_hand(d)).matrix() for d in range(n_cameras)],
+        history.append((iteration, _rot_pose(values.atRot3(key_world_T_base())),
+                        [_rot_pose(values.atRot3(key_camera_T_hand(d))) for d in range(n_cameras)],
                         error))
 
     values, iterations, e0, e1 = optimize(graph, initial, record=record if record_history else None)
+    world_R_base = values.atRot3(key_world_T_base()).matrix()
+    camera_R_hands = [values.atRot3(key_camera_T_hand(d)).matrix() for d in range(n_cameras)]
+    world_T_base, camera_T_hands = separable_translations(kind, loops, n_cameras, world_R_base,
+                                                          camera_R_hands, weights)
     solve_s = time.perf_counter() - t0
-    keys = [key_world_T_base()] + [key_camera_T_hand(d) for d in range(n_cameras)]
     cov = None
     if covariance:
-        per_factor = 6 if kind == "geodesic" else 12
-        cov = pose_covariances(graph, values, keys, per_factor * len(loops))
-    return Solution(world_T_base=values.atPose3(keys[0]).matrix(),
-                    camera_T_hand=[values.atPose3(k).matrix() for k in keys[1:]],
-                    iterations=iterations, initial_error=e0, final_error=e1, solve_s=solve_s,
-                    covariance=cov, history=history)
+        # Report the covariance of the simultaneous c1/c2 cost at the separable solution.
+        loop_graph = gtsam.NonlinearFactorGraph()
+        add_loop_factors(loop_graph, kind, loops, weights)
+        cov = pose_covariances(loop_graph, _initial_poses(world_T_base, camera_T_hands),
+                               [key_world_T_base()] + [key_camera_T_hand(d) for d in range(n_cameras)],
+                               12 * len(loops))
+    return Solution(world_T_base, camera_T_hands, iterations, e0, e1, solve_s, cov, history)
+
+
+def _rot_pose(rot: gtsam.Rot3) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :3] = rot.matrix()
+    return out
+
+
+def separable_translations(kind, loops, n_cameras, world_R_base, camera_R_hands, weights):
+    """Linear least squares for the translations given the rotations.
+
+    c1 (Eq. 8):  R_A t_X + t_A - R_Z t_B - t_Z = 0, unknowns t_X, t_Z.
+    c2 (Eq. 12): t_A - R_Z R_B t~_X - R_Z t_B - t_Z = 0, unknowns t~_X (of X^-1), t_Z.
+    """
+    n_unknowns = 3 + 3 * n_cameras
+    rows, rhs = [], []
+    for lp in loops:
+        r_a, t_a = lp.camera_T_world[:3, :3], lp.camera_T_world[:3, 3]
+        r_b, t_b = lp.hand_T_base[:3, :3], lp.hand_T_base[:3, 3]
+        r_z = camera_R_hands[lp.camera]
+        block = np.zeros((3, n_unknowns))
+        zc = slice(3 + 3 * lp.camera, 6 + 3 * lp.camera)
+        if kind == "c1":
+            block[:, :3], block[:, zc] = r_a, -np.eye(3)
+            target = r_z @ t_b - t_a
+        else:
+            block[:, :3], block[:, zc] = r_z @ r_b, np.eye(3)
+            target = t_a - r_z @ t_b
+        w = np.sqrt(weights[lp.camera])
+        rows.append(w * block)
+        rhs.append(w * target)
+    A, b = np.vstack(rows), np.concatenate(rhs)
+    if np.linalg.matrix_rank(A) < n_unknowns:
+        raise CalibrationError("the stops leave the translations unobservable (rank-deficient"
+                               " system); add stops with varied rotations")
+    t = np.linalg.lstsq(A, b, rcond=None)[0]
+    world_T_base = np.eye(4)
+    world_T_base[:3, :3] = world_R_base
+    if kind == "c1":
+        world_T_base[:3, 3] = t[:3]
+    else:  # t[:3] belongs to X^-1 = [R_X^T, t~]; X = [R_X, -R_X t~]
+        world_T_base[:3, 3] = -world_R_base @ t[:3]
+    camera_T_hands = []
+    for d in range(n_cameras):
+        z = np.eye(4)
+        z[:3, :3], z[:3, 3] = camera_R_hands[d], t[3 + 3 * d: 6 + 3 * d]
+        camera_T_hands.append(z)
+    return world_T_base, camera_T_hands
+
+
+@dataclass
+class ImageCorners:
+    """One image for the reprojection methods: camera index, robot pose, (m, 2) corners."""
+
+    camera: int
+    hand_T_base: np.ndarray
+    corners: np.ndarray
+
+
+def key_calibration(camera: int) -> int:
+    return gtsam.symbol("k", camera)
+
+
+def calibration_of(K: np.ndarray, dist: np.ndarray | None):
+    """OpenCV K, dist -> gtsam Cal3DS2 (zero skew) and the fixed k3 left outside it."""
+    raw = np.zeros(5) if dist is None else np.ravel(dist)
+    if raw.size > 5 and np.any(raw[5:] != 0):
+        raise CalibrationError("only the k1 k2 p1 p2 [k3] lens model is supported, got"
+                               f" {raw.size} distortion coefficients")
+    dist = np.r_[raw, np.zeros(5)][:5]
+    cal = gtsam.Cal3DS2(K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], *dist[:4])
+    return cal, float(dist[4])
+
+
+def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corners: np.ndarray,
+                       intrinsics: list[tuple[np.ndarray, np.ndarray]], world_T_base0,
+                       camera_T_hand0, weights: list[float] | None = None,
+                       refine_intrinsics: bool = False, pixel_sigma: float = 1.0,
+                       record_history: bool = False, covariance: bool = True) -> Solution:
+    """rp1 (paper Eq. 16; fixed intrinsics) or rp2 (Eq. 17; Cal3DS2 variables per camera)."""
+    from factors.reprojection import make_reprojection_factor
+
+    counts = [sum(1 for im in images if im.camera == d) for d in range(n_cameras)]
+    for d, count in enumerate(counts):
+        if count < 3:
+            raise CalibrationError(f"camera {d} has {count} images with corners; at least 3"
+                                   " are needed for the reprojection methods")
+    weights = camera_weights(counts) if weights is None else weights
+    t0 = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    initial = _initial_poses(world_T_base0, camera_T_hand0)
+    calibrations = [calibration_of(K, dist) for K, dist in intrinsics]
+    m = len(world_t_corners)
+    noises = {d: gtsam.noiseModel.Isotropic.Sigma(2 * m, pixel_sigma / np.sqrt(w))
+              for d, w in enumerate(weights) if w > 0}
+    for im in images:
+        cal, k3 = calibrations[im.camera]
+        kwargs = ({"key_calibration": key_calibration(im.camera)} if refine_intrinsics
+                  else {"calibration": cal})
+        graph.add(make_reprojection_factor(noises[im.camera], key_world_T_base(),
+                                           key_camera_T_hand(im.camera), im.hand_T_base,
+                                           world_t_corners, im.corners, k3=k3, **kwargs))
+    extra = []
+    if refine_intrinsics:
+        for d, (cal, _) in enumerate(calibrations):
+            initial.insert(key_calibration(d), cal)
+            # OpenCV's model has no skew: pin it so rp2 refines the same model.
+            graph.add(gtsam.PriorFactorCal3DS2(key_calibration(d), cal,
+                      gtsam.noiseModel.Diagonal.Sigmas(np.r_[1e6, 1e6, 1e-9, [1e6] * 6])))
+            extra.append(key_calibration(d))
+    build_s = time.perf_counter() - t0
+    solution = _solve(graph, initial, n_cameras, 2 * m * len(images), record_history, covariance,
+                      extra_keys=extra)
+    solution.solve_s += build_s
+    if refine_intrinsics:
+        solution.calibrations = [solution.values.atCal3DS2(k) for k in extra]
+    return solution
