@@ -86,7 +86,7 @@ def cmd_simulate(args) -> int:
                            image_size=tuple(args.image_size), pixel_noise=args.pixel_noise,
                            blur_px=args.blur, robot_rotation_noise_deg=args.robot_rotation_noise,
                            robot_translation_noise_mm=args.robot_translation_noise,
-                           miss_fraction=args.miss_fraction, seed=args.seed)
+                           miss_fraction=args.miss_fraction, mount=args.mount, seed=args.seed)
         write_rendered(cfg, out)
     print(f"wrote {args.kind} dataset to {out}")
     return 0
@@ -106,7 +106,9 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Detect the board, calibrate intrinsics, solve for X"
                          " (world_T_base) and every Z (camera_T_hand).")
     cal.add_argument("dataset", help="dataset folder (native dataset.json or the paper's layout)")
-    cal.add_argument("--method", default="c2", choices=METHODS, help="cost function (default c2)")
+    cal.add_argument("--method", default="c2", choices=METHODS,
+                     help="c1, c2, geodesic (simultaneous), c1-/c2-separable, rp1 (reprojection,"
+                     " fixed intrinsics), rp2 (refined intrinsics); default c2")
     cal.add_argument("--output", "-o", help="write the result JSON here (atomically)")
     cal.add_argument("--start", default="closed-form", choices=STARTS,
                      help="initial X and Z (default closed-form: OpenCV's Shah)")
@@ -137,6 +139,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--robot-translation-noise", type=float, default=0.0, help="mm std on B")
     sim.add_argument("--miss-fraction", type=float, default=0.0,
                      help="rendered: share of stops where some camera misses the board")
+    sim.add_argument("--mount", choices=MOUNTS, default="eye-in-hand",
+                     help="rendered: eye-in-hand (cameras on the hand) or eye-to-hand")
     sim.set_defaults(func=cmd_simulate)
     return parser
 

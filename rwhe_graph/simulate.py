@@ -74,6 +74,7 @@ class RenderConfig:
     robot_translation_noise_mm: float = 0.0
     miss_fraction: float = 0.0      # stops at which cameras >= 1 are steered off the board
     supersample: int = 3
+    mount: str = "eye-in-hand"      # or "eye-to-hand": fixed cameras, board on the hand
     seed: int = 0
 
 
@@ -191,10 +192,19 @@ def rendered(cfg: RenderConfig):
     for d in range(cfg.n_cameras):
         K, dist = _intrinsics(rng, w, h)
         cams.append(Camera(name=f"camera{d}", image_size=(w, h), K=K, dist=dist))
+    # The loop A X = Z B in the mount's own unknowns (see calibrate.py): eye-in-hand
+    # X = world_T_base, Z = camera_T_hand; eye-to-hand X = board_T_hand, Z = camera_T_base.
     camera_T_hands = _rig(rng, cfg.n_cameras)
-    # Board flat in front of the robot: world z points down into the table.
-    base_T_world = make_pose(np.diag([1.0, -1.0, -1.0]) @ quaternion_to_rotation(
-        np.r_[1.0, rng.normal(scale=0.05, size=3)]), np.array([550.0, -100.0, 20.0]))
+    if cfg.mount == "eye-in-hand":
+        # Board flat in front of the robot: world z points down into the table.
+        base_T_world = make_pose(np.diag([1.0, -1.0, -1.0]) @ quaternion_to_rotation(
+            np.r_[1.0, rng.normal(scale=0.05, size=3)]), np.array([550.0, -100.0, 20.0]))
+    else:
+        # Board 120 mm out from the flange; cameras about 1 m from the base.
+        base_T_world = make_pose(quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.1, size=3)]),
+                                 np.array([0.0, 20.0, 120.0]))  # hand_T_board
+        camera_T_hands = [z @ make_pose(np.diag([1.0, -1.0, -1.0]), [-800.0, 0.0, 900.0])
+                          for z in camera_T_hands]  # camera_T_base
     world_T_base = invert(base_T_world)
     board_center = np.array([(board.cols - 1) * board.square / 2,
                              (board.rows - 1) * board.square / 2, 0.0])
@@ -236,14 +246,22 @@ def rendered(cfg: RenderConfig):
             noise_R, _ = cv2.Rodrigues(axis)
             observed = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm, size=3)) \
                 @ hand_T_base
-        stops.append(Stop(hand_T_base=observed, observations={}))
+        stops.append(Stop(hand_T_base=observed if cfg.mount == "eye-in-hand" else invert(observed),
+                          observations={}))
         for d, cam in enumerate(cams):
             images[d].append(_render(rays[d], camera_T_worlds[d], board, rng, cfg))
-    gt = ground_truth_doc(world_T_base, camera_T_hands, cams)
-    gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
+    if cfg.mount == "eye-in-hand":
+        gt = ground_truth_doc(world_T_base, camera_T_hands, cams)
+        gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
+    else:
+        gt = {"camera_T_base": [z.tolist() for z in camera_T_hands],
+              "hand_T_board": base_T_world.tolist(),
+              "intrinsics": ground_truth_doc(world_T_base, camera_T_hands, cams)["intrinsics"],
+              "hand_T_base": [invert(b).tolist() for b in true_hand_T_bases]}
     gt["render"] = {k: (v if not isinstance(v, Board) else None) for k, v in vars(cfg).items()}
     problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
-                      stops=stops, source=f"rendered(seed={cfg.seed})", ground_truth=gt)
+                      stops=stops, mount=cfg.mount, source=f"rendered(seed={cfg.seed})",
+                      ground_truth=gt)
     return problem, images
 
 
@@ -251,7 +269,7 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
     """Render and write in the paper's layout plus ``ground_truth.json``."""
     from pathlib import Path
 
-    from .io import load_paper_layout, write_paper_layout
+    from .io import load_dataset, write_native, write_paper_layout
 
     problem, images = rendered(cfg)
     folder = Path(folder)
@@ -259,6 +277,10 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
         cam_dir = folder / "images" / cam.name
         cam_dir.mkdir(parents=True, exist_ok=True)
         for i, img in enumerate(images[d]):
-            cv2.imwrite(str(cam_dir / f"{i:03d}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            path = cam_dir / f"{i:03d}.png"
+            cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            problem.stops[i].observations[cam.name] = Observation(image=path)
     write_paper_layout(problem, folder)
-    return load_paper_layout(folder)
+    if cfg.mount != "eye-in-hand":
+        write_native(problem, folder)  # the paper's layout has no mount; dataset.json does
+    return load_dataset(folder)
