@@ -72,9 +72,11 @@ class RenderConfig:
     blur_px: float = 0.7            # Gaussian blur sigma, pixels
     robot_rotation_noise_deg: float = 0.0
     robot_translation_noise_mm: float = 0.0
-    miss_fraction: float = 0.0      # stops at which cameras >= 1 are steered off the board
+    miss_fraction: float = 0.0      # share of stops at which the last camera misses the board
     supersample: int = 3
     mount: str = "eye-in-hand"      # or "eye-to-hand": fixed cameras, board on the hand
+    render_images: bool = True      # False: projected corners + corner_noise_px, no images
+    corner_noise_px: float = 0.3
     seed: int = 0
 
 
@@ -208,15 +210,19 @@ def rendered(cfg: RenderConfig):
     world_T_base = invert(base_T_world)
     board_center = np.array([(board.cols - 1) * board.square / 2,
                              (board.rows - 1) * board.square / 2, 0.0])
-    rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) for c in cams]
+    rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) if cfg.render_images else None
+            for c in cams]
     stops, images = [], [[] for _ in cams]
     true_hand_T_bases = []
     attempts = 0
+    miss_plan = rng.uniform(size=cfg.n_stops) < cfg.miss_fraction
     while len(stops) < cfg.n_stops:
         attempts += 1
         if attempts > 200 * cfg.n_stops:
             raise RuntimeError("could not sample enough stops that see the board")
-        lead = int(rng.integers(cfg.n_cameras))
+        miss = cfg.n_cameras > 1 and bool(miss_plan[len(stops)])
+        # At a "miss" stop the last camera loses the board while camera 0 sees it.
+        lead = 0 if miss else int(rng.integers(cfg.n_cameras))
         tilt = np.radians(rng.uniform(0, cfg.max_tilt_deg))
         azimuth = rng.uniform(0, 2 * np.pi)
         distance = rng.uniform(*cfg.distance_mm)
@@ -227,7 +233,6 @@ def rendered(cfg: RenderConfig):
         down = np.array([np.sin(roll), -np.cos(roll), 0.0])  # image down ~ world -y
         lead_T_world = _look_at(target + distance * view, target, down)
         hand_T_base = invert(camera_T_hands[lead]) @ lead_T_world @ world_T_base
-        miss = cfg.n_cameras > 1 and rng.uniform() < cfg.miss_fraction
         camera_T_worlds = [z @ hand_T_base @ base_T_world for z in camera_T_hands]
         seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12)
                 for a, c in zip(camera_T_worlds, cams)]
@@ -236,8 +241,8 @@ def rendered(cfg: RenderConfig):
             continue
         if not miss and any(px is None for px in seen):
             continue
-        if miss and all(px is not None for px in seen):
-            continue  # a "miss" stop must really miss with some camera
+        if miss and seen[-1] is not None:
+            continue
         true_hand_T_bases.append(hand_T_base)
         observed = hand_T_base
         if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
@@ -249,7 +254,11 @@ def rendered(cfg: RenderConfig):
         stops.append(Stop(hand_T_base=observed if cfg.mount == "eye-in-hand" else invert(observed),
                           observations={}))
         for d, cam in enumerate(cams):
-            images[d].append(_render(rays[d], camera_T_worlds[d], board, rng, cfg))
+            if cfg.render_images:
+                images[d].append(_render(rays[d], camera_T_worlds[d], board, rng, cfg))
+            elif seen[d] is not None:
+                stops[-1].observations[cam.name] = Observation(
+                    corners=seen[d] + rng.normal(scale=cfg.corner_noise_px, size=seen[d].shape))
     if cfg.mount == "eye-in-hand":
         gt = ground_truth_doc(world_T_base, camera_T_hands, cams)
         gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
