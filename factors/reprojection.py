@@ -16,7 +16,6 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ._lie import skew
 
 
 def intrinsics_vector(calibration) -> np.ndarray:
@@ -25,68 +24,78 @@ def intrinsics_vector(calibration) -> np.ndarray:
     return np.r_[v, np.zeros(9 - v.size)]
 
 
-def _skews(points: np.ndarray) -> np.ndarray:
-    """(m, 3) -> (m, 3, 3) cross-product matrices."""
-    out = np.zeros((len(points), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -points[:, 2], points[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = points[:, 2], -points[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -points[:, 1], points[:, 0]
-    return out
-
-
-def project_with_jacobians(k: np.ndarray, camera_t_points: np.ndarray, k3: float = 0.0):
-    """Pixels (m, 2), d(pixel)/d(point) (m, 2, 3) and d(pixel)/d(k[:9]) (m, 2, 9)."""
+def project_with_jacobians(k: np.ndarray, camera_t_points: np.ndarray, k3: float = 0.0,
+                           jacobians: bool = True):
+    """Pixels (m, 2); with ``jacobians`` also d(pixel)/d(point) (m, 2, 3) and d/dk (m, 2, 9)."""
     fx, fy, s, u0, v0, k1, k2, p1, p2 = k
     X, Y, Z = camera_t_points.T
     x, y = X / Z, Y / Z
-    r2 = x * x + y * y
-    g = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
-    xd = x * g + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * g + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-    pixels = np.column_stack([fx * xd + s * yd + u0, fy * yd + v0])
-    m = len(x)
-    # d(x_d, y_d)/d(x, y)
-    dg = 2 * (k1 + 2 * k2 * r2 + 3 * k3 * r2 ** 2)  # dg/dr2 times 2
-    dxd_dx = g + x * dg * x + 2 * p1 * y + 6 * p2 * x
-    dxd_dy = x * dg * y + 2 * p1 * x + 2 * p2 * y
-    dyd_dx = y * dg * x + 2 * p1 * x + 2 * p2 * y
-    dyd_dy = g + y * dg * y + 6 * p1 * y + 2 * p2 * x
-    d_dist = np.stack([np.stack([dxd_dx, dxd_dy], -1), np.stack([dyd_dx, dyd_dy], -1)], 1)
-    d_pix_dist = np.array([[fx, s], [0.0, fy]])
-    d_norm = np.zeros((m, 2, 3))
-    d_norm[:, 0, 0] = d_norm[:, 1, 1] = 1 / Z
-    d_norm[:, 0, 2], d_norm[:, 1, 2] = -x / Z, -y / Z
-    d_point = d_pix_dist @ d_dist @ d_norm
-    d_k = np.zeros((m, 2, 9))
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    g = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
+    xd = x * g + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * g + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    pixels = np.empty((len(x), 2))
+    pixels[:, 0] = fx * xd + s * yd + u0
+    pixels[:, 1] = fy * yd + v0
+    if not jacobians:
+        return pixels
+    # Entries written out: tiny per-corner matrix products are slow in numpy.
+    dg = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))  # 2 dg/dr2
+    dxd_dx = g + dg * xx + 2 * p1 * y + 6 * p2 * x
+    dxd_dy = dg * xy + 2 * p1 * x + 2 * p2 * y
+    dyd_dx = dg * xy + 2 * p1 * x + 2 * p2 * y
+    dyd_dy = g + dg * yy + 6 * p1 * y + 2 * p2 * x
+    a00, a01 = fx * dxd_dx + s * dyd_dx, fx * dxd_dy + s * dyd_dy
+    a10, a11 = fy * dyd_dx, fy * dyd_dy
+    inv_z = 1 / Z
+    d_point = np.empty((len(x), 2, 3))
+    d_point[:, 0, 0], d_point[:, 0, 1] = a00 * inv_z, a01 * inv_z
+    d_point[:, 0, 2] = -(a00 * x + a01 * y) * inv_z
+    d_point[:, 1, 0], d_point[:, 1, 1] = a10 * inv_z, a11 * inv_z
+    d_point[:, 1, 2] = -(a10 * x + a11 * y) * inv_z
+    d_k = np.zeros((len(x), 2, 9))
     d_k[:, 0, 0], d_k[:, 0, 2], d_k[:, 0, 3] = xd, yd, 1.0
     d_k[:, 1, 1], d_k[:, 1, 4] = yd, 1.0
-    d_dist_k = np.stack([np.stack([x * r2, x * r2 ** 2, 2 * x * y, r2 + 2 * x * x], -1),
-                         np.stack([y * r2, y * r2 ** 2, r2 + 2 * y * y, 2 * x * y], -1)], 1)
-    d_k[:, :, 5:] = d_pix_dist @ d_dist_k
+    r4 = r2 * r2
+    dx_k = (x * r2, x * r4, 2 * xy, r2 + 2 * xx)   # d x_d / d(k1, k2, p1, p2)
+    dy_k = (y * r2, y * r4, r2 + 2 * yy, 2 * xy)   # d y_d / d(k1, k2, p1, p2)
+    for j in range(4):
+        d_k[:, 0, 5 + j] = fx * dx_k[j] + s * dy_k[j]
+        d_k[:, 1, 5 + j] = fy * dy_k[j]
     return pixels, d_point, d_k
+
+
+def _cross_rows(rows: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """cross(rows[i, r], points[i]) for (m, 2, 3) rows and (m, 3) points (np.cross is slow here)."""
+    a0, a1, a2 = rows[..., 0], rows[..., 1], rows[..., 2]
+    q0, q1, q2 = points[:, None, 0], points[:, None, 1], points[:, None, 2]
+    return np.stack([a1 * q2 - a2 * q1, a2 * q0 - a0 * q2, a0 * q1 - a1 * q0], axis=-1)
 
 
 def reprojection_residual(world_T_base, camera_T_hand, k, hand_T_base, world_t_corners,
                           corners_px, k3=0.0, jacobians=False):
     """``x_ij - project(...)`` (2m,); with ``jacobians`` also d/dX (2m, 6), d/dZ, d/dk (2m, 9)."""
-    base_T_world_R = world_T_base[:3, :3].T
-    base_t_points = (world_t_corners - world_T_base[:3, 3]) @ base_T_world_R.T
+    base_t_points = (world_t_corners - world_T_base[:3, 3]) @ world_T_base[:3, :3]
     hand_t_points = base_t_points @ hand_T_base[:3, :3].T + hand_T_base[:3, 3]
     camera_t_points = hand_t_points @ camera_T_hand[:3, :3].T + camera_T_hand[:3, 3]
+    if not jacobians:
+        return (corners_px - project_with_jacobians(k, camera_t_points, k3, False)).ravel()
     pixels, d_point, d_k = project_with_jacobians(k, camera_t_points, k3)
     residual = (corners_px - pixels).ravel()
-    if not jacobians:
-        return residual
-    camera_R_base = camera_T_hand[:3, :3] @ hand_T_base[:3, :3]
-    # X Exp(xi): p_c changes by -R_zb (w x q + v), q the point in the base frame.
-    d_p_x = np.concatenate([camera_R_base @ _skews(base_t_points),
-                            np.broadcast_to(-camera_R_base, (len(base_t_points), 3, 3))], 2)
+    m = len(base_t_points)
+    # X Exp(xi): p_c changes by -R_zb (w x q + v), q the point in the base frame; a row
+    # vector a times [q]x is cross(a, q).
+    d_base = d_point @ (camera_T_hand[:3, :3] @ hand_T_base[:3, :3])
+    d_x = np.empty((m, 2, 6))
+    d_x[:, :, :3] = -_cross_rows(d_base, base_t_points)
+    d_x[:, :, 3:] = d_base
     # Z Exp(xi): p_c changes by R_z (w x s + v), s the point in the hand frame.
-    d_p_z = np.concatenate([-camera_T_hand[:3, :3] @ _skews(hand_t_points),
-                            np.broadcast_to(camera_T_hand[:3, :3], (len(base_t_points), 3, 3))], 2)
-    d_x = -(d_point @ d_p_x).reshape(-1, 6)
-    d_z = -(d_point @ d_p_z).reshape(-1, 6)
-    return residual, d_x, d_z, -d_k.reshape(-1, 9)
+    d_hand = d_point @ camera_T_hand[:3, :3]
+    d_z = np.empty((m, 2, 6))
+    d_z[:, :, :3] = _cross_rows(d_hand, hand_t_points)
+    d_z[:, :, 3:] = -d_hand
+    return residual, d_x.reshape(-1, 6), d_z.reshape(-1, 6), -d_k.reshape(-1, 9)
 
 
 def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_base,
@@ -131,4 +140,4 @@ def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_
 
 
 __all__ = ["make_reprojection_factor", "reprojection_residual", "project_with_jacobians",
-           "intrinsics_vector", "skew"]
+           "intrinsics_vector"]
