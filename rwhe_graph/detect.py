@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import CalibrationError
 from .geometry import invert, make_pose
-from .problem import MIN_STOPS, Camera, Observation, Problem, Stop
+from .problem import MIN_STOPS, Board, Camera, Observation, Problem, Stop
 
 DISTORTION_MODELS = {
     "k1k2p1p2": cv2.CALIB_FIX_K3,
@@ -44,18 +44,46 @@ class DetectionReport:
     intrinsics_s: float = 0.0
 
 
-def order_corners(corners: np.ndarray) -> np.ndarray:
-    """Put corner 0 below the last one in the image, the paper program's rule.
+def order_corners(corners: np.ndarray, gray: np.ndarray | None = None,
+                  board: Board | None = None) -> np.ndarray:
+    """Put OpenCV's corners in board order; it may return them turned by 180 degrees.
 
-    A chessboard looks alike turned by 180 degrees, so OpenCV may return either
-    order; the rule fixes the world frame as long as the camera does not roll
-    more than 90 degrees relative to the board.
+    "paper" rule (default): corner 0 below the last one in the image, as the
+    paper's program does; right while the camera rolls less than 90 degrees
+    relative to the board.  "black-corner" rule (boards with rows + cols odd):
+    corner 0 is the one diagonally next to a black outer corner square, judged
+    from the image itself, so any roll works.
     """
+    if board is not None and board.corner_order == "black-corner" and gray is not None:
+        near_first, near_last = _outer_square_intensities(corners, gray, board)
+        if near_first is not None:
+            return corners[::-1].copy() if near_first > near_last else corners
     return corners[::-1].copy() if corners[0, 1] < corners[-1, 1] else corners
 
 
-def find_corners(image_path: Path, pattern_size: tuple[int, int]) -> tuple[np.ndarray | None, tuple]:
+def _outer_square_intensities(corners, gray, board):
+    """Mean grey level of the outer squares diagonal to the first and the last corner."""
+    r, c = np.divmod(np.arange(board.n_corners), board.cols)
+    grid = np.column_stack([c, r]).astype(np.float64)
+    H, _ = cv2.findHomography(grid, corners.astype(np.float64))
+    if H is None:
+        return None, None
+    offsets = np.array([[dx, dy] for dx in (-0.25, 0, 0.25) for dy in (-0.25, 0, 0.25)])
+    values = []
+    for center in ((-0.5, -0.5), (board.cols - 0.5, board.rows - 0.5)):
+        pts = cv2.perspectiveTransform((np.asarray(center) + offsets).reshape(-1, 1, 2), H)
+        pts = np.rint(pts.reshape(-1, 2)).astype(int)
+        inside = (pts[:, 0] >= 0) & (pts[:, 0] < gray.shape[1]) & (pts[:, 1] >= 0) \
+            & (pts[:, 1] < gray.shape[0])
+        if not inside.all():
+            return None, None
+        values.append(float(gray[pts[:, 1], pts[:, 0]].mean()))
+    return values
+
+
+def find_corners(image_path: Path, board: Board) -> tuple[np.ndarray | None, tuple]:
     """(m, 2) sub-pixel corners in board order, or None; and the image (w, h)."""
+    pattern_size = board.pattern_size
     gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
     if gray is None:
         raise CalibrationError(f"{image_path}: cannot read the image (missing or not an image)")
@@ -69,7 +97,7 @@ def find_corners(image_path: Path, pattern_size: tuple[int, int]) -> tuple[np.nd
             return None, size
     else:
         corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
-    return order_corners(corners.reshape(-1, 2).astype(float)), size
+    return order_corners(corners.reshape(-1, 2).astype(float), gray, board), size
 
 
 def solve_pnp(world_t_corners, corners, K, dist) -> np.ndarray:
@@ -115,7 +143,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tup
             obs = stop.observations.get(cam.name)
             if obs is None or obs.image is None or obs.corners is not None:
                 continue
-            corners, image_size = find_corners(obs.image, problem.board.pattern_size)
+            corners, image_size = find_corners(obs.image, problem.board)
             if corners is None:
                 report.missing.append(str(obs.image))
                 del stop.observations[cam.name]
@@ -126,7 +154,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tup
                 progress(cam.name, i)
         internal = []
         for path in problem.internal_images.get(cam.name, []):
-            corners, image_size = find_corners(path, problem.board.pattern_size)
+            corners, image_size = find_corners(path, problem.board)
             if corners is None:
                 report.missing.append(str(path))
             else:

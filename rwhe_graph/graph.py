@@ -123,19 +123,32 @@ def optimize(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
 def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int = 0) -> dict:
     """Marginal 6x6 covariances ([rot rad, trans] tangent), scaled by the residual variance.
 
-    A singular information matrix means the data leave a transform unobservable.
+    Computed from the dense Gauss-Newton Hessian with an eigen-decomposition
+    rather than gtsam.Marginals: mm translations next to radian rotations make the
+    Hessian badly scaled, and Marginals' Cholesky then fails on problems that are
+    well observable.  A (relatively) zero eigenvalue means the data leave a
+    direction unobservable.
     """
     n_params = 6 * len(keys) + 9 * extra_params
     dof = residual_dim - n_params
     variance = 2.0 * graph.error(values) / dof if dof > 0 else float("nan")
-    try:
-        marginals = gtsam.Marginals(graph, values)
-        covs = [marginals.marginalCovariance(k) for k in keys]
-    except RuntimeError as exc:
+    ordering = gtsam.Ordering()
+    all_keys = list(keys) + [k for k in gtsam.KeyVector(values.keys()) if k not in keys]
+    for k in all_keys:
+        ordering.push_back(k)
+    hessian, _ = graph.linearize(values).hessian(ordering)
+    # Jacobi scaling: the eigenvalue test must not depend on units.
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(hessian), 1e-300))
+    scaled = hessian * np.outer(scale, scale)
+    eigvals, eigvecs = np.linalg.eigh(scaled)
+    if eigvals[0] <= 1e-10 * eigvals[-1]:
         raise CalibrationError(
-            "the robot motions leave the calibration unobservable (singular information"
-            f" matrix: {exc}); use stops with rotations about at least two different axes")
-    return {"variance_scale": variance, "blocks": [np.asarray(c) * variance for c in covs]}
+            "the robot motions leave the calibration unobservable (the information matrix is"
+            f" singular, condition {eigvals[-1] / max(eigvals[0], 1e-300):.1e}); use stops with"
+            " rotations about at least two different axes")
+    covariance = (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
+    blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
+    return {"variance_scale": variance, "blocks": blocks}
 
 
 def _solve(graph, initial, n_cameras, residual_dim, record_history, covariance,
@@ -346,7 +359,7 @@ def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corne
             initial.insert(key_calibration(d), cal)
             # OpenCV's model has no skew: pin it so rp2 refines the same model.
             graph.add(gtsam.PriorFactorCal3DS2(key_calibration(d), cal,
-                      gtsam.noiseModel.Diagonal.Sigmas(np.r_[1e6, 1e6, 1e-9, [1e6] * 6])))
+                      gtsam.noiseModel.Diagonal.Precisions(np.r_[0.0, 0.0, 1e12, [0.0] * 6])))
             extra.append(key_calibration(d))
     build_s = time.perf_counter() - t0
     solution = _solve(graph, initial, n_cameras, 2 * m * len(images), record_history, covariance,

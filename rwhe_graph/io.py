@@ -175,8 +175,12 @@ def load_native(folder: Path) -> Problem:
     where = str(path)
     try:
         bd = doc["board"]
-        board = Board(rows=int(bd["rows"]), cols=int(bd["cols"]), square=float(bd["square"]),
-                      square_height=bd.get("square_height"), kind=bd.get("type", "chessboard"))
+        rows, cols = int(bd["rows"]), int(bd["cols"])
+        # Odd boards have a colour-fixed origin; that is the native layout's default.
+        order = bd.get("corner_order", "black-corner" if (rows + cols) % 2 else "paper")
+        board = Board(rows=rows, cols=cols, square=float(bd["square"]),
+                      square_height=bd.get("square_height"), kind=bd.get("type", "chessboard"),
+                      corner_order=order)
         cameras = [Camera(name=c["name"],
                           image_size=tuple(c["image_size"]) if c.get("image_size") else None,
                           K=c.get("K"), dist=c.get("dist")) for c in doc["cameras"]]
@@ -223,7 +227,8 @@ def problem_to_native(problem: Problem, folder: Path) -> dict:
             return str(p)
 
     b = problem.board
-    board = {"type": b.kind, "rows": b.rows, "cols": b.cols, "square": b.square}
+    board = {"type": b.kind, "rows": b.rows, "cols": b.cols, "square": b.square,
+             "corner_order": b.corner_order}
     if b.square_height is not None:
         board["square_height"] = b.square_height
     cameras = []

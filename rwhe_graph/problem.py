@@ -37,8 +37,20 @@ class Board:
     square: float
     square_height: float | None = None
     kind: str = "chessboard"
+    #: How detected corners are put in board order (see ``detect.order_corners``):
+    #: "paper" - corner 0 below the last in the image (the paper program's rule);
+    #: "black-corner" - corner 0 diagonally next to a black outer corner square, which
+    #: is unambiguous for any camera roll but needs rows + cols odd.
+    corner_order: str = "paper"
 
     def __post_init__(self):
+        if self.corner_order not in ("paper", "black-corner"):
+            raise CalibrationError(f"board corner_order must be 'paper' or 'black-corner',"
+                                   f" got {self.corner_order!r}")
+        if self.corner_order == "black-corner" and (self.rows + self.cols) % 2 == 0:
+            raise CalibrationError(
+                f"a {self.cols}x{self.rows} chessboard looks the same turned by 180 degrees, so"
+                " corner_order 'black-corner' cannot fix its origin; use 'paper'")
         if self.kind != "chessboard":
             raise CalibrationError(
                 f"board type {self.kind!r} is not supported yet; use a chessboard"
