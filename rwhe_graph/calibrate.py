@@ -22,6 +22,7 @@ import numpy as np
 
 from . import graph as graph_mod
 from . import metrics
+from .baselines import BASELINES
 from .detect import DetectionReport, detect
 from .errors import CalibrationError
 from .geometry import invert
@@ -31,7 +32,9 @@ from .problem import Problem
 LOOP_METHODS = ("c1", "c2", "geodesic")
 SEPARABLE_METHODS = ("c1-separable", "c2-separable")
 REPROJECTION_METHODS = ("rp1", "rp2")
-METHODS = LOOP_METHODS + SEPARABLE_METHODS + REPROJECTION_METHODS
+PAPER_METHODS = LOOP_METHODS + SEPARABLE_METHODS + REPROJECTION_METHODS
+BASELINE_METHODS = tuple(BASELINES)
+METHODS = PAPER_METHODS + BASELINE_METHODS
 
 
 @dataclass
@@ -46,7 +49,7 @@ class Calibration:
     detection: DetectionReport | None
     timing_s: dict
     metrics: dict = field(default_factory=dict)
-    start: str = "closed-form"
+    start: str | None = "closed-form"
 
     def robot_poses(self) -> list[np.ndarray]:
         """The B_i the graph used, by mount."""
@@ -162,7 +165,11 @@ def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
             raise CalibrationError(
                 f"{problem.source}: camera {name} has {count} stops with a board pose;"
                 " at least 3 are needed")
-    world_T_base0, camera_T_hand0 = starting_point(problem, loops, start)
+    if method in BASELINES:  # closed forms of their own: no start
+        start = None
+        world_T_base0, camera_T_hand0 = None, None
+    else:
+        world_T_base0, camera_T_hand0 = starting_point(problem, loops, start)
     solution, stages = solve(problem, method, loops, world_T_base0, camera_T_hand0,
                              weights, record_history)
     if solution.calibrations is not None:
@@ -199,6 +206,8 @@ def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, w
         sol = graph_mod.solve_loops(method, loops, n, world_T_base0, camera_T_hand0, loop_weights,
                                     record_history=record_history)
         return sol, {method: sol.solve_s}
+    if method in BASELINES:
+        return _solve_baseline(method, loops, n)
     if method in SEPARABLE_METHODS:
         sol = graph_mod.solve_separable(method.split("-")[0], loops, n, world_T_base0,
                                         camera_T_hand0, loop_weights, record_history=record_history)
@@ -228,6 +237,19 @@ def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, w
     return rp2, stages
 
 
+def _solve_baseline(method, loops, n_cameras):
+    """A comparison method per camera; X from the camera with the most stops."""
+    t0 = time.perf_counter()
+    per_camera = [BASELINES[method]([lp.camera_T_world for lp in loops if lp.camera == d],
+                                    [lp.hand_T_base for lp in loops if lp.camera == d])
+                  for d in range(n_cameras)]
+    best = int(np.argmax([sum(lp.camera == d for lp in loops) for d in range(n_cameras)]))
+    elapsed = time.perf_counter() - t0
+    sol = graph_mod.Solution(world_T_base=per_camera[best][0],
+                             camera_T_hand=[z for _, z in per_camera], solve_s=elapsed)
+    return sol, {method: elapsed}
+
+
 def compute_metrics(result: Calibration) -> dict:
     p = result.problem
     robot = result.robot_poses()
@@ -250,16 +272,11 @@ def compute_metrics(result: Calibration) -> dict:
         else:
             rrmse.append(None)
             per_stop.append({})
-    a_all, b_all = np.array(a_all), np.array(b_all)
-    # Per-loop metrics with each loop's own Z (multi-camera: Eq. 22's sum over d).
-    left = a_all @ X
-    right = np.array(z_all) @ b_all
-    m = {"rrmse_px": rrmse, "rrmse_per_stop_px": per_stop}
-    m["e_R1"] = float(np.mean(np.sum((left[:, :3, :3] - right[:, :3, :3]) ** 2, axis=(1, 2))))
-    m["e_R2_deg"] = float(np.mean([metrics.rotation_angle_deg(r[:3, :3].T @ l[:3, :3])
-                                   for l, r in zip(left, right)]))
-    m["e_t"] = float(np.mean(np.linalg.norm(left[:, :3, 3] - right[:, :3, 3], axis=1)))
-    m["e_C"] = float(np.mean(np.sum((left - right) ** 2, axis=(1, 2))))
+    # Per-loop Z (n, 4, 4): each loop with its own camera's Z (Eq. 22's sum over d).
+    loop_args = (np.array(a_all), np.array(b_all), X, np.array(z_all))
+    m = {"rrmse_px": rrmse, "rrmse_per_stop_px": per_stop,
+         "e_R1": metrics.e_r1(*loop_args), "e_R2_deg": metrics.e_r2_deg(*loop_args),
+         "e_t": metrics.e_t(*loop_args), "e_C": metrics.e_c(*loop_args)}
     if any(p.corner_stops(c.name) for c in p.cameras) and all(c.K is not None for c in p.cameras):
         stops = [type(s)(hand_T_base=robot[i], observations=s.observations)
                  for i, s in enumerate(p.stops)]

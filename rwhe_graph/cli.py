@@ -16,7 +16,8 @@ def _matrix_text(name: str, matrix) -> str:
 
 
 def summary(doc: dict) -> str:
-    lines = [f"method {doc['method']} ({doc['mount']}, start: {doc['start']}), units {doc['units']}"]
+    start = f", start: {doc['start']}" if doc["start"] else ""
+    lines = [f"method {doc['method']} ({doc['mount']}{start}), units {doc['units']}"]
     if doc["mount"] == "eye-in-hand":
         lines.append(_matrix_text("world_T_base (X)", doc["world_T_base"]))
         for name, z in zip(doc["cameras"], doc["camera_T_hand"]):

@@ -1,7 +1,8 @@
 """The paper's error metrics (Sect. 3.2, 4.1) and ground-truth errors.
 
 Arrays: ``camera_T_worlds`` (n, 4, 4) are the A_i, ``hand_T_bases`` (n, 4, 4)
-the B_i, ``world_T_base`` X and ``camera_T_hand`` Z, all in dataset units.
+the B_i, ``world_T_base`` X and ``camera_T_hand`` Z - (4, 4), or (n, 4, 4) to give
+each loop its own camera's Z (several cameras) - all in dataset units.
 
 Where the paper's formulas square a norm that its prose calls a distance
 (Eq. 27 e_t, Eq. 31 rae), the default here is the unsquared distance, in

@@ -1,0 +1,62 @@
+import cv2
+import numpy as np
+import pytest
+
+from rwhe_graph.baselines import BASELINES
+from rwhe_graph.calibrate import calibrate
+from rwhe_graph.init import opencv_robot_world_hand_eye
+from rwhe_graph.simulate import shah_protocol
+
+
+def _poses(eta, scale, seed):
+    p = shah_protocol(25, eta=eta, translation_scale=scale, seed=seed)
+    return (p, [s.observations["camera0"].camera_T_world for s in p.stops],
+            [s.hand_T_base for s in p.stops])
+
+
+@pytest.mark.parametrize("name", sorted(BASELINES))
+@pytest.mark.parametrize("scale", [1.0, 1000.0])
+def test_exact_on_noise_free_shah_data(name, scale):
+    for seed in range(3):
+        problem, A, B = _poses(0.0, scale, seed)
+        x, z = BASELINES[name](A, B)
+        gt = problem.ground_truth
+        np.testing.assert_allclose(x[:3, :3], np.asarray(gt["world_T_base"])[:3, :3], atol=1e-8)
+        np.testing.assert_allclose(z[:3, :3], np.asarray(gt["camera_T_hand"][0])[:3, :3],
+                                   atol=1e-8)
+        np.testing.assert_allclose(x[:3, 3], np.asarray(gt["world_T_base"])[:3, 3],
+                                   atol=1e-7 * scale)
+        np.testing.assert_allclose(z[:3, 3], np.asarray(gt["camera_T_hand"][0])[:3, 3],
+                                   atol=1e-7 * scale)
+
+
+@pytest.mark.parametrize("name, flag", [("shah", cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH),
+                                        ("li-kronecker", cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI)])
+@pytest.mark.parametrize("eta", [0.0, 0.02, 0.1])
+def test_agrees_with_opencv(name, flag, eta):
+    for seed in range(3):
+        _, A, B = _poses(eta, 1000.0, seed)
+        ours = BASELINES[name](A, B)
+        theirs = opencv_robot_world_hand_eye(A, B, method=flag)
+        for a, b in zip(ours, theirs):
+            assert np.linalg.norm(a[:3, :3] - b[:3, :3]) < 1e-6
+            assert np.linalg.norm(a[:3, 3] - b[:3, 3]) < 1e-6 * 1000
+
+
+@pytest.mark.parametrize("name", sorted(BASELINES))
+def test_noisy_data_close_to_truth(name):
+    """Small rotation noise on B: every method within a few degrees (Li's dual quaternion,
+    which mixes rotation and translation in one homogeneous system, is the loosest)."""
+    errs = []
+    for seed in range(5):
+        problem = shah_protocol(25, eta=0.01, translation_scale=1000.0, seed=seed)
+        result = calibrate(problem, name)
+        errs.append(result.metrics["ground_truth"]["X"]["angle_deg"])
+    assert np.median(errs) < 3.0, errs
+
+
+def test_baselines_run_per_camera_from_the_cli_path():
+    problem = shah_protocol(10, seed=2)
+    result = calibrate(problem, "zhuang")
+    assert result.start is None and result.solution.covariance is None
+    assert result.document()["method"] == "zhuang"
