@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rwhe_graph.calibrate import METHODS, calibrate
+from rwhe_graph.calibrate import PAPER_METHODS as METHODS, calibrate
 from rwhe_graph.detect import detect
 from rwhe_graph.geometry import rotation_error_deg
 from rwhe_graph.simulate import RenderConfig, rendered, shah_protocol
