@@ -93,6 +93,72 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_compare(args) -> int:
+    from .compare import compare, format_table, methods_for, to_csv
+    from .errors import CalibrationError
+    from .io import _write_text_atomic, load_dataset, write_json_atomic
+
+    out = Path(args.output_dir)
+    if not out.is_dir():
+        raise CalibrationError(f"--output-dir {out}: folder does not exist")
+    problem = load_dataset(args.dataset)
+    if args.mount:
+        problem = problem.replace(mount=args.mount)
+    methods = args.methods or methods_for(problem, True if args.all else None)
+    rows, results = compare(problem, methods, start=args.start,
+                            progress=None if args.quiet else
+                            lambda m: print(f"  running {m} ...", file=sys.stderr))
+    print(format_table(rows))
+    _write_text_atomic(out / "compare.csv", to_csv(rows))
+    write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
+                                             "results": [r.document() for r in results]})
+    print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from . import experiment
+    from .errors import CalibrationError
+    from .io import _write_text_atomic
+
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def progress(done, total):
+        if not args.quiet and (done == total or done % max(1, total // 20) == 0):
+            print(f"  {done}/{total} trials", file=sys.stderr)
+
+    rows = experiment.run(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials,
+                          n_stops=args.stops, workers=args.workers, progress=progress)
+    import csv
+    import io as _io
+    buf = _io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=experiment.FIELDS)
+    writer.writeheader()
+    writer.writerows(rows)
+    _write_text_atomic(out / "shah_trials.csv", buf.getvalue())
+    print(f"wrote {out / 'shah_trials.csv'} ({len(rows)} rows)")
+    stats = experiment.summary(rows)
+    for d in args.datasets:
+        print(f"Simulated Dataset {d}: mean over trials and eta")
+        print(f"  {'method':26s} {'e_RX':>10s} {'e_RZ':>10s} {'e_tX':>10s} {'e_tZ':>10s}")
+        for (dd, m), st in stats.items():
+            if dd == d:
+                print(f"  {m:26s} " + " ".join(f"{np.mean(st[k]):10.4g}"
+                                               for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")))
+    if args.plots:
+        try:
+            files = experiment.plot(rows, out)
+        except ImportError:
+            raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'")
+        print("wrote " + ", ".join(Path(f).name for f in files))
+    if args.rerun:
+        from .viz import log_experiment
+        log_experiment(rows, args.rerun)
+        print(f"wrote {args.rerun}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .calibrate import METHODS
     from .detect import DISTORTION_MODELS
@@ -120,6 +186,36 @@ def build_parser() -> argparse.ArgumentParser:
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
     cal.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     cal.set_defaults(func=cmd_calibrate)
+
+    cmp_ = sub.add_parser("compare", help="run every method on a dataset and tabulate",
+                          description="Every method of the paper (and, on one-camera datasets,"
+                          " the seven comparison methods) with the paper's metrics; writes"
+                          " compare.csv and compare.json.")
+    cmp_.add_argument("dataset")
+    cmp_.add_argument("--output-dir", default=".", help="where compare.csv/json go (default .)")
+    cmp_.add_argument("--methods", nargs="+", choices=METHODS, help="only these methods")
+    cmp_.add_argument("--all", action="store_true",
+                      help="run the comparison methods on multi-camera datasets too (per camera)")
+    cmp_.add_argument("--start", default="closed-form", choices=STARTS)
+    cmp_.add_argument("--mount", choices=MOUNTS)
+    cmp_.add_argument("--quiet", "-q", action="store_true")
+    cmp_.set_defaults(func=cmd_compare)
+
+    exp = sub.add_parser("experiment", help="the paper's simulated experiments",
+                         description="shah: Simulated Datasets I and II (paper Sect. 4): 25"
+                         " stops, 19 eta values in (0, 0.25], 10 trials; per-trial CSV, a summary,"
+                         " and the four figures per dataset with --plots.")
+    exp.add_argument("kind", choices=("shah",))
+    exp.add_argument("out_dir")
+    exp.add_argument("--datasets", nargs="+", choices=("I", "II"), default=["I", "II"])
+    exp.add_argument("--n-eta", type=int, default=19)
+    exp.add_argument("--trials", type=int, default=10)
+    exp.add_argument("--stops", type=int, default=25)
+    exp.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    exp.add_argument("--plots", action="store_true", help="draw PNG figures (needs matplotlib)")
+    exp.add_argument("--rerun", metavar="RRD", help="also log the curves to a rerun recording")
+    exp.add_argument("--quiet", "-q", action="store_true")
+    exp.set_defaults(func=cmd_experiment)
 
     sim = sub.add_parser("simulate", help="write a simulated dataset",
                          description="shah: pose-only data (paper Sect. 4), native layout."

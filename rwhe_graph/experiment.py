@@ -1,0 +1,118 @@
+"""``rwhe experiment shah``: the paper's simulated experiments (Sect. 4, Figs. 4-7).
+
+Simulated Dataset I (translations in (0, 1)) and II (in (0, 1000)); 25 stops;
+eta over 19 evenly spaced values in (0, 0.25]; 10 trials each; every
+comparison method and the c1/c2 methods.  Trials run in parallel processes.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+DATASETS = {"I": 1.0, "II": 1000.0}
+METHODS = ("zhuang", "dornaika-horaud", "dornaika-horaud-iterative", "hirsh",
+           "li-dual-quaternion", "li-kronecker", "shah", "c1", "c2", "c1-separable",
+           "c2-separable")
+FIELDS = ("dataset", "eta", "trial", "method", "e_RX", "e_RZ", "e_tX", "e_tZ", "angle_X_deg",
+          "angle_Z_deg", "time_s", "error")
+
+
+def etas(count: int = 19, largest: float = 0.25) -> np.ndarray:
+    return largest * np.arange(1, count + 1) / count
+
+
+def run_trial(args) -> list[dict]:
+    dataset, eta, trial, n_stops, methods = args
+    from .calibrate import calibrate
+    from .errors import CalibrationError
+    from .simulate import shah_protocol
+
+    # One seed per (dataset, eta, trial) so that every method sees the same data.
+    seed = (list(DATASETS).index(dataset) * 1_000_003 + int(round(eta * 1e6))) * 101 + trial
+    problem = shah_protocol(n_stops, eta=eta, translation_scale=DATASETS[dataset], seed=seed)
+    rows = []
+    for method in methods:
+        row = {"dataset": dataset, "eta": eta, "trial": trial, "method": method}
+        try:
+            result = calibrate(problem, method)
+        except CalibrationError as exc:
+            row["error"] = str(exc)
+            rows.append(row)
+            continue
+        gt = result.metrics["ground_truth"]
+        row.update(e_RX=gt["X"]["e_R_frobenius"], e_RZ=gt["Z"][0]["e_R_frobenius"],
+                   e_tX=gt["X"]["e_t"], e_tZ=gt["Z"][0]["e_t"], angle_X_deg=gt["X"]["angle_deg"],
+                   angle_Z_deg=gt["Z"][0]["angle_deg"], time_s=result.timing_s["solve"])
+        rows.append(row)
+    return rows
+
+
+def run(datasets=("I", "II"), n_eta: int = 19, trials: int = 10, n_stops: int = 25,
+        methods=METHODS, workers: int | None = None, progress=None) -> list[dict]:
+    jobs = [(d, float(e), t, n_stops, tuple(methods)) for d in datasets for e in etas(n_eta)
+            for t in range(trials)]
+    workers = workers or os.cpu_count() or 1
+    rows: list[dict] = []
+    if workers == 1:
+        for k, job in enumerate(jobs):
+            rows += run_trial(job)
+            if progress:
+                progress(k + 1, len(jobs))
+        return rows
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for k, trial_rows in enumerate(pool.map(run_trial, jobs, chunksize=4)):
+            rows += trial_rows
+            if progress:
+                progress(k + 1, len(jobs))
+    return rows
+
+
+def summary(rows: list[dict]) -> dict:
+    """Mean of each error over trials: {(dataset, method): {metric: [per eta]}}."""
+    out: dict = {}
+    for (d, m) in sorted({(r["dataset"], r["method"]) for r in rows}):
+        sel = [r for r in rows if r["dataset"] == d and r["method"] == m and "error" not in r]
+        eta_values = sorted({r["eta"] for r in sel})
+        out[(d, m)] = {"eta": eta_values}
+        for key in ("e_RX", "e_RZ", "e_tX", "e_tZ"):
+            out[(d, m)][key] = [float(np.mean([r[key] for r in sel if r["eta"] == e]))
+                                for e in eta_values]
+    return out
+
+
+def plot(rows: list[dict], folder) -> list[str]:
+    """The paper's four figures per dataset (rotation / translation error vs eta, X and Z).
+
+    Needs matplotlib (``pip install 'rwhe-graph[plots]'``); returns the files written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    stats = summary(rows)
+    written = []
+    for dataset in sorted({d for d, _ in stats}):
+        for key, label in (("e_RX", "rotation error X (Frobenius)"),
+                           ("e_RZ", "rotation error Z (Frobenius)"),
+                           ("e_tX", "translation error X"), ("e_tZ", "translation error Z")):
+            fig, ax = plt.subplots(figsize=(7, 4.5))
+            colours = plt.get_cmap("tab20").colors
+            for k, ((d, method), s) in enumerate(x for x in stats.items() if x[0][0] == dataset):
+                style = "-" if method in ("c1", "c2", "c1-separable", "c2-separable") else "--"
+                ax.plot(s["eta"], s[key], style, marker=".", label=method,
+                        color=colours[(2 * k) % 20 + (k >= 10)])
+            ax.set_xlabel("eta (quaternion noise on B)")
+            ax.set_ylabel(label)
+            ax.set_yscale("log")
+            ax.set_title(f"Simulated Dataset {dataset}: {label}")
+            ax.legend(fontsize=7, ncol=2)
+            fig.tight_layout()
+            path = os.path.join(str(folder), f"dataset_{dataset}_{key}.png")
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            written.append(path)
+    return written
