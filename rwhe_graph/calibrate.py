@@ -50,10 +50,17 @@ class Calibration:
     timing_s: dict
     metrics: dict = field(default_factory=dict)
     start: str | None = "closed-form"
+    triangulated_corners: np.ndarray | None = None  # (m, 3), for rae and the viewer
 
     def robot_poses(self) -> list[np.ndarray]:
         """The B_i the graph used, by mount."""
         return loop_robot_poses(self.problem)
+
+    def chain_stops(self):
+        """The stops with the B_i the graph used (eye-to-hand: base_T_hand)."""
+        from .problem import Stop
+        return [Stop(hand_T_base=b, observations=s.observations)
+                for b, s in zip(self.robot_poses(), self.problem.stops)]
 
     def document(self) -> dict:
         p = self.problem
@@ -98,7 +105,8 @@ def loop_robot_poses(problem: Problem) -> list[np.ndarray]:
 
 
 def needs_detection(problem: Problem) -> bool:
-    return any(o.image is not None and (o.corners is None or o.camera_T_world is None)
+    return any(o.image is not None and not o.searched and
+               (o.corners is None or o.camera_T_world is None)
                for s in problem.stops for o in s.observations.values()) or \
         any(c.K is None for c in problem.cameras if problem.corner_stops(c.name))
 
@@ -278,10 +286,10 @@ def compute_metrics(result: Calibration) -> dict:
          "e_R1": metrics.e_r1(*loop_args), "e_R2_deg": metrics.e_r2_deg(*loop_args),
          "e_t": metrics.e_t(*loop_args), "e_C": metrics.e_c(*loop_args)}
     if any(p.corner_stops(c.name) for c in p.cameras) and all(c.K is not None for c in p.cameras):
-        stops = [type(s)(hand_T_base=robot[i], observations=s.observations)
-                 for i, s in enumerate(p.stops)]
-        m["rae"] = metrics.rae([(c.name, c.K, c.dist) for c in p.cameras], X,
-                               result.camera_T_hand, stops, corners)
+        result.triangulated_corners = metrics.triangulated_corners(
+            [(c.name, c.K, c.dist) for c in p.cameras], X, result.camera_T_hand,
+            result.chain_stops(), p.board.n_corners)
+        m["rae"] = metrics.rae_of_points(result.triangulated_corners, corners)
     else:
         m["rae"] = None
     gt = p.ground_truth

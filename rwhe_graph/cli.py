@@ -57,8 +57,11 @@ def cmd_calibrate(args) -> int:
     problem = load_dataset(args.dataset)
     if args.mount:
         problem = problem.replace(mount=args.mount)
+    _check_rerun_target(args)
+    preload = _preload_rerun() if (args.rerun or args.rerun_spawn) else None
     result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
-                       distortion=args.distortion)
+                       distortion=args.distortion,
+                       record_history=bool(args.rerun or args.rerun_spawn))
     doc = result.document()
     if not args.quiet:
         print(summary(doc))
@@ -66,7 +69,50 @@ def cmd_calibrate(args) -> int:
         write_json_atomic(args.output, doc)
         if not args.quiet:
             print(f"wrote {args.output}")
+    if args.rerun or args.rerun_spawn:
+        from .viz import log_calibration
+        preload.join()
+        log_calibration(result, args.rerun, spawn=args.rerun_spawn)
+        if args.rerun and not args.quiet:
+            print(f"wrote {args.rerun} (open it with: rwhe view {args.rerun})")
     return 0
+
+
+def _preload_rerun():
+    """Import rerun (about 0.4 s) in a thread while detection runs; OpenCV releases the GIL."""
+    import threading
+
+    def load():
+        import rerun  # noqa: F401
+        import rerun.blueprint  # noqa: F401
+
+    thread = threading.Thread(target=load, daemon=True)
+    thread.start()
+    return thread
+
+
+def _check_rerun_target(args):
+    from .errors import CalibrationError
+    if args.rerun and not Path(args.rerun).resolve().parent.is_dir():
+        raise CalibrationError(f"--rerun {args.rerun}: folder does not exist")
+    if args.rerun_spawn:
+        import shutil
+        if shutil.which("rerun") is None:
+            raise CalibrationError("--rerun-spawn needs the rerun viewer on PATH (it ships with"
+                                   " rerun-sdk); write a file with --rerun out.rrd instead")
+
+
+def cmd_view(args) -> int:
+    import shutil
+    import subprocess
+
+    from .errors import CalibrationError
+    if not Path(args.recording).is_file():
+        raise CalibrationError(f"{args.recording}: no such recording")
+    viewer = shutil.which("rerun")
+    if viewer is None:
+        raise CalibrationError("the rerun viewer is not on PATH (it ships with rerun-sdk)")
+    return subprocess.call([viewer, str(args.recording)])
 
 
 def cmd_simulate(args) -> int:
@@ -105,7 +151,10 @@ def cmd_compare(args) -> int:
     if args.mount:
         problem = problem.replace(mount=args.mount)
     methods = args.methods or methods_for(problem, True if args.all else None)
+    _check_rerun_target(args)
+    preload = _preload_rerun() if (args.rerun or args.rerun_spawn) else None
     rows, results = compare(problem, methods, start=args.start,
+                            record_history=bool(args.rerun or args.rerun_spawn),
                             progress=None if args.quiet else
                             lambda m: print(f"  running {m} ...", file=sys.stderr))
     print(format_table(rows))
@@ -113,6 +162,12 @@ def cmd_compare(args) -> int:
     write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
                                              "results": [r.document() for r in results]})
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
+    if (args.rerun or args.rerun_spawn) and results:
+        from .viz import log_comparison
+        preload.join()
+        log_comparison(results, args.rerun, spawn=args.rerun_spawn)
+        if args.rerun:
+            print(f"wrote {args.rerun}")
     return 0
 
 
@@ -184,8 +239,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
     cal.add_argument("--no-weights", action="store_true",
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
+    cal.add_argument("--rerun", metavar="RRD", help="write a rerun recording of the run")
+    cal.add_argument("--rerun-spawn", action="store_true", help="open the rerun viewer instead")
     cal.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     cal.set_defaults(func=cmd_calibrate)
+
+    view = sub.add_parser("view", help="open a recording in the rerun viewer",
+                          description="Replay a recording written with --rerun (same as"
+                          " `rerun FILE`).")
+    view.add_argument("recording")
+    view.set_defaults(func=cmd_view)
 
     cmp_ = sub.add_parser("compare", help="run every method on a dataset and tabulate",
                           description="Every method of the paper (and, on one-camera datasets,"
@@ -198,6 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
                       help="run the comparison methods on multi-camera datasets too (per camera)")
     cmp_.add_argument("--start", default="closed-form", choices=STARTS)
     cmp_.add_argument("--mount", choices=MOUNTS)
+    cmp_.add_argument("--rerun", metavar="RRD", help="write every method's result to a recording")
+    cmp_.add_argument("--rerun-spawn", action="store_true", help="open the rerun viewer instead")
     cmp_.add_argument("--quiet", "-q", action="store_true")
     cmp_.set_defaults(func=cmd_compare)
 

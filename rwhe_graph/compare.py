@@ -20,7 +20,7 @@ def methods_for(problem: Problem, include_baselines: bool | None = None) -> list
 
 
 def compare(problem: Problem, methods: list[str] | None = None, start: str = "closed-form",
-            progress=None) -> tuple[list[dict], list[Calibration]]:
+            progress=None, record_history: bool = False) -> tuple[list[dict], list[Calibration]]:
     """Detect once, run each method; returns (rows, results). Failing methods get a row
     with their error instead of numbers, so one bad method does not hide the others."""
     t0 = time.perf_counter()
@@ -36,7 +36,7 @@ def compare(problem: Problem, methods: list[str] | None = None, start: str = "cl
         if progress:
             progress(method)
         try:
-            result = calibrate(problem, method, start=start)
+            result = calibrate(problem, method, start=start, record_history=record_history)
         except CalibrationError as exc:
             rows.append({"method": method, "error": str(exc)})
             continue

@@ -131,7 +131,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tup
                                f" use one of {sorted(DISTORTION_MODELS)}")
     world_t_corners = problem.board.world_t_corners()
     stops = [Stop(hand_T_base=s.hand_T_base,
-                  observations={k: Observation(o.image, o.corners, o.camera_T_world)
+                  observations={k: Observation(o.image, o.corners, o.camera_T_world, o.searched)
                                 for k, o in s.observations.items()}) for s in problem.stops]
     cameras, reports = [], []
     t_detect = t_intr = 0.0
@@ -141,12 +141,12 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tup
         image_size = cam.image_size
         for i, stop in enumerate(stops):
             obs = stop.observations.get(cam.name)
-            if obs is None or obs.image is None or obs.corners is not None:
+            if obs is None or obs.image is None or obs.corners is not None or obs.searched:
                 continue
             corners, image_size = find_corners(obs.image, problem.board)
+            obs.searched = True
             if corners is None:
                 report.missing.append(str(obs.image))
-                del stop.observations[cam.name]
             else:
                 obs.corners = corners
                 report.found.append(i)

@@ -114,14 +114,11 @@ def triangulate(views) -> np.ndarray:
     return point
 
 
-def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=False) -> float:
-    """Eq. 30-31: triangulate each corner from every (stop, camera) that saw it through
-    the calibrated chain; mean distance to the true corner, dataset units.
-
-    ``cameras``: list of (name, K, dist); ``stops``: the problem's stops (with corners).
-    """
-    errors = []
-    for j, true_point in enumerate(world_t_corners):
+def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
+    """(m, 3) corners triangulated through the calibrated chain (paper Eq. 30); NaN where
+    fewer than two views saw a corner.  Arguments as for :func:`rae`."""
+    points = np.full((n_corners, 3), np.nan)
+    for j in range(n_corners):
         views = []
         for d, (name, K, dist) in enumerate(cameras):
             for stop in stops:
@@ -131,9 +128,28 @@ def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=F
                 views.append((K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d],
                                                             stop.hand_T_base), obs.corners[j]))
         if len(views) >= 2:
-            dist_j = np.linalg.norm(triangulate(views) - true_point)
-            errors.append(dist_j ** 2 if squared else dist_j)
-    return float(np.mean(errors)) if errors else float("nan")
+            points[j] = triangulate(views)
+    return points
+
+
+def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=False) -> float:
+    """Eq. 30-31: triangulate each corner from every (stop, camera) that saw it through
+    the calibrated chain; mean distance to the true corner, dataset units.
+
+    ``cameras``: list of (name, K, dist); ``stops``: the problem's stops (with corners).
+    """
+    points = triangulated_corners(cameras, world_T_base, camera_T_hands, stops,
+                                  len(world_t_corners))
+    return rae_of_points(points, world_t_corners, squared)
+
+
+def rae_of_points(points, world_t_corners, squared=False) -> float:
+    """Eq. 31 from already triangulated corners (NaN rows skipped)."""
+    dist = np.linalg.norm(points - world_t_corners, axis=1)
+    dist = dist[np.isfinite(dist)]
+    if not dist.size:
+        return float("nan")
+    return float(np.mean(dist ** 2 if squared else dist))
 
 
 def ground_truth_errors(estimate_T, true_T) -> dict:

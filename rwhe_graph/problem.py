@@ -113,6 +113,9 @@ class Observation:
     image: Path | None = None
     corners: np.ndarray | None = None
     camera_T_world: np.ndarray | None = None
+    #: Set once detection looked at ``image``; an image without the board keeps its
+    #: observation (so the viewer can show it) with no corners and no pose.
+    searched: bool = False
 
 
 @dataclass

@@ -1,10 +1,22 @@
+import json
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("RERUN_ANALYTICS", "0")
+# rerun must never reach the network: its analytics are off by configuration, in a
+# config folder of the test run's own that every subprocess inherits.
+_CONFIG = Path(tempfile.mkdtemp(prefix="rwhe-test-config-"))
+(_CONFIG / "rerun").mkdir()
+(_CONFIG / "rerun" / "analytics.json").write_text(json.dumps(
+    {"analytics_enabled": False, "analytics_id": "00000000000000000000000000000000",
+     "metadata": {}, "config_file_path": str(_CONFIG / "rerun" / "analytics.json"),
+     "data_dir_path": str(_CONFIG / "data" / "rerun" / "analytics")}))
+os.environ["XDG_CONFIG_HOME"] = str(_CONFIG)
+os.environ["XDG_DATA_HOME"] = str(_CONFIG / "data")
+os.environ["RERUN_ANALYTICS"] = "0"
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "datasets" / "sample"

@@ -1,0 +1,307 @@
+"""rerun logging: the calibrated scene, every image with its residuals, the LM path.
+
+The math never imports this module.  Entity paths (README "Inspecting a
+calibration") for eye-in-hand; eye-to-hand swaps the tree (root ``base``, the
+cameras fixed under it, the board under ``base/hand``):
+
+    world                               board frame, RIGHT_HAND_Z_DOWN (z into the board)
+    world/board                         Points3D corners + LineStrips3D outline
+    world/base                          Transform3D world_T_base (X) + axes
+    world/base/hand                     Transform3D base_T_hand, per stop ("stop" timeline)
+    world/base/hand/<cam>               Transform3D hand_T_camera (Z^-1) + axes
+    world/base/hand/<cam>/image         Pinhole (RDF) + the stop's image
+    world/base/hand/<cam>/image/detected      Points2D, detected corners
+    world/base/hand/<cam>/image/reprojected   Points2D, through Z B X^-1
+    world/base/hand/<cam>/image/residuals     LineStrips2D, coloured by length
+    world/truth/...                     the ground-truth frames, when known
+    world/rae/triangulated              Points3D, corners triangulated for rae
+    world/optimizer/<method>/base       X per LM iteration ("iteration" timeline)
+    world/methods/<method>/...          every method's frames (rwhe compare --rerun)
+    plots/rmse_per_stop/<cam>           Scalars per stop
+    plots/optimizer/<method>/error      Scalars per LM iteration
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .io import _public
+
+STOP_TIMELINE = "stop"
+ITERATION_TIMELINE = "iteration"
+APP_ID = "rwhe-graph"
+
+
+def _rr():
+    os.environ.setdefault("RERUN_ANALYTICS", "0")
+    import rerun as rr
+
+    return rr
+
+
+def _transform(rr, a_T_b):
+    """Transform3D of child frame b in parent a (rerun's child-to-parent convention)."""
+    return rr.Transform3D(translation=a_T_b[:3, 3], mat3x3=a_T_b[:3, :3])
+
+
+def _inv(a_T_b):
+    out = np.eye(4)
+    out[:3, :3] = a_T_b[:3, :3].T
+    out[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
+    return out
+
+
+def residual_colors(lengths_px: np.ndarray) -> np.ndarray:
+    """Green below 0.5 px, through yellow, to red at 2 px and above."""
+    t = np.clip((np.asarray(lengths_px) - 0.5) / 1.5, 0, 1)
+    return np.column_stack([255 * np.minimum(1, 2 * t), 255 * np.minimum(1, 2 * (1 - t)),
+                            np.zeros_like(t)]).astype(np.uint8)
+
+
+class Paths:
+    """Entity paths by mount: the tree follows what is rigid with what."""
+
+    def __init__(self, mount: str):
+        self.mount = mount
+        if mount == "eye-in-hand":
+            self.root, self.hand = "world", "world/base/hand"
+            self.board = "world/board"
+        else:
+            self.root, self.hand = "base", "base/hand"
+            self.board = "base/hand/board"
+
+    def camera(self, name: str) -> str:
+        return f"{self.hand}/{name}" if self.mount == "eye-in-hand" else f"{self.root}/{name}"
+
+    def image(self, name: str) -> str:
+        return f"{self.camera(name)}/image"
+
+
+def blueprint(camera_names, mount="eye-in-hand"):
+    import rerun.blueprint as rrb
+
+    paths = Paths(mount)
+    images = [rrb.Spatial2DView(origin=paths.image(n), name=n) for n in camera_names]
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial3DView(origin=paths.root, name="scene"),
+        rrb.Vertical(*images, name="images"),
+        rrb.Vertical(rrb.TimeSeriesView(origin="plots/rmse_per_stop", name="RMSE per stop (px)"),
+                     rrb.TimeSeriesView(origin="plots/optimizer", name="LM error")),
+        column_shares=[3, 2, 2]))
+
+
+def _board_outline(board):
+    sq = board.square
+    sh = board.square if board.square_height is None else board.square_height
+    return np.array([[-sq, -sh, 0], [board.cols * sq, -sh, 0],
+                     [board.cols * sq, board.rows * sh, 0], [-sq, board.rows * sh, 0],
+                     [-sq, -sh, 0]])
+
+
+def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = True,
+              axis_length: float | None = None):
+    """Board, base, hand per stop, cameras; ``prefix`` nests it (for several methods)."""
+    p = result.problem
+    X = result.world_T_base
+    size = axis_length or 2 * p.board.square
+    robot = result.robot_poses()
+
+    def path(s):
+        return f"{prefix}{s}" if prefix else s
+
+    if paths.mount == "eye-in-hand":
+        rec.log(path("world/base"), _transform(rr, X), rr.TransformAxes3D(size * 2), static=True)
+    else:
+        rec.log(path("base/hand/board"), _transform(rr, _inv(X)), static=True)
+    for d, cam in enumerate(p.cameras):
+        # eye-in-hand: hand_T_camera = Z^-1; eye-to-hand: base_T_camera = Z^-1.
+        rec.log(path(paths.camera(cam.name)), _transform(rr, _inv(result.camera_T_hand[d])),
+                rr.TransformAxes3D(size), static=True)
+        if cam.K is not None and cam.image_size is not None:
+            rec.log(path(paths.image(cam.name)),
+                    rr.Pinhole(image_from_camera=cam.K, resolution=list(cam.image_size),
+                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=size * 2),
+                    static=True)
+    for i, B in enumerate(robot):
+        rec.set_time(STOP_TIMELINE, sequence=i)
+        # eye-in-hand: B = hand_T_base, log base_T_hand; eye-to-hand: B = base_T_hand.
+        hand_pose = _inv(B) if paths.mount == "eye-in-hand" else B
+        rec.log(path(paths.hand), _transform(rr, hand_pose), rr.TransformAxes3D(size))
+        if images:
+            _log_stop_images(rec, rr, result, paths, i)
+
+
+def _log_stop_images(rec, rr, result, paths, i):
+    from .metrics import chain_camera_T_world, project
+
+    p = result.problem
+    corners3d = p.board.world_t_corners()
+    B = result.robot_poses()[i]
+    for d, cam in enumerate(p.cameras):
+        base = paths.image(cam.name)
+        obs = p.stops[i].observations.get(cam.name)
+        image_path = Path(obs.image) if obs is not None and obs.image is not None else None
+        if image_path is not None and image_path.suffix.lower() in (".png", ".jpg", ".jpeg"):
+            rec.log(base, rr.EncodedImage(path=image_path))
+        else:
+            rec.log(base, rr.Clear(recursive=False))
+        if obs is None or obs.corners is None or cam.K is None:
+            for child in ("detected", "reprojected", "residuals"):
+                rec.log(f"{base}/{child}", rr.Clear(recursive=False))
+            continue
+        px = project(cam.K, cam.dist, chain_camera_T_world(result.world_T_base,
+                                                           result.camera_T_hand[d], B), corners3d)
+        lengths = np.linalg.norm(px - obs.corners, axis=1)
+        rec.log(f"{base}/detected", rr.Points2D(obs.corners, radii=1.5, colors=[40, 120, 255]))
+        rec.log(f"{base}/reprojected", rr.Points2D(px, radii=1.0, colors=[255, 60, 200]))
+        rec.log(f"{base}/residuals", rr.LineStrips2D(np.stack([obs.corners, px], axis=1),
+                                                     colors=residual_colors(lengths), radii=0.6))
+        rec.log(f"plots/rmse_per_stop/{cam.name}", rr.Scalars(float(np.sqrt(np.mean(lengths ** 2)))))
+
+
+def log_truth(rec, rr, result, paths: Paths):
+    gt = result.problem.ground_truth or {}
+    size = 2 * result.problem.board.square
+    if paths.mount == "eye-in-hand" and "world_T_base" in gt:
+        rec.log("world/truth/base", _transform(rr, np.asarray(gt["world_T_base"])),
+                rr.TransformAxes3D(size * 2), static=True)
+        for name, z in zip(result.problem.camera_names, gt.get("camera_T_hand", [])):
+            rec.log(f"world/truth/base/hand/{name}", _transform(rr, _inv(np.asarray(z))),
+                    rr.TransformAxes3D(size), static=True)
+        true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
+        for i, b in enumerate(true_b):
+            rec.set_time(STOP_TIMELINE, sequence=i)
+            rec.log("world/truth/base/hand", _transform(rr, _inv(np.asarray(b))))
+
+
+def log_history(rec, rr, result, paths: Paths, method: str | None = None):
+    method = method or result.method
+    size = 2 * result.problem.board.square
+    for iteration, X, _, error in result.solution.history:
+        rec.set_time(ITERATION_TIMELINE, sequence=int(iteration))
+        rec.log(f"plots/optimizer/{method}/error", rr.Scalars(float(error)))
+        if paths.mount == "eye-in-hand":
+            rec.log(f"world/optimizer/{method}/base", _transform(rr, X), rr.TransformAxes3D(size))
+
+
+def log_rae(rec, rr, result):
+    p = result.problem
+    if result.triangulated_corners is None:
+        return
+    points = result.triangulated_corners
+    points = points[np.all(np.isfinite(points), axis=1)]
+    root = "world" if p.mount == "eye-in-hand" else "base/hand/board"
+    rec.log(f"{root}/rae/triangulated", rr.Points3D(points, radii=0.8, colors=[255, 80, 80]),
+            static=True)
+
+
+def _log_static(rec, rr, problem, paths):
+    rec.log(paths.root, rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
+    rec.log(paths.board, rr.Points3D(problem.board.world_t_corners(), radii=1.0,
+                                     colors=[230, 230, 230]),
+            rr.LineStrips3D([_board_outline(problem.board)], colors=[200, 200, 60]), static=True)
+    rec.log("description", rr.TextDocument(
+        "Frames a_T_b map b to a. Cameras use RDF (x right, y down, z forward); the board frame"
+        " has z into the board. Timelines: 'stop' (robot stops), 'iteration' (LM)."),
+        static=True)
+
+
+def _write(rec, rr, path, camera_names, mount, log_fn):
+    """Log into a temporary file next to ``path`` and move it in place when complete."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        rec.save(tmp, default_blueprint=blueprint(camera_names, mount))
+        log_fn()
+        rec.flush()
+        rec.disconnect()
+        _public(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def log_calibration(result, path=None, spawn: bool = False, images: bool = True):
+    """Write (or, with ``spawn``, show) a recording of one calibration."""
+    rr = _rr()
+    p = result.problem
+    paths = Paths(p.mount)
+    rec = rr.RecordingStream(APP_ID)
+
+    def log_all():
+        _log_static(rec, rr, p, paths)
+        log_scene(rec, rr, result, paths, images=images)
+        log_truth(rec, rr, result, paths)
+        log_history(rec, rr, result, paths)
+        log_rae(rec, rr, result)
+
+    if spawn:
+        rec.spawn(default_blueprint=blueprint(p.camera_names, p.mount))
+        log_all()
+        rec.flush()
+    else:
+        _write(rec, rr, path, p.camera_names, p.mount, log_all)
+
+
+def log_comparison(results, path=None, spawn: bool = False):
+    """Every method's frames under ``world/methods/<method>``; the first one in full."""
+    rr = _rr()
+    first = results[0]
+    p = first.problem
+    paths = Paths(p.mount)
+    rec = rr.RecordingStream(APP_ID)
+
+    def log_all():
+        _log_static(rec, rr, p, paths)
+        log_scene(rec, rr, first, paths, images=True)
+        log_truth(rec, rr, first, paths)
+        for r in results:
+            log_scene(rec, rr, r, paths, prefix=f"{paths.root}/methods/{r.method}/", images=False)
+            log_history(rec, rr, r, paths, method=r.method)
+
+    if spawn:
+        rec.spawn(default_blueprint=blueprint(p.camera_names, p.mount))
+        log_all()
+        rec.flush()
+    else:
+        _write(rec, rr, path, p.camera_names, p.mount, log_all)
+
+
+def log_experiment(rows, path):
+    """The Shah-protocol curves (mean error vs eta) as scalar series, one per method."""
+    from .experiment import summary
+
+    rr = _rr()
+    rec = rr.RecordingStream(APP_ID + "-experiment")
+    import rerun.blueprint as rrb
+
+    stats = summary(rows)
+
+    def log_all():
+        for (dataset, method), s in stats.items():
+            for k, eta in enumerate(s["eta"]):
+                rec.set_time("eta_x1000", sequence=int(round(eta * 1000)))
+                for key in ("e_RX", "e_RZ", "e_tX", "e_tZ"):
+                    rec.log(f"dataset_{dataset}/{key}/{method}", rr.Scalars(s[key][k]))
+
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        views = [rrb.TimeSeriesView(origin=f"dataset_{d}/{k}", name=f"{d} {k}")
+                 for d in sorted({d for d, _ in stats}) for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")]
+        rec.save(tmp, default_blueprint=rrb.Blueprint(rrb.Grid(*views)))
+        log_all()
+        rec.flush()
+        rec.disconnect()
+        _public(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

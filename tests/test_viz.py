@@ -1,0 +1,131 @@
+"""A recording of the sample, read back with rerun's own CLI (no viewer, no network)."""
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rwhe_graph.calibrate import calibrate
+from rwhe_graph.geometry import invert
+from rwhe_graph.io import load_dataset
+
+from conftest import SAMPLE
+
+RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+
+
+def _print(path, verbosity="-v"):
+    proc = subprocess.run([RERUN, "rrd", "print", verbosity, str(path)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout
+
+
+def _chunks(summary: str) -> dict:
+    """entity path -> list of (rows, [columns]) from `rerun rrd print -v`."""
+    out: dict = {}
+    pattern = re.compile(r"with (\d+) rows .* - (/\S+) - data columns: \[(.*)\]")
+    for line in summary.splitlines():
+        m = pattern.search(line)
+        if m:
+            out.setdefault(m.group(2), []).append((int(m.group(1)), m.group(3).split()))
+    return out
+
+
+def _rows(chunks, path, column):
+    return sum(n for n, cols in chunks.get(path, []) if any(c.endswith(column) for c in cols))
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    from rwhe_graph.viz import log_calibration
+
+    result = calibrate(load_dataset(SAMPLE), "rp1", record_history=True)
+    path = tmp_path_factory.mktemp("rrd") / "sample.rrd"
+    log_calibration(result, path)
+    return result, path
+
+
+def test_recording_verifies(recording):
+    _, path = recording
+    proc = subprocess.run([RERUN, "rrd", "verify", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_entities_archetypes_and_stop_counts(recording):
+    result, path = recording
+    chunks = _chunks(_print(path))
+    n_stops = len(result.problem.stops)
+    assert _rows(chunks, "/world/board", "Points3D:positions") == 1
+    assert _rows(chunks, "/world/board", "LineStrips3D:strips") == 1
+    assert _rows(chunks, "/world", "ViewCoordinates:xyz") == 1
+    assert _rows(chunks, "/world/base", "Transform3D:translation") == 1
+    assert _rows(chunks, "/world/base/hand", "Transform3D:translation") == n_stops
+    assert _rows(chunks, "/world/truth/base", "Transform3D:translation") == 1
+    assert _rows(chunks, "/world/rae/triangulated", "Points3D:positions") == 1
+    assert _rows(chunks, "/plots/optimizer/rp1/error", "Scalars:scalars") == len(
+        result.solution.history)
+    for cam in result.problem.camera_names:
+        image = f"/world/base/hand/{cam}/image"
+        seen = len(result.problem.corner_stops(cam))
+        assert _rows(chunks, image, "Pinhole:image_from_camera") == 1
+        assert _rows(chunks, image, "EncodedImage:blob") == n_stops
+        assert _rows(chunks, f"{image}/detected", "Points2D:positions") == seen
+        assert _rows(chunks, f"{image}/reprojected", "Points2D:positions") == seen
+        assert _rows(chunks, f"{image}/residuals", "LineStrips2D:strips") == seen
+        assert _rows(chunks, f"/plots/rmse_per_stop/{cam}", "Scalars:scalars") == seen
+    # camera1 misses the board at a stop: its overlays are cleared there.
+    assert any(_rows(chunks, f"/world/base/hand/{c}/image/detected", "Clear:is_recursive")
+               for c in result.problem.camera_names)
+
+
+def _logged_translation(text: str, entity: str) -> np.ndarray:
+    start = re.search(rf"\* entity_path: {re.escape(entity)} +│", text).end()
+    block = text[start:].split("\n\n", 1)[0]
+    header = [line for line in block.splitlines() if "Transform3D:translation" in line][0]
+    column = [c.strip() for c in header.split("┆")].index("Transform3D:translation")
+    row = [line for line in block.splitlines() if line.strip("│ ").startswith("row_")][0]
+    cell = [c.strip() for c in row.split("┆")][column]
+    return np.array([float(v) for v in re.findall(r"-?\d+\.?\d*(?:e-?\d+)?", cell)])
+
+
+def test_logged_camera_pose_equals_calibrated(recording):
+    result, path = recording
+    text = _print(path, "-vvv")
+    for d, cam in enumerate(result.problem.camera_names):
+        hand_T_camera = invert(result.camera_T_hand[d])
+        logged = _logged_translation(text, f"/world/base/hand/{cam}")
+        np.testing.assert_allclose(logged, hand_T_camera[:3, 3], rtol=1e-5, atol=1e-3)
+    logged = _logged_translation(text, "/world/base")
+    np.testing.assert_allclose(logged, result.world_T_base[:3, 3], rtol=1e-5, atol=1e-3)
+
+
+def test_cli_rerun_flag_and_compare(tmp_path):
+    out = tmp_path / "c.rrd"
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "compare", str(SAMPLE),
+                           "--output-dir", str(tmp_path), "--methods", "c2", "rp1", "--rerun",
+                           str(out), "-q"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    chunks = _chunks(_print(out))
+    for method in ("c2", "rp1"):
+        assert _rows(chunks, f"/world/methods/{method}/world/base", "Transform3D:translation") == 1
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_rerun_to_missing_folder_is_a_clean_error(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE),
+                           "--rerun", str(tmp_path / "nope" / "x.rrd")], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 2 and "folder does not exist" in proc.stderr
+
+
+def test_math_modules_do_not_import_rerun():
+    code = ("import sys, rwhe_graph, rwhe_graph.calibrate, rwhe_graph.compare, factors;"
+            " print('rerun' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.stdout.strip() == "False"
