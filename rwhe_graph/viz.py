@@ -210,13 +210,13 @@ def _log_static(rec, rr, problem, paths):
         static=True)
 
 
-def _write(rec, rr, path, camera_names, mount, log_fn):
+def _write(rec, path, default_blueprint, log_fn):
     """Log into a temporary file next to ``path`` and move it in place when complete."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
-        rec.save(tmp, default_blueprint=blueprint(camera_names, mount))
+        rec.save(tmp, default_blueprint=default_blueprint)
         log_fn()
         rec.flush()
         rec.disconnect()
@@ -225,6 +225,15 @@ def _write(rec, rr, path, camera_names, mount, log_fn):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _emit(rec, path, spawn, default_blueprint, log_fn):
+    if spawn:
+        rec.spawn(default_blueprint=default_blueprint)
+        log_fn()
+        rec.flush()
+    else:
+        _write(rec, path, default_blueprint, log_fn)
 
 
 def log_calibration(result, path=None, spawn: bool = False, images: bool = True):
@@ -241,12 +250,7 @@ def log_calibration(result, path=None, spawn: bool = False, images: bool = True)
         log_history(rec, rr, result, paths)
         log_rae(rec, rr, result)
 
-    if spawn:
-        rec.spawn(default_blueprint=blueprint(p.camera_names, p.mount))
-        log_all()
-        rec.flush()
-    else:
-        _write(rec, rr, path, p.camera_names, p.mount, log_all)
+    _emit(rec, path, spawn, blueprint(p.camera_names, p.mount), log_all)
 
 
 def log_comparison(results, path=None, spawn: bool = False):
@@ -265,12 +269,7 @@ def log_comparison(results, path=None, spawn: bool = False):
             log_scene(rec, rr, r, paths, prefix=f"{paths.root}/methods/{r.method}/", images=False)
             log_history(rec, rr, r, paths, method=r.method)
 
-    if spawn:
-        rec.spawn(default_blueprint=blueprint(p.camera_names, p.mount))
-        log_all()
-        rec.flush()
-    else:
-        _write(rec, rr, path, p.camera_names, p.mount, log_all)
+    _emit(rec, path, spawn, blueprint(p.camera_names, p.mount), log_all)
 
 
 def log_experiment(rows, path):
@@ -290,18 +289,6 @@ def log_experiment(rows, path):
                 for key in ("e_RX", "e_RZ", "e_tX", "e_tZ"):
                     rec.log(f"dataset_{dataset}/{key}/{method}", rr.Scalars(s[key][k]))
 
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        views = [rrb.TimeSeriesView(origin=f"dataset_{d}/{k}", name=f"{d} {k}")
-                 for d in sorted({d for d, _ in stats}) for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")]
-        rec.save(tmp, default_blueprint=rrb.Blueprint(rrb.Grid(*views)))
-        log_all()
-        rec.flush()
-        rec.disconnect()
-        _public(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    views = [rrb.TimeSeriesView(origin=f"dataset_{d}/{k}", name=f"{d} {k}")
+             for d in sorted({d for d, _ in stats}) for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")]
+    _write(rec, path, rrb.Blueprint(rrb.Grid(*views)), log_all)
