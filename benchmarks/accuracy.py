@@ -54,14 +54,29 @@ def errors(problem, world_T_base, camera_T_hands):
     return rot, trans, max(rms)
 
 
-def run(n_cameras, seeds, n_stops, pixel, robot_deg, robot_mm, miss):
+def make_problem(n_cameras, seed, n_stops, pixel, robot_deg, robot_mm, miss, render):
+    """Corner-level (``pixel`` = corner noise, px) or rendered images (``pixel`` = grey-level
+    noise; detection then decides the corner noise)."""
+    cfg = RenderConfig(n_stops=n_stops, n_cameras=n_cameras, render_images=render,
+                       corner_noise_px=pixel, pixel_noise=pixel, blur_px=1.0,
+                       robot_rotation_noise_deg=robot_deg, robot_translation_noise_mm=robot_mm,
+                       miss_fraction=miss, seed=seed)
+    if not render:
+        return detect(rendered(cfg)[0])[0]
+    import tempfile
+
+    from rwhe_graph.io import load_dataset
+    from rwhe_graph.simulate import write_rendered
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_rendered(cfg, tmp)
+        return detect(load_dataset(tmp))[0]
+
+
+def run(n_cameras, seeds, n_stops, pixel, robot_deg, robot_mm, miss, render=False):
     table = {m: [] for m in METHODS + ["opencv-shah", "opencv-li"]}
     for seed in seeds:
-        cfg = RenderConfig(n_stops=n_stops, n_cameras=n_cameras, render_images=False,
-                           corner_noise_px=pixel, robot_rotation_noise_deg=robot_deg,
-                           robot_translation_noise_mm=robot_mm, miss_fraction=miss, seed=seed)
-        problem, _ = rendered(cfg)
-        problem, _ = detect(problem)
+        problem = make_problem(n_cameras, seed, n_stops, pixel, robot_deg, robot_mm, miss, render)
         for m in METHODS:
             r = calibrate(problem, m)
             table[m].append(errors(r.problem, r.world_T_base, r.camera_T_hand))
@@ -80,12 +95,15 @@ def main():
     ap.add_argument("--robot-deg", type=float, default=0.03)
     ap.add_argument("--robot-mm", type=float, default=0.2)
     ap.add_argument("--miss", type=float, default=0.0)
+    ap.add_argument("--render", action="store_true",
+                    help="render images and detect corners (then --pixel is grey-level noise)")
     args = ap.parse_args()
     for n in args.cameras:
         t = run(n, range(args.seeds), args.stops, args.pixel, args.robot_deg, args.robot_mm,
-                args.miss)
+                args.miss, args.render)
         rp1 = t["rp1"]
-        print(f"\n{n} camera(s), {args.seeds} seeds, {args.stops} stops, {args.pixel} px,"
+        kind = "rendered, grey noise" if args.render else "corners,"
+        print(f"\n{n} camera(s), {args.seeds} seeds, {args.stops} stops, {kind} {args.pixel} px,"
               f" robot {args.robot_deg} deg / {args.robot_mm} mm, miss {args.miss}")
         print(f"{'method':14s} {'rot deg':>9s} {'trans mm':>9s} {'rmse px':>8s}"
               f" {'rp1 better rot/trans/rmse (seeds)':>34s}")

@@ -157,8 +157,13 @@ def starting_point(problem: Problem, loops, start: str):
 
 def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
               weights: bool = True, distortion: str = "k1k2p1p2",
-              record_history: bool = False) -> Calibration:
-    """Run ``method`` on ``problem``; detects boards first when the problem has images."""
+              record_history: bool = False,
+              geodesic_sigmas: tuple[float, float] = (np.degrees(0.01), 1.0)) -> Calibration:
+    """Run ``method`` on ``problem``; detects boards first when the problem has images.
+
+    ``geodesic_sigmas``: (rotation deg, translation in dataset units) of the geodesic
+    method's noise model - what one stop's loop error is expected to be.
+    """
     if method not in METHODS:
         raise CalibrationError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     t_start = time.perf_counter()
@@ -178,8 +183,10 @@ def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
         world_T_base0, camera_T_hand0 = None, None
     else:
         world_T_base0, camera_T_hand0 = starting_point(problem, loops, start)
+    sigmas = {"rotation_sigma": np.radians(geodesic_sigmas[0]),
+              "translation_sigma": geodesic_sigmas[1]} if method == "geodesic" else {}
     solution, stages = solve(problem, method, loops, world_T_base0, camera_T_hand0,
-                             weights, record_history)
+                             weights, record_history, **sigmas)
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             type(c)(c.name, c.image_size, cal.K(), np.r_[cal.k(), c.dist[4:] if c.dist is not
@@ -202,7 +209,7 @@ def corner_images(problem: Problem) -> list[graph_mod.ImageCorners]:
 
 
 def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, weights: bool,
-          record_history: bool):
+          record_history: bool, **sigmas):
     """Dispatch ``method``; rp1 starts from c2 and rp2 from rp1, as the paper does.
 
     Returns (solution, {stage: solve seconds}).
@@ -212,7 +219,7 @@ def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, w
     loop_weights = graph_mod.camera_weights(counts, weights)
     if method in LOOP_METHODS:
         sol = graph_mod.solve_loops(method, loops, n, world_T_base0, camera_T_hand0, loop_weights,
-                                    record_history=record_history)
+                                    record_history=record_history, **sigmas)
         return sol, {method: sol.solve_s}
     if method in BASELINES:
         return _solve_baseline(method, loops, n)

@@ -61,7 +61,8 @@ def cmd_calibrate(args) -> int:
     preload = _preload_rerun() if (args.rerun or args.rerun_spawn) else None
     result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
                        distortion=args.distortion,
-                       record_history=bool(args.rerun or args.rerun_spawn))
+                       record_history=bool(args.rerun or args.rerun_spawn),
+                       geodesic_sigmas=tuple(args.geodesic_sigmas))
     doc = result.document()
     if not args.quiet:
         print(summary(doc))
@@ -237,6 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--mount", choices=MOUNTS, help="override the dataset's mount")
     cal.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
+    cal.add_argument("--geodesic-sigmas", type=float, nargs=2, default=(0.573, 1.0),
+                     metavar=("ROT_DEG", "TRANS"),
+                     help="geodesic: expected loop error per stop, rotation (deg) and"
+                     " translation (dataset units); default 0.573 deg (0.01 rad) and 1")
     cal.add_argument("--no-weights", action="store_true",
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
     cal.add_argument("--rerun", metavar="RRD", help="write a rerun recording of the run")

@@ -91,3 +91,13 @@ def test_reprojection_method_needs_corners():
     from rwhe_graph.errors import CalibrationError
     with pytest.raises(CalibrationError, match="corners and intrinsics"):
         calibrate(shah_protocol(10, seed=1), "rp1")
+
+
+def test_geodesic_sigmas_weigh_rotation_against_translation():
+    problem = _corner_problem(1, seed=6)
+    tight_rotation = calibrate(problem, "geodesic", geodesic_sigmas=(0.01, 10.0))
+    tight_translation = calibrate(problem, "geodesic", geodesic_sigmas=(5.0, 0.1))
+    assert not np.allclose(tight_rotation.world_T_base, tight_translation.world_T_base)
+    # Trusting rotations more leaves a smaller mean loop rotation error, and vice versa.
+    assert tight_rotation.metrics["e_R2_deg"] < tight_translation.metrics["e_R2_deg"]
+    assert tight_translation.metrics["e_t"] < tight_rotation.metrics["e_t"]
