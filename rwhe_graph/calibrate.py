@@ -25,7 +25,7 @@ from . import metrics
 from .baselines import BASELINES
 from .detect import DetectionReport, detect
 from .errors import CalibrationError
-from .geometry import invert
+from .geometry import invert, rotation_angle_deg
 from .init import STARTS, closed_form_start, identity_start
 from .problem import Problem
 
@@ -126,9 +126,7 @@ def check_motions(problem: Problem) -> None:
     axes = []
     for r in rotations[1:]:
         rel = r @ rotations[0].T
-        angle = np.radians(
-            np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1))))
-        if angle > np.radians(1.0):
+        if rotation_angle_deg(rel) > 1.0:
             axis = np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0], rel[1, 0] - rel[0, 1]])
             if np.linalg.norm(axis) > 1e-9:
                 axes.append(axis / np.linalg.norm(axis))
