@@ -176,6 +176,16 @@ def log_truth(rec, rr, result, paths: Paths):
         for i, b in enumerate(true_b):
             rec.set_time(STOP_TIMELINE, sequence=i)
             rec.log("world/truth/base/hand", _transform(rr, _inv(np.asarray(b))))
+    elif paths.mount == "eye-to-hand" and "hand_T_board" in gt:
+        for name, z in zip(result.problem.camera_names, gt.get("camera_T_base", [])):
+            rec.log(f"base/truth/{name}", _transform(rr, _inv(np.asarray(z))),
+                    rr.TransformAxes3D(size), static=True)
+        rec.log("base/truth/hand/board", _transform(rr, np.asarray(gt["hand_T_board"])),
+                rr.TransformAxes3D(size), static=True)
+        true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
+        for i, b in enumerate(true_b):
+            rec.set_time(STOP_TIMELINE, sequence=i)
+            rec.log("base/truth/hand", _transform(rr, _inv(np.asarray(b))))
 
 
 def log_history(rec, rr, result, paths: Paths, method: str | None = None):
