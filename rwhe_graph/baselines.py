@@ -18,8 +18,10 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import CalibrationError
-from .geometry import (invert, make_pose, project_to_so3, quaternion_to_rotation,
-                       rotation_to_quaternion)
+from .graph import Loop
+from .graph import separable_translations as solve_translations
+from .geometry import (average_poses, invert, make_pose, project_to_so3,
+                       quaternion_to_rotation, rotation_to_quaternion)
 
 
 # -- quaternion algebra (w, x, y, z) --------------------------------------------
@@ -74,13 +76,11 @@ def consistent_quaternions(camera_T_worlds, hand_T_bases, with_x=False):
 
 
 def separable_translations(camera_T_worlds, hand_T_bases, world_R_base, camera_R_hand):
-    """Least squares for t_X, t_Z given the rotations (paper Eq. 3 / 8)."""
-    rows, rhs = [], []
-    for a, b in zip(camera_T_worlds, hand_T_bases):
-        rows.append(np.hstack([a[:3, :3], -np.eye(3)]))
-        rhs.append(camera_R_hand @ b[:3, 3] - a[:3, 3])
-    t = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
-    return make_pose(world_R_base, t[:3]), make_pose(camera_R_hand, t[3:])
+    """Least squares for t_X, t_Z given the rotations (paper Eq. 3 / 8), one camera."""
+    loops = [Loop(0, a, b) for a, b in zip(camera_T_worlds, hand_T_bases)]
+    world_T_base, (camera_T_hand,) = solve_translations("c1", loops, 1, world_R_base,
+                                                        [camera_R_hand], [1.0])
+    return world_T_base, camera_T_hand
 
 
 # -- the methods ---------------------------------------------------------------
@@ -181,12 +181,6 @@ def _levenberg_marquardt(residual, p, iterations, lam=1e-3):
     return p
 
 
-def _average_poses(poses):
-    """Rotation: chordal L2 mean (projection of the summed matrices); translation: mean."""
-    poses = np.asarray(poses)
-    return make_pose(project_to_so3(poses[:, :3, :3].sum(axis=0)), poses[:, :3, 3].mean(axis=0))
-
-
 def hirsh(camera_T_worlds, hand_T_bases, iterations: int = 2000, tolerance: float = 1e-12):
     """Hirsh, DeSouza & Kak 2001: alternate Z = mean(A_i X B_i^-1), X = mean(A_i^-1 Z B_i)
     until neither changes.  The alternation needs a start: the rotation of X from the
@@ -197,8 +191,8 @@ def hirsh(camera_T_worlds, hand_T_bases, iterations: int = 2000, tolerance: floa
     world_T_base = make_pose(quaternion_to_rotation(x), np.zeros(3))
     camera_T_hand = np.eye(4)
     for _ in range(iterations):
-        new_z = _average_poses([a @ world_T_base @ invert(b) for a, b in zip(A, B)])
-        new_x = _average_poses([invert(a) @ new_z @ b for a, b in zip(A, B)])
+        new_z = average_poses([a @ world_T_base @ invert(b) for a, b in zip(A, B)])
+        new_x = average_poses([invert(a) @ new_z @ b for a, b in zip(A, B)])
         change = np.abs(new_x - world_T_base).max() + np.abs(new_z - camera_T_hand).max()
         world_T_base, camera_T_hand = new_x, new_z
         if change < tolerance * max(1.0, np.abs(A[:, :3, 3]).max()):

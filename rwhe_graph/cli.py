@@ -143,7 +143,7 @@ def cmd_simulate(args) -> int:
 def cmd_compare(args) -> int:
     from .compare import compare, format_table, methods_for, to_csv
     from .errors import CalibrationError
-    from .io import _write_text_atomic, load_dataset, write_json_atomic
+    from .io import write_text_atomic, load_dataset, write_json_atomic
 
     out = Path(args.output_dir)
     if not out.is_dir():
@@ -159,7 +159,7 @@ def cmd_compare(args) -> int:
                             progress=None if args.quiet else
                             lambda m: print(f"  running {m} ...", file=sys.stderr))
     print(format_table(rows))
-    _write_text_atomic(out / "compare.csv", to_csv(rows))
+    write_text_atomic(out / "compare.csv", to_csv(rows))
     write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
                                              "results": [r.document() for r in results]})
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
@@ -175,7 +175,7 @@ def cmd_compare(args) -> int:
 def cmd_experiment(args) -> int:
     from . import experiment
     from .errors import CalibrationError
-    from .io import _write_text_atomic
+    from .io import write_text_atomic
 
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -192,7 +192,7 @@ def cmd_experiment(args) -> int:
     writer = csv.DictWriter(buf, fieldnames=experiment.FIELDS)
     writer.writeheader()
     writer.writerows(rows)
-    _write_text_atomic(out / "shah_trials.csv", buf.getvalue())
+    write_text_atomic(out / "shah_trials.csv", buf.getvalue())
     print(f"wrote {out / 'shah_trials.csv'} ({len(rows)} rows)")
     stats = experiment.summary(rows)
     for d in args.datasets:

@@ -54,6 +54,13 @@ def project_to_so3(matrix: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
+def average_poses(a_T_bs) -> np.ndarray:
+    """Least-squares mean of (n, 4, 4) poses: chordal L2 mean of the rotations (the
+    projection of their sum onto SO(3)) and the mean translation."""
+    a_T_bs = np.asarray(a_T_bs)
+    return make_pose(project_to_so3(a_T_bs[:, :3, :3].sum(axis=0)), a_T_bs[:, :3, 3].mean(axis=0))
+
+
 def random_rotation(rng: np.random.Generator) -> np.ndarray:
     """Uniformly distributed rotation (from a unit quaternion)."""
     q = rng.normal(size=4)

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from .errors import CalibrationError
-from .geometry import invert, make_pose, project_to_so3
+from .geometry import average_poses, invert, make_pose
 
 STARTS = ("closed-form", "identity")
 
@@ -43,8 +43,7 @@ def closed_form_start(loops_per_camera):
 
 def hand_eye_given_world(world_T_base, camera_T_worlds, hand_T_bases):
     """Least-squares camera_T_hand for a known world_T_base: mean of A X B^-1 on SE(3)."""
-    samples = np.array([a @ world_T_base @ invert(b) for a, b in zip(camera_T_worlds, hand_T_bases)])
-    return make_pose(project_to_so3(samples[:, :3, :3].sum(axis=0)), samples[:, :3, 3].mean(axis=0))
+    return average_poses([a @ world_T_base @ invert(b) for a, b in zip(camera_T_worlds, hand_T_bases)])
 
 
 def identity_start(n_cameras: int):

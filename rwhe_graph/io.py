@@ -146,13 +146,13 @@ def write_paper_layout(problem: Problem, folder: str | os.PathLike) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     b = problem.board
     sh = b.square if b.square_height is None else b.square_height
-    _write_text_atomic(folder / "calibration_object.txt",
+    write_text_atomic(folder / "calibration_object.txt",
                        f"chess_mm_height {sh!r}\nchess_mm_width {b.square!r}\n"
                        f"chess_height {b.rows}\nchess_width {b.cols}\n")
     lines = [str(len(problem.stops))]
     for stop in problem.stops:
         lines += [" ".join(repr(float(v)) for v in row) for row in stop.hand_T_base]
-    _write_text_atomic(folder / "robot_cali.txt", "\n".join(lines) + "\n")
+    write_text_atomic(folder / "robot_cali.txt", "\n".join(lines) + "\n")
     if problem.ground_truth is not None:
         write_json_atomic(folder / GROUND_TRUTH_FILE, problem.ground_truth)
 
@@ -280,7 +280,7 @@ def read_ground_truth(folder: Path) -> dict | None:
 
 # -- atomic writers ----------------------------------------------------------
 
-def _write_text_atomic(path: Path, text: str) -> None:
+def write_text_atomic(path: Path, text: str) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -305,7 +305,7 @@ def write_json_atomic(path: str | os.PathLike, data) -> None:
     path = Path(path)
     if not path.parent.exists():
         raise CalibrationError(f"{path}: folder {path.parent} does not exist")
-    _write_text_atomic(path, json.dumps(data, indent=1, default=_json_default) + "\n")
+    write_text_atomic(path, json.dumps(data, indent=1, default=_json_default) + "\n")
 
 
 def _json_default(obj):

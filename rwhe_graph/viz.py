@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import invert
 from .io import _public
 
 STOP_TIMELINE = "stop"
@@ -46,13 +47,6 @@ def _rr():
 def _transform(rr, a_T_b):
     """Transform3D of child frame b in parent a (rerun's child-to-parent convention)."""
     return rr.Transform3D(translation=a_T_b[:3, 3], mat3x3=a_T_b[:3, :3])
-
-
-def _inv(a_T_b):
-    out = np.eye(4)
-    out[:3, :3] = a_T_b[:3, :3].T
-    out[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
-    return out
 
 
 def residual_colors(lengths_px: np.ndarray) -> np.ndarray:
@@ -116,10 +110,10 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
     if paths.mount == "eye-in-hand":
         rec.log(path("world/base"), _transform(rr, X), rr.TransformAxes3D(size * 2), static=True)
     else:
-        rec.log(path("base/hand/board"), _transform(rr, _inv(X)), static=True)
+        rec.log(path("base/hand/board"), _transform(rr, invert(X)), static=True)
     for d, cam in enumerate(p.cameras):
         # eye-in-hand: hand_T_camera = Z^-1; eye-to-hand: base_T_camera = Z^-1.
-        rec.log(path(paths.camera(cam.name)), _transform(rr, _inv(result.camera_T_hand[d])),
+        rec.log(path(paths.camera(cam.name)), _transform(rr, invert(result.camera_T_hand[d])),
                 rr.TransformAxes3D(size), static=True)
         if cam.K is not None and cam.image_size is not None:
             rec.log(path(paths.image(cam.name)),
@@ -129,7 +123,7 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
     for i, B in enumerate(robot):
         rec.set_time(STOP_TIMELINE, sequence=i)
         # eye-in-hand: B = hand_T_base, log base_T_hand; eye-to-hand: B = base_T_hand.
-        hand_pose = _inv(B) if paths.mount == "eye-in-hand" else B
+        hand_pose = invert(B) if paths.mount == "eye-in-hand" else B
         rec.log(path(paths.hand), _transform(rr, hand_pose), rr.TransformAxes3D(size))
         if images:
             _log_stop_images(rec, rr, result, paths, i)
@@ -170,22 +164,22 @@ def log_truth(rec, rr, result, paths: Paths):
         rec.log("world/truth/base", _transform(rr, np.asarray(gt["world_T_base"])),
                 rr.TransformAxes3D(size * 2), static=True)
         for name, z in zip(result.problem.camera_names, gt.get("camera_T_hand", [])):
-            rec.log(f"world/truth/base/hand/{name}", _transform(rr, _inv(np.asarray(z))),
+            rec.log(f"world/truth/base/hand/{name}", _transform(rr, invert(np.asarray(z))),
                     rr.TransformAxes3D(size), static=True)
         true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
         for i, b in enumerate(true_b):
             rec.set_time(STOP_TIMELINE, sequence=i)
-            rec.log("world/truth/base/hand", _transform(rr, _inv(np.asarray(b))))
+            rec.log("world/truth/base/hand", _transform(rr, invert(np.asarray(b))))
     elif paths.mount == "eye-to-hand" and "hand_T_board" in gt:
         for name, z in zip(result.problem.camera_names, gt.get("camera_T_base", [])):
-            rec.log(f"base/truth/{name}", _transform(rr, _inv(np.asarray(z))),
+            rec.log(f"base/truth/{name}", _transform(rr, invert(np.asarray(z))),
                     rr.TransformAxes3D(size), static=True)
         rec.log("base/truth/hand/board", _transform(rr, np.asarray(gt["hand_T_board"])),
                 rr.TransformAxes3D(size), static=True)
         true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
         for i, b in enumerate(true_b):
             rec.set_time(STOP_TIMELINE, sequence=i)
-            rec.log("base/truth/hand", _transform(rr, _inv(np.asarray(b))))
+            rec.log("base/truth/hand", _transform(rr, invert(np.asarray(b))))
 
 
 def log_history(rec, rr, result, paths: Paths, method: str | None = None):
