@@ -129,3 +129,21 @@ def test_math_modules_do_not_import_rerun():
             " print('rerun' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.stdout.strip() == "False"
+
+
+def test_eye_to_hand_tree(tmp_path):
+    """Cameras fixed under base, the board under base/hand."""
+    from rwhe_graph.detect import detect
+    from rwhe_graph.simulate import RenderConfig, rendered
+    from rwhe_graph.viz import log_calibration
+
+    cfg = RenderConfig(n_stops=8, n_cameras=1, render_images=False, mount="eye-to-hand", seed=3)
+    problem = detect(rendered(cfg)[0])[0]
+    result = calibrate(problem, "c2", record_history=True)
+    log_calibration(result, tmp_path / "e2h.rrd")
+    chunks = _chunks(_print(tmp_path / "e2h.rrd"))
+    assert _rows(chunks, "/base/camera0", "Transform3D:translation") == 1
+    assert _rows(chunks, "/base/hand", "Transform3D:translation") == 8
+    assert _rows(chunks, "/base/hand/board", "Points3D:positions") == 1
+    assert _rows(chunks, "/base/truth/hand/board", "Transform3D:translation") == 1
+    assert _rows(chunks, "/base/camera0/image/detected", "Points2D:positions") == 8
