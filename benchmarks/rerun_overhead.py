@@ -7,7 +7,6 @@ in-process split (calibrate vs logging, after imports).
 """
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -31,7 +30,6 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
-    os.environ.setdefault("RERUN_ANALYTICS", "0")
     with tempfile.TemporaryDirectory() as tmp:
         base = [sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE), "--method",
                 "rp1", "-q"]

@@ -3,11 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from .errors import CalibrationError
+
+
+def _require_folder(flag: str, path) -> None:
+    """Fail before any work when an output would land in a folder that is not there."""
+    if path and not Path(path).resolve().parent.is_dir():
+        raise CalibrationError(f"{flag} {path}: folder does not exist")
+
+
+def _viewer() -> str:
+    import shutil
+
+    viewer = shutil.which("rerun")
+    if viewer is None:
+        raise CalibrationError("the rerun viewer is not on PATH (it ships with rerun-sdk);"
+                               " write a file with --rerun out.rrd and open it elsewhere")
+    return viewer
 
 
 def _matrix_text(name: str, matrix) -> str:
@@ -51,9 +68,7 @@ def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
     from .io import load_dataset, write_json_atomic
 
-    if args.output and not Path(args.output).resolve().parent.is_dir():
-        from .errors import CalibrationError
-        raise CalibrationError(f"--output {args.output}: folder does not exist")
+    _require_folder("--output", args.output)
     problem = load_dataset(args.dataset)
     if args.mount:
         problem = problem.replace(mount=args.mount)
@@ -93,27 +108,17 @@ def _preload_rerun():
 
 
 def _check_rerun_target(args):
-    from .errors import CalibrationError
-    if args.rerun and not Path(args.rerun).resolve().parent.is_dir():
-        raise CalibrationError(f"--rerun {args.rerun}: folder does not exist")
+    _require_folder("--rerun", args.rerun)
     if args.rerun_spawn:
-        import shutil
-        if shutil.which("rerun") is None:
-            raise CalibrationError("--rerun-spawn needs the rerun viewer on PATH (it ships with"
-                                   " rerun-sdk); write a file with --rerun out.rrd instead")
+        _viewer()
 
 
 def cmd_view(args) -> int:
-    import shutil
     import subprocess
 
-    from .errors import CalibrationError
     if not Path(args.recording).is_file():
         raise CalibrationError(f"{args.recording}: no such recording")
-    viewer = shutil.which("rerun")
-    if viewer is None:
-        raise CalibrationError("the rerun viewer is not on PATH (it ships with rerun-sdk)")
-    return subprocess.call([viewer, str(args.recording)])
+    return subprocess.call([_viewer(), str(args.recording)])
 
 
 def cmd_simulate(args) -> int:
@@ -121,7 +126,6 @@ def cmd_simulate(args) -> int:
 
     out = Path(args.out_dir)
     if out.exists() and any(out.iterdir()) and not args.force:
-        from .errors import CalibrationError
         raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
     if args.kind == "shah":
         from .simulate import shah_protocol
@@ -141,9 +145,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from .compare import compare, format_table, methods_for, to_csv
-    from .errors import CalibrationError
-    from .io import write_text_atomic, load_dataset, write_json_atomic
+    from .compare import CSV_FIELDS_LAST, columns, compare, format_table, methods_for
+    from .io import load_dataset, write_csv_atomic, write_json_atomic
 
     out = Path(args.output_dir)
     if not out.is_dir():
@@ -159,7 +162,7 @@ def cmd_compare(args) -> int:
                             progress=None if args.quiet else
                             lambda m: print(f"  running {m} ...", file=sys.stderr))
     print(format_table(rows))
-    write_text_atomic(out / "compare.csv", to_csv(rows))
+    write_csv_atomic(out / "compare.csv", rows, columns(rows) + CSV_FIELDS_LAST)
     write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
                                              "results": [r.document() for r in results]})
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
@@ -174,9 +177,9 @@ def cmd_compare(args) -> int:
 
 def cmd_experiment(args) -> int:
     from . import experiment
-    from .errors import CalibrationError
-    from .io import write_text_atomic
+    from .io import write_csv_atomic
 
+    _require_folder("--rerun", args.rerun)  # before minutes of trials, not after
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -186,13 +189,7 @@ def cmd_experiment(args) -> int:
 
     rows = experiment.run(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials,
                           n_stops=args.stops, workers=args.workers, progress=progress)
-    import csv
-    import io as _io
-    buf = _io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=experiment.FIELDS)
-    writer.writeheader()
-    writer.writerows(rows)
-    write_text_atomic(out / "shah_trials.csv", buf.getvalue())
+    write_csv_atomic(out / "shah_trials.csv", rows, list(experiment.FIELDS))
     print(f"wrote {out / 'shah_trials.csv'} ({len(rows)} rows)")
     stats = experiment.summary(rows)
     for d in args.datasets:
@@ -313,11 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("RERUN_ANALYTICS", "0")  # never phone home
     args = build_parser().parse_args(argv)
     if getattr(args, "stops", "unset") is None:
         args.stops = 25 if args.kind == "shah" else 20
-    from .errors import CalibrationError
     try:
         return args.func(args)
     except CalibrationError as exc:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io as _io
 import time
 
 from .calibrate import BASELINE_METHODS, PAPER_METHODS, Calibration, calibrate, needs_detection
@@ -87,10 +85,5 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def to_csv(rows: list[dict]) -> str:
-    buf = _io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns(rows) + ["error"], extrasaction="ignore")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow(row)
-    return buf.getvalue()
+#: Columns the CSV adds after the table's own: why a method failed.
+CSV_FIELDS_LAST = ["error"]

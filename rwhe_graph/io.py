@@ -17,6 +17,8 @@ The paper's layout (the authors' program, github amy-tabb/RWHEC-Tabb-AhmadYousef
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import tempfile
@@ -291,6 +293,15 @@ def write_text_atomic(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_csv_atomic(path: str | os.PathLike, rows: list[dict], fields: list[str]) -> None:
+    """Rows (dicts) as CSV with these columns, written atomically; other keys are left out."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomic(Path(path), buf.getvalue())
 
 
 def _public(path) -> None:

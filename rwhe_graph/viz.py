@@ -38,7 +38,8 @@ APP_ID = "rwhe-graph"
 
 
 def _rr():
-    os.environ.setdefault("RERUN_ANALYTICS", "0")
+    # Writing files sends nothing; rerun's analytics are configured off by `rerun analytics
+    # disable` (CI) or the tests' own config folder, not by an environment variable.
     import rerun as rr
 
     return rr

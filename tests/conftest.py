@@ -16,7 +16,6 @@ _CONFIG = Path(tempfile.mkdtemp(prefix="rwhe-test-config-"))
      "data_dir_path": str(_CONFIG / "data" / "rerun" / "analytics")}))
 os.environ["XDG_CONFIG_HOME"] = str(_CONFIG)
 os.environ["XDG_DATA_HOME"] = str(_CONFIG / "data")
-os.environ["RERUN_ANALYTICS"] = "0"
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "datasets" / "sample"
