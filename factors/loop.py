@@ -20,6 +20,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from ._custom import pair_factor
 from ._lie import SE3_GENERATORS, columns
 
 
@@ -75,22 +76,10 @@ def make_loop_factor(kind: str, noise: gtsam.noiseModel.Base, key_world_T_base: 
                      key_camera_T_hand: int, camera_T_world: np.ndarray,
                      hand_T_base: np.ndarray) -> gtsam.CustomFactor:
     """A ``CustomFactor`` on (X, Z) for one stop and camera; ``kind`` in c1, c2, geodesic."""
-    residual_fn = RESIDUALS[kind]
-    camera_T_world = np.asarray(camera_T_world, dtype=float)
-    hand_T_base = np.asarray(hand_T_base, dtype=float)
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H) -> np.ndarray:
-        world_T_base = values.atPose3(this.keys()[0]).matrix()
-        camera_T_hand = values.atPose3(this.keys()[1]).matrix()
-        if H is None:
-            return residual_fn(world_T_base, camera_T_hand, camera_T_world, hand_T_base)
-        residual, d_x, d_z = residual_fn(world_T_base, camera_T_hand, camera_T_world,
-                                         hand_T_base, jacobians=True)
-        H[0] = np.asfortranarray(d_x)
-        H[1] = np.asfortranarray(d_z)
-        return residual
-
-    return gtsam.CustomFactor(noise, [key_world_T_base, key_camera_T_hand], error)
+    return pair_factor(noise, (key_world_T_base, key_camera_T_hand),
+                       lambda values, key: values.atPose3(key).matrix(), RESIDUALS[kind],
+                       np.asarray(camera_T_world, dtype=float),
+                       np.asarray(hand_T_base, dtype=float))
 
 
 def make_c1_factor(noise, key_world_T_base, key_camera_T_hand, camera_T_world, hand_T_base):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from ._custom import pair_factor
 from ._lie import SO3_GENERATORS
 
 
@@ -43,19 +44,6 @@ ROTATION_RESIDUALS = {"c1": c1_rotation_residual, "c2": c2_rotation_residual}
 def make_rotation_factor(kind: str, noise, key_world_R_base: int, key_camera_R_hand: int,
                          camera_R_world: np.ndarray, hand_R_base: np.ndarray) -> gtsam.CustomFactor:
     """``kind`` in c1, c2: a CustomFactor on two Rot3 variables for one stop and camera."""
-    residual_fn = ROTATION_RESIDUALS[kind]
-    camera_R_world = np.asarray(camera_R_world, float)
-    hand_R_base = np.asarray(hand_R_base, float)
-
-    def error(this, values, H):
-        world_R_base = values.atRot3(this.keys()[0]).matrix()
-        camera_R_hand = values.atRot3(this.keys()[1]).matrix()
-        if H is None:
-            return residual_fn(world_R_base, camera_R_hand, camera_R_world, hand_R_base)
-        residual, d_x, d_z = residual_fn(world_R_base, camera_R_hand, camera_R_world,
-                                         hand_R_base, jacobians=True)
-        H[0] = np.asfortranarray(d_x)
-        H[1] = np.asfortranarray(d_z)
-        return residual
-
-    return gtsam.CustomFactor(noise, [key_world_R_base, key_camera_R_hand], error)
+    return pair_factor(noise, (key_world_R_base, key_camera_R_hand),
+                       lambda values, key: values.atRot3(key).matrix(), ROTATION_RESIDUALS[kind],
+                       np.asarray(camera_R_world, float), np.asarray(hand_R_base, float))
