@@ -27,7 +27,7 @@ from .detect import DetectionReport, detect
 from .errors import CalibrationError
 from .geometry import invert, rotation_angle_deg
 from .init import STARTS, closed_form_start, identity_start
-from .problem import Problem
+from .problem import Camera, Problem, Stop
 
 LOOP_METHODS = ("c1", "c2", "geodesic")
 SEPARABLE_METHODS = ("c1-separable", "c2-separable")
@@ -58,7 +58,6 @@ class Calibration:
 
     def chain_stops(self):
         """The stops with the B_i the graph used (eye-to-hand: base_T_hand)."""
-        from .problem import Stop
         return [Stop(hand_T_base=b, observations=s.observations)
                 for b, s in zip(self.robot_poses(), self.problem.stops)]
 
@@ -187,8 +186,8 @@ def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
                              weights, record_history, **sigmas)
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
-            type(c)(c.name, c.image_size, cal.K(), np.r_[cal.k(), c.dist[4:] if c.dist is not
-                                                        None else []])
+            Camera(c.name, c.image_size, cal.K(),
+                   np.r_[cal.k(), c.dist[4:] if c.dist is not None else []])
             for c, cal in zip(problem.cameras, solution.calibrations)])
     timing = {"detection": report.detection_s if report else 0.0,
               "intrinsics": report.intrinsics_s if report else 0.0,

@@ -14,8 +14,11 @@ import gtsam
 import numpy as np
 
 from factors.loop import make_loop_factor
+from factors.reprojection import make_reprojection_factor
+from factors.rotation import make_rotation_factor
 
 from .errors import CalibrationError
+from .geometry import make_pose
 
 LOOP_METHODS = ("c1", "c2", "geodesic")
 
@@ -168,8 +171,7 @@ def _solve(graph, initial, n_cameras, residual_dim, record_history, covariance,
     solution = Solution(world_T_base=values.atPose3(keys[0]).matrix(),
                         camera_T_hand=[values.atPose3(k).matrix() for k in keys[1:]],
                         iterations=iterations, initial_error=e0, final_error=e1, solve_s=solve_s,
-                        covariance=cov, history=history)
-    solution.values = values
+                        covariance=cov, history=history, values=values)
     return solution
 
 
@@ -181,11 +183,12 @@ def _initial_poses(world_T_base0, camera_T_hand0) -> gtsam.Values:
     return initial
 
 
-def _check_counts(loops, n_cameras):
-    counts = [sum(1 for lp in loops if lp.camera == d) for d in range(n_cameras)]
+def _check_counts(measurements, n_cameras, what="usable stops"):
+    """Per-camera counts of ``measurements`` (anything with ``.camera``); at least 3 each."""
+    counts = [sum(1 for m in measurements if m.camera == d) for d in range(n_cameras)]
     for d, count in enumerate(counts):
         if count < 3:
-            raise CalibrationError(f"camera {d} has {count} usable stops; at least 3 are needed")
+            raise CalibrationError(f"camera {d} has {count} {what}; at least 3 are needed")
     return counts
 
 
@@ -213,8 +216,6 @@ def solve_separable(kind: str, loops: list[Loop], n_cameras: int, world_T_base0:
                     record_history: bool = False, covariance: bool = True) -> Solution:
     """Separable c1 / c2 (paper Eq. 7-8, 11-12): rotations on a Rot3 graph, then the
     translations, which are linear once the rotations are fixed, by least squares."""
-    from factors.rotation import make_rotation_factor
-
     counts = _check_counts(loops, n_cameras)
     weights = camera_weights(counts) if weights is None else weights
     t0 = time.perf_counter()
@@ -233,8 +234,8 @@ def solve_separable(kind: str, loops: list[Loop], n_cameras: int, world_T_base0:
 
     def record(iteration, values, error):
         history.append((iteration, _rot_pose(values.atRot3(key_world_T_base())),
-                        [_rot_pose(values.atRot3(key_camera_T_hand(d))) for d in range(n_cameras)],
-                        error))
+                        [_rot_pose(values.atRot3(key_camera_T_hand(d)))
+                         for d in range(n_cameras)], error))
 
     values, iterations, e0, e1 = optimize(graph, initial, record=record if record_history else None)
     world_R_base = values.atRot3(key_world_T_base()).matrix()
@@ -254,9 +255,7 @@ def solve_separable(kind: str, loops: list[Loop], n_cameras: int, world_T_base0:
 
 
 def _rot_pose(rot: gtsam.Rot3) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = rot.matrix()
-    return out
+    return make_pose(rot.matrix(), np.zeros(3))
 
 
 def separable_translations(kind, loops, n_cameras, world_R_base, camera_R_hands, weights):
@@ -287,18 +286,10 @@ def separable_translations(kind, loops, n_cameras, world_R_base, camera_R_hands,
         raise CalibrationError("the stops leave the translations unobservable (rank-deficient"
                                " system); add stops with varied rotations")
     t = np.linalg.lstsq(A, b, rcond=None)[0]
-    world_T_base = np.eye(4)
-    world_T_base[:3, :3] = world_R_base
-    if kind == "c1":
-        world_T_base[:3, 3] = t[:3]
-    else:  # t[:3] belongs to X^-1 = [R_X^T, t~]; X = [R_X, -R_X t~]
-        world_T_base[:3, 3] = -world_R_base @ t[:3]
-    camera_T_hands = []
-    for d in range(n_cameras):
-        z = np.eye(4)
-        z[:3, :3], z[:3, 3] = camera_R_hands[d], t[3 + 3 * d: 6 + 3 * d]
-        camera_T_hands.append(z)
-    return world_T_base, camera_T_hands
+    # c2: t[:3] belongs to X^-1 = [R_X^T, t~], so X = [R_X, -R_X t~].
+    world_T_base = make_pose(world_R_base, t[:3] if kind == "c1" else -world_R_base @ t[:3])
+    return world_T_base, [make_pose(camera_R_hands[d], t[3 + 3 * d: 6 + 3 * d])
+                          for d in range(n_cameras)]
 
 
 @dataclass
@@ -331,13 +322,7 @@ def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corne
                        refine_intrinsics: bool = False, pixel_sigma: float = 1.0,
                        record_history: bool = False, covariance: bool = True) -> Solution:
     """rp1 (paper Eq. 16; fixed intrinsics) or rp2 (Eq. 17; Cal3DS2 variables per camera)."""
-    from factors.reprojection import make_reprojection_factor
-
-    counts = [sum(1 for im in images if im.camera == d) for d in range(n_cameras)]
-    for d, count in enumerate(counts):
-        if count < 3:
-            raise CalibrationError(f"camera {d} has {count} images with corners; at least 3"
-                                   " are needed for the reprojection methods")
+    counts = _check_counts(images, n_cameras, "images with corners")
     weights = camera_weights(counts) if weights is None else weights
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()

@@ -127,15 +127,14 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
         hand_pose = invert(B) if paths.mount == "eye-in-hand" else B
         rec.log(path(paths.hand), _transform(rr, hand_pose), rr.TransformAxes3D(size))
         if images:
-            _log_stop_images(rec, rr, result, paths, i)
+            _log_stop_images(rec, rr, result, paths, i, B)
 
 
-def _log_stop_images(rec, rr, result, paths, i):
+def _log_stop_images(rec, rr, result, paths, i, B):
     from .metrics import chain_camera_T_world, project
 
     p = result.problem
     corners3d = p.board.world_t_corners()
-    B = result.robot_poses()[i]
     for d, cam in enumerate(p.cameras):
         base = paths.image(cam.name)
         obs = p.stops[i].observations.get(cam.name)
