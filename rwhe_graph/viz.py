@@ -240,17 +240,20 @@ def _emit(rec, path, spawn, default_blueprint, log_fn):
         _write(rec, path, default_blueprint, log_fn)
 
 
+def _log_main(rec, rr, result, paths, images=True):
+    """What every recording holds: static context, the scene of ``result``, the truth."""
+    _log_static(rec, rr, result.problem, paths)
+    log_scene(rec, rr, result, paths, images=images)
+    log_truth(rec, rr, result, paths)
+
+
 def log_calibration(result, path=None, spawn: bool = False, images: bool = True):
     """Write (or, with ``spawn``, show) a recording of one calibration."""
-    rr = _rr()
-    p = result.problem
-    paths = Paths(p.mount)
-    rec = rr.RecordingStream(APP_ID)
+    rr, p = _rr(), result.problem
+    paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
 
     def log_all():
-        _log_static(rec, rr, p, paths)
-        log_scene(rec, rr, result, paths, images=images)
-        log_truth(rec, rr, result, paths)
+        _log_main(rec, rr, result, paths, images)
         log_history(rec, rr, result, paths)
         log_rae(rec, rr, result)
 
@@ -258,17 +261,12 @@ def log_calibration(result, path=None, spawn: bool = False, images: bool = True)
 
 
 def log_comparison(results, path=None, spawn: bool = False):
-    """Every method's frames under ``world/methods/<method>``; the first one in full."""
-    rr = _rr()
-    first = results[0]
-    p = first.problem
-    paths = Paths(p.mount)
-    rec = rr.RecordingStream(APP_ID)
+    """Every method's frames under ``<root>/methods/<method>``; the first one in full."""
+    rr, p = _rr(), results[0].problem
+    paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
 
     def log_all():
-        _log_static(rec, rr, p, paths)
-        log_scene(rec, rr, first, paths, images=True)
-        log_truth(rec, rr, first, paths)
+        _log_main(rec, rr, results[0], paths)
         for r in results:
             log_scene(rec, rr, r, paths, prefix=f"{paths.root}/methods/{r.method}/", images=False)
             log_history(rec, rr, r, paths, method=r.method)
