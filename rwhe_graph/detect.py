@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from .errors import CalibrationError
-from .geometry import invert, make_pose
+from .geometry import make_pose
 from .problem import MIN_STOPS, Board, Camera, Observation, Problem, Stop
 
 DISTORTION_MODELS = {
@@ -196,15 +196,3 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None) -> tup
         reports.append(report)
     detected = problem.replace(cameras=cameras, stops=stops)
     return detected, DetectionReport(reports, t_detect, t_intr)
-
-
-def reprojection_px(camera: Camera, camera_T_world: np.ndarray, world_t_points: np.ndarray) -> np.ndarray:
-    """(m, 2) pixels of world points seen through ``camera_T_world`` with OpenCV's model."""
-    rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-    px, _ = cv2.projectPoints(world_t_points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3],
-                              camera.K, camera.dist)
-    return px.reshape(-1, 2)
-
-
-__all__ = ["detect", "find_corners", "order_corners", "solve_pnp", "calibrate_intrinsics",
-           "reprojection_px", "DetectionReport", "CameraReport", "invert"]

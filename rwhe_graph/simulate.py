@@ -7,12 +7,15 @@ CLI writes them with :mod:`rwhe_graph.io`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from .geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
                        rotation_to_quaternion)
+from .io import load_dataset, write_native, write_paper_layout
+from .metrics import project
 from .problem import Board, Camera, Observation, Problem, Stop
 
 
@@ -161,17 +164,10 @@ def _sees_board(camera_T_world, K, dist, board, size, pad):
     cam = (camera_T_world[:3, :3] @ pts.T).T + camera_T_world[:3, 3]
     if np.any(cam[:, 2] < 50):
         return None
-    px = _project(camera_T_world, K, dist, pts)
+    px = project(K, dist, camera_T_world, pts)
     w, h = size
     inside = (px[:, 0] > pad) & (px[:, 0] < w - pad) & (px[:, 1] > pad) & (px[:, 1] < h - pad)
     return px[:board.n_corners] if inside.all() else None
-
-
-def _project(camera_T_world, K, dist, world_t_points):
-    rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-    px, _ = cv2.projectPoints(world_t_points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3],
-                              K, dist)
-    return px.reshape(-1, 2)
 
 
 def _ordering_is_unambiguous(corners_px, min_dv=15.0):
@@ -276,10 +272,6 @@ def rendered(cfg: RenderConfig):
 
 def write_rendered(cfg: RenderConfig, folder) -> Problem:
     """Render and write in the paper's layout plus ``ground_truth.json``."""
-    from pathlib import Path
-
-    from .io import load_dataset, write_native, write_paper_layout
-
     problem, images = rendered(cfg)
     folder = Path(folder)
     for d, cam in enumerate(problem.cameras):
