@@ -83,53 +83,50 @@ def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets, world
     return float(np.sqrt(np.mean(res ** 2))) if res.size else float("nan")
 
 
-def triangulate(views) -> np.ndarray:
-    """Least-squares 3-D point (3,) from ``views`` = [(K, dist, camera_T_world, pixel (2,))].
+def triangulate_views(views) -> np.ndarray:
+    """Least-squares 3-D points (m, 3) from ``views`` = [(K, dist, camera_T_world, (m, 2)
+    pixels)], all views seeing the same m points.
 
-    Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e.
-    the minimiser of the paper's Eq. 30 for one point.
+    Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
+    minimiser of the paper's Eq. 30 for each point; vectorised over the points, one
+    OpenCV call per view and iteration.
     """
     rows = []
     for K, dist, camera_T_world, px in views:
-        ray = cv2.undistortPoints(np.asarray(px, float).reshape(1, 1, 2), K,
-                                  np.zeros(5) if dist is None else dist).ravel()
+        rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
+                                   np.zeros(5) if dist is None else dist).reshape(-1, 2)
         P = camera_T_world[:3]
-        rows += [ray[0] * P[2] - P[0], ray[1] * P[2] - P[1]]
-    _, _, vt = np.linalg.svd(np.array(rows))
-    point = vt[-1][:3] / vt[-1][3]
+        rows += [rays[:, :1] * P[2] - P[0], rays[:, 1:] * P[2] - P[1]]
+    vt = np.linalg.svd(np.stack(rows, axis=1))[2]  # (m, 2 views, 4) -> one DLT per point
+    points = vt[:, -1, :3] / vt[:, -1, 3:]
     for _ in range(5):
-        residuals, jac = [], []
+        JtJ, Jtr = np.zeros((len(points), 3, 3)), np.zeros((len(points), 3))
         for K, dist, camera_T_world, px in views:
             rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-            proj, d = cv2.projectPoints(point.reshape(1, 1, 3), rvec, camera_T_world[:3, 3], K,
+            proj, d = cv2.projectPoints(points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3], K,
                                         np.zeros(5) if dist is None else dist)
-            residuals.append(proj.ravel() - px)
-            # d/d(point) = d/d(tvec) for a point in the world frame times R.
-            jac.append(d[:, 3:6] @ camera_T_world[:3, :3])
-        r, J = np.concatenate(residuals), np.vstack(jac)
-        step = np.linalg.lstsq(J, -r, rcond=None)[0]
-        point = point + step
-        if np.linalg.norm(step) < 1e-10:
+            # d(pixel)/d(point): the tvec columns times R, for a point in the world frame.
+            J = d[:, 3:6].reshape(-1, 2, 3) @ camera_T_world[:3, :3]
+            r = proj.reshape(-1, 2) - px
+            JtJ += np.einsum("mki,mkj->mij", J, J)
+            Jtr += np.einsum("mki,mk->mi", J, r)
+        step = np.linalg.solve(JtJ, -Jtr[..., None])[..., 0]
+        points = points + step
+        if np.abs(step).max() < 1e-10:
             break
-    return point
+    return points
 
 
 def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
-    """(m, 3) corners triangulated through the calibrated chain (paper Eq. 30); NaN where
-    fewer than two views saw a corner.  Arguments as for :func:`rae`."""
-    points = np.full((n_corners, 3), np.nan)
-    for j in range(n_corners):
-        views = []
-        for d, (name, K, dist) in enumerate(cameras):
-            for stop in stops:
-                obs = stop.observations.get(name)
-                if obs is None or obs.corners is None:
-                    continue
-                views.append((K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d],
-                                                            stop.hand_T_base), obs.corners[j]))
-        if len(views) >= 2:
-            points[j] = triangulate(views)
-    return points
+    """(m, 3) corners triangulated through the calibrated chain (paper Eq. 30); NaN when
+    fewer than two views saw the board.  Arguments as for :func:`rae`."""
+    views = [(K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d], stop.hand_T_base),
+              stop.observations[name].corners)
+             for d, (name, K, dist) in enumerate(cameras) for stop in stops
+             if name in stop.observations and stop.observations[name].corners is not None]
+    if len(views) < 2:
+        return np.full((n_corners, 3), np.nan)
+    return triangulate_views(views)
 
 
 def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=False) -> float:
