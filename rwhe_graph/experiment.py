@@ -12,6 +12,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from .calibrate import calibrate
+from .errors import CalibrationError
+from .simulate import shah_protocol
+
 DATASETS = {"I": 1.0, "II": 1000.0}
 METHODS = ("zhuang", "dornaika-horaud", "dornaika-horaud-iterative", "hirsh",
            "li-dual-quaternion", "li-kronecker", "shah", "c1", "c2", "c1-separable",
@@ -26,10 +30,6 @@ def etas(count: int = 19, largest: float = 0.25) -> np.ndarray:
 
 def run_trial(args) -> list[dict]:
     dataset, eta, trial, n_stops, methods = args
-    from .calibrate import calibrate
-    from .errors import CalibrationError
-    from .simulate import shah_protocol
-
     # One seed per (dataset, eta, trial) so that every method sees the same data.
     seed = (list(DATASETS).index(dataset) * 1_000_003 + int(round(eta * 1e6))) * 101 + trial
     problem = shah_protocol(n_stops, eta=eta, translation_scale=DATASETS[dataset], seed=seed)
