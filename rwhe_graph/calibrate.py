@@ -1,16 +1,7 @@
 """One calibration run: problem -> (detection) -> graph -> solution -> result document.
 
-The paper's unknowns map to frames by mount:
-
-=============  ===================  ===================  ==================
-mount          B_i (per stop)       X                    Z_d
-=============  ===================  ===================  ==================
-eye-in-hand    hand_T_base          world_T_base         camera_T_hand
-eye-to-hand    base_T_hand          board_T_hand         camera_T_base
-=============  ===================  ===================  ==================
-
-so that ``A_i X = Z_d B_i`` (``A_i = camera_T_world``) holds in both, and the
-same graph serves both.
+The graph works in the paper's symbols ``A_i X = Z_d B_i``; :mod:`.frames` says which
+frames they are for the problem's mount, so the same graph serves both mounts.
 """
 
 from __future__ import annotations
@@ -25,7 +16,7 @@ from . import metrics
 from .baselines import BASELINES
 from .detect import DetectionReport, detect
 from .errors import CalibrationError
-from .geometry import invert, rotation_angle_deg
+from .geometry import rotation_angle_deg
 from .init import STARTS, closed_form_start, identity_start
 from .problem import Camera, Problem, Stop
 
@@ -43,8 +34,8 @@ class Calibration:
 
     method: str
     problem: Problem                   # after detection
-    world_T_base: np.ndarray           # the paper's X (see module doc for eye-to-hand)
-    camera_T_hand: list[np.ndarray]    # the paper's Z_d
+    world_T_base: np.ndarray           # the paper's X (frames: problem.mount.X)
+    camera_T_hand: list[np.ndarray]    # the paper's Z_d (frames: problem.mount.Z)
     solution: graph_mod.Solution
     detection: DetectionReport | None
     timing_s: dict
@@ -53,7 +44,7 @@ class Calibration:
     triangulated_corners: np.ndarray | None = None  # (m, 3), for rae and the viewer
 
     def robot_poses(self) -> list[np.ndarray]:
-        """The B_i the graph used, by mount."""
+        """The B_i the graph used (frames: problem.mount.B)."""
         return loop_robot_poses(self.problem)
 
     def chain_stops(self):
@@ -63,14 +54,9 @@ class Calibration:
 
     def document(self) -> dict:
         p = self.problem
-        doc = {"method": self.method, "mount": p.mount, "units": p.units,
+        doc = {"method": self.method, "mount": p.mount.name, "units": p.units,
                "cameras": p.camera_names, "start": self.start}
-        if p.mount == "eye-in-hand":
-            doc["world_T_base"] = self.world_T_base.tolist()
-            doc["camera_T_hand"] = [z.tolist() for z in self.camera_T_hand]
-        else:
-            doc["hand_T_board"] = invert(self.world_T_base).tolist()
-            doc["camera_T_base"] = [z.tolist() for z in self.camera_T_hand]
+        doc.update(p.mount.unknowns_document(self.world_T_base, self.camera_T_hand))
         doc["intrinsics"] = [{"K": c.K.tolist() if c.K is not None else None,
                               "dist": c.dist.tolist() if c.dist is not None else None}
                              for c in p.cameras]
@@ -98,9 +84,7 @@ class Calibration:
 
 
 def loop_robot_poses(problem: Problem) -> list[np.ndarray]:
-    if problem.mount == "eye-in-hand":
-        return [s.hand_T_base for s in problem.stops]
-    return [invert(s.hand_T_base) for s in problem.stops]
+    return [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
 
 
 def needs_detection(problem: Problem) -> bool:
@@ -303,14 +287,10 @@ def compute_metrics(result: Calibration) -> dict:
 
 
 def ground_truth_errors(result: Calibration, gt: dict) -> dict | None:
-    p = result.problem
-    if p.mount == "eye-in-hand" and "world_T_base" in gt and "camera_T_hand" in gt:
-        true_x, true_z = np.asarray(gt["world_T_base"]), [np.asarray(z) for z in gt["camera_T_hand"]]
-    elif p.mount == "eye-to-hand" and "hand_T_board" in gt and "camera_T_base" in gt:
-        true_x = invert(np.asarray(gt["hand_T_board"]))
-        true_z = [np.asarray(z) for z in gt["camera_T_base"]]
-    else:
+    truth = result.problem.mount.truth(gt)
+    if truth is None:
         return None
+    true_x, true_z = truth
     out = {"X": metrics.ground_truth_errors(result.world_T_base, true_x),
            "Z": [metrics.ground_truth_errors(z, t) for z, t in zip(result.camera_T_hand, true_z)]}
     return out

@@ -34,15 +34,13 @@ def _matrix_text(name: str, matrix) -> str:
 
 def summary(doc: dict) -> str:
     start = f", start: {doc['start']}" if doc["start"] else ""
+    from .frames import mount
+
     lines = [f"method {doc['method']} ({doc['mount']}{start}), units {doc['units']}"]
-    if doc["mount"] == "eye-in-hand":
-        lines.append(_matrix_text("world_T_base (X)", doc["world_T_base"]))
-        for name, z in zip(doc["cameras"], doc["camera_T_hand"]):
-            lines.append(_matrix_text(f"camera_T_hand (Z) {name}", z))
-    else:
-        lines.append(_matrix_text("hand_T_board", doc["hand_T_board"]))
-        for name, z in zip(doc["cameras"], doc["camera_T_base"]):
-            lines.append(_matrix_text(f"camera_T_base {name}", z))
+    m = mount(doc["mount"])
+    lines.append(_matrix_text(f"{m.x_name} ({m.symbol(m.x_name)})", doc[m.x_name]))
+    for name, z in zip(doc["cameras"], doc[m.z_name]):
+        lines.append(_matrix_text(f"{m.z_name} ({m.symbol(m.z_name)}) {name}", z))
     m = doc["metrics"]
     for name, value in zip(doc["cameras"], m["rrmse_px"]):
         lines.append(f"reprojection RMSE {name}: "
@@ -216,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .calibrate import METHODS
     from .detect import DISTORTION_MODELS
     from .init import STARTS
-    from .problem import MOUNTS
+    from .frames import MOUNTS
 
     parser = argparse.ArgumentParser(prog="rwhe", description="Robot-world hand-eye(s) calibration"
                                      " on a gtsam factor graph (Tabb & Ahmad Yousef 2017).")

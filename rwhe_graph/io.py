@@ -255,7 +255,7 @@ def problem_to_native(problem: Problem, folder: Path) -> dict:
             if value:
                 entry[key] = value
         stops.append(entry)
-    doc = {"units": problem.units, "mount": problem.mount, "board": board, "cameras": cameras,
+    doc = {"units": problem.units, "mount": problem.mount.name, "board": board, "cameras": cameras,
            "stops": stops}
     if problem.internal_images:
         doc["internal_images"] = {k: [rel(p) for p in v] for k, v in problem.internal_images.items()}

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CalibrationError
+from .frames import EYE_IN_HAND, Mount, mount as mount_named
 from .geometry import orthonormalize, rotation_problem
 
-MOUNTS = ("eye-in-hand", "eye-to-hand")
 MIN_STOPS = 3
 
 
@@ -133,7 +133,7 @@ class Problem:
     board: Board
     cameras: list[Camera]
     stops: list[Stop]
-    mount: str = "eye-in-hand"
+    mount: Mount = EYE_IN_HAND  # or its name
     units: str = "mm"
     source: str = "<memory>"
     internal_images: dict[str, list[Path]] = field(default_factory=dict)
@@ -141,8 +141,10 @@ class Problem:
 
     def __post_init__(self):
         where = self.source
-        if self.mount not in MOUNTS:
-            raise CalibrationError(f"{where}: mount must be one of {MOUNTS}, got {self.mount!r}")
+        try:
+            self.mount = mount_named(self.mount)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
         if not self.cameras:
             raise CalibrationError(f"{where}: no cameras")
         names = [c.name for c in self.cameras]

@@ -12,6 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .frames import EYE_IN_HAND, Mount, mount as mount_named, reframe
 from .geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
                        rotation_to_quaternion)
 from .io import load_dataset, write_native, write_paper_layout
@@ -19,9 +20,9 @@ from .metrics import project
 from .problem import Board, Camera, Observation, Problem, Stop
 
 
-def ground_truth_doc(world_T_base, camera_T_hands, cameras=None) -> dict:
-    doc = {"world_T_base": np.asarray(world_T_base).tolist(),
-           "camera_T_hand": [np.asarray(z).tolist() for z in camera_T_hands]}
+def ground_truth_doc(mount: Mount, X, Zs, cameras=None) -> dict:
+    """``ground_truth.json`` of the paper's X and Z_d, in the result's names for ``mount``."""
+    doc = mount.unknowns_document(np.asarray(X), [np.asarray(z) for z in Zs])
     if cameras is not None:
         doc["intrinsics"] = [{"K": c.K.tolist(), "dist": c.dist.tolist()} for c in cameras]
     return doc
@@ -55,7 +56,7 @@ def shah_protocol(n_stops: int = 25, eta: float = 0.0, translation_scale: float 
     return Problem(board=Board(rows=6, cols=8, square=1.0), cameras=[Camera("camera0")],
                    stops=stops, units="mm" if translation_scale > 1 else "m",
                    source=f"shah(seed={seed}, eta={eta})",
-                   ground_truth=ground_truth_doc(world_T_base, [camera_T_hand]))
+                   ground_truth=ground_truth_doc(EYE_IN_HAND, world_T_base, [camera_T_hand]))
 
 
 # -- rendered images -----------------------------------------------------------
@@ -94,14 +95,28 @@ def _intrinsics(rng, width, height) -> Camera:
 
 
 def _rig(rng, n_cameras):
-    """camera_T_hand per camera: a forward-looking rig on the flange, 70 mm apart."""
-    camera_T_hands = []
+    """camera_T_rig per camera: forward-looking cameras 70 mm apart, about 90 mm out."""
+    camera_T_rigs = []
     for d in range(n_cameras):
-        hand_R_camera = quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.04, size=3)])
-        hand_t_camera = np.array([70.0 * d - 35.0 * (n_cameras - 1), 40.0, 90.0]) \
+        rig_R_camera = quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.04, size=3)])
+        rig_t_camera = np.array([70.0 * d - 35.0 * (n_cameras - 1), 40.0, 90.0]) \
             + rng.normal(scale=3.0, size=3)
-        camera_T_hands.append(invert(make_pose(hand_R_camera, hand_t_camera)))
-    return camera_T_hands
+        camera_T_rigs.append(invert(make_pose(rig_R_camera, rig_t_camera)))
+    return camera_T_rigs
+
+
+_FLIP = np.diag([1.0, -1.0, -1.0])
+
+#: carrier_T_board by what carries the board: fixed by the base it lies flat in front of
+#: the robot (z down into the table); on the hand it sits 120 mm out from the flange.
+_BOARD_ON = {
+    "base": lambda rng: make_pose(_FLIP @ quaternion_to_rotation(
+        np.r_[1.0, rng.normal(scale=0.05, size=3)]), np.array([550.0, -100.0, 20.0])),
+    "hand": lambda rng: make_pose(quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.1, size=3)]),
+                                  np.array([0.0, 20.0, 120.0])),
+}
+#: rig_T_carrier by what carries the cameras: the flange itself, or a stand ~1 m from the base.
+_RIG_ON = {"hand": np.eye(4), "base": make_pose(_FLIP, [-800.0, 0.0, 900.0])}
 
 
 def _look_at(camera_center, target, down_hint):
@@ -190,20 +205,14 @@ def rendered(cfg: RenderConfig):
     for d in range(cfg.n_cameras):
         K, dist = _intrinsics(rng, w, h)
         cams.append(Camera(name=f"camera{d}", image_size=(w, h), K=K, dist=dist))
-    # The loop A X = Z B in the mount's own unknowns (see calibrate.py): eye-in-hand
-    # X = world_T_base, Z = camera_T_hand; eye-to-hand X = board_T_hand, Z = camera_T_base.
-    camera_T_hands = _rig(rng, cfg.n_cameras)
-    if cfg.mount == "eye-in-hand":
-        # Board flat in front of the robot: world z points down into the table.
-        base_T_world = make_pose(np.diag([1.0, -1.0, -1.0]) @ quaternion_to_rotation(
-            np.r_[1.0, rng.normal(scale=0.05, size=3)]), np.array([550.0, -100.0, 20.0]))
-    else:
-        # Board 120 mm out from the flange; cameras about 1 m from the base.
-        base_T_world = make_pose(quaternion_to_rotation(np.r_[1.0, rng.normal(scale=0.1, size=3)]),
-                                 np.array([0.0, 20.0, 120.0]))  # hand_T_board
-        camera_T_hands = [z @ make_pose(np.diag([1.0, -1.0, -1.0]), [-800.0, 0.0, 900.0])
-                          for z in camera_T_hands]  # camera_T_base
-    world_T_base = invert(base_T_world)
+    mount = mount_named(cfg.mount)
+    # Cameras rigid with mount.camera_on, the board with mount.board_on (frames.py).
+    camera_T_carriers = [z @ _RIG_ON[mount.camera_on] for z in _rig(rng, cfg.n_cameras)]
+    carrier_T_board = _BOARD_ON[mount.board_on](rng)
+    board_frames = (mount.board_on, mount.board)
+    X = reframe(carrier_T_board, board_frames, mount.X)
+    X_inv = reframe(carrier_T_board, board_frames, mount.X[::-1])
+    Zs = [reframe(z, ("camera", mount.camera_on), mount.Z) for z in camera_T_carriers]
     board_center = np.array([(board.cols - 1) * board.square / 2,
                              (board.rows - 1) * board.square / 2, 0.0])
     rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) if cfg.render_images else None
@@ -227,11 +236,11 @@ def rendered(cfg: RenderConfig):
         target = board_center + np.r_[rng.normal(scale=0.12 * board.cols * board.square, size=2), 0]
         roll = np.radians(rng.uniform(-cfg.max_roll_deg, cfg.max_roll_deg))
         down = np.array([np.sin(roll), -np.cos(roll), 0.0])  # image down ~ world -y
-        lead_T_world = _look_at(target + distance * view, target, down)
-        hand_T_base = invert(camera_T_hands[lead]) @ lead_T_world @ world_T_base
-        camera_T_worlds = [z @ hand_T_base @ base_T_world for z in camera_T_hands]
+        lead_A = _look_at(target + distance * view, target, down)  # lead camera_T_board
+        B = invert(Zs[lead]) @ lead_A @ X
+        As = [z @ B @ X_inv for z in Zs]
         seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12)
-                for a, c in zip(camera_T_worlds, cams)]
+                for a, c in zip(As, cams)]
         seen = [px if px is not None and _ordering_is_unambiguous(px) else None for px in seen]
         if seen[lead] is None:
             continue
@@ -239,33 +248,26 @@ def rendered(cfg: RenderConfig):
             continue
         if miss and seen[-1] is not None:
             continue
-        true_hand_T_bases.append(hand_T_base)
-        observed = hand_T_base
+        true_hand_T_bases.append(mount.hand_T_base(B))
+        observed_B = B
         if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
             axis = rng.normal(size=3)
             axis *= np.radians(rng.normal(scale=cfg.robot_rotation_noise_deg)) / np.linalg.norm(axis)
             noise_R, _ = cv2.Rodrigues(axis)
-            observed = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm, size=3)) \
-                @ hand_T_base
-        stops.append(Stop(hand_T_base=observed if cfg.mount == "eye-in-hand" else invert(observed),
-                          observations={}))
+            observed_B = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm,
+                                                       size=3)) @ B
+        stops.append(Stop(hand_T_base=mount.hand_T_base(observed_B), observations={}))
         for d, cam in enumerate(cams):
             if cfg.render_images:
-                images[d].append(_render(rays[d], camera_T_worlds[d], board, rng, cfg))
+                images[d].append(_render(rays[d], As[d], board, rng, cfg))
             elif seen[d] is not None:
                 stops[-1].observations[cam.name] = Observation(
                     corners=seen[d] + rng.normal(scale=cfg.corner_noise_px, size=seen[d].shape))
-    if cfg.mount == "eye-in-hand":
-        gt = ground_truth_doc(world_T_base, camera_T_hands, cams)
-        gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
-    else:
-        gt = {"camera_T_base": [z.tolist() for z in camera_T_hands],
-              "hand_T_board": base_T_world.tolist(),
-              "intrinsics": ground_truth_doc(world_T_base, camera_T_hands, cams)["intrinsics"],
-              "hand_T_base": [invert(b).tolist() for b in true_hand_T_bases]}
+    gt = ground_truth_doc(mount, X, Zs, cams)
+    gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
     gt["render"] = {k: (v if not isinstance(v, Board) else None) for k, v in vars(cfg).items()}
     problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
-                      stops=stops, mount=cfg.mount, source=f"rendered(seed={cfg.seed})",
+                      stops=stops, mount=mount, source=f"rendered(seed={cfg.seed})",
                       ground_truth=gt)
     return problem, images
 
@@ -282,6 +284,6 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
             cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             problem.stops[i].observations[cam.name] = Observation(image=path)
     write_paper_layout(problem, folder)
-    if cfg.mount != "eye-in-hand":
-        write_native(problem, folder)  # the paper's layout has no mount; dataset.json does
+    if not problem.mount.paper_layout:
+        write_native(problem, folder)  # the paper's layout cannot say the mount; dataset.json does
     return load_dataset(folder)

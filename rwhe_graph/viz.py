@@ -1,8 +1,9 @@
 """rerun logging: the calibrated scene, every image with its residuals, the LM path.
 
-The math never imports this module.  Entity paths (README "Inspecting a
-calibration") for eye-in-hand; eye-to-hand swaps the tree (root ``base``, the
-cameras fixed under it, the board under ``base/hand``):
+The math never imports this module.  The tree of entities follows what is rigid
+with what (:attr:`.frames.Mount.scene_links`); for eye-in-hand (README "Inspecting
+a calibration"; eye-to-hand roots it at ``base``, the cameras fixed under it, the
+board under ``base/hand``):
 
     world                               board frame, RIGHT_HAND_Z_DOWN (z into the board)
     world/board                         Points3D corners + LineStrips3D outline
@@ -29,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .geometry import invert
+from .frames import mount as mount_named
 from .io import _public
 
 STOP_TIMELINE = "stop"
@@ -58,28 +59,37 @@ def residual_colors(lengths_px: np.ndarray) -> np.ndarray:
 
 
 class Paths:
-    """Entity paths by mount: the tree follows what is rigid with what."""
+    """Entity paths of the mount's scene tree (:attr:`.frames.Mount.scene_links`): the tree
+    follows what is rigid with what."""
 
-    def __init__(self, mount: str):
+    def __init__(self, mount):
         self.mount = mount
-        if mount == "eye-in-hand":
-            self.root, self.hand = "world", "world/base/hand"
-            self.board = "world/board"
-        else:
-            self.root, self.hand = "base", "base/hand"
-            self.board = "base/hand/board"
+        self.root = mount.scene_root
+        self.hand = mount.scene_path("hand")
+        self.board = mount.scene_path("board")
+        #: where the board's own points live (the triangulated corners go beside them)
+        self.board_frame = mount.scene_path(mount.board)
 
     def camera(self, name: str) -> str:
-        return f"{self.hand}/{name}" if self.mount == "eye-in-hand" else f"{self.root}/{name}"
+        return self.mount.scene_path("camera", name)
 
     def image(self, name: str) -> str:
         return f"{self.camera(name)}/image"
+
+    def links(self, camera_names):
+        """(entity path, link, camera index or None) of every logged link, root first."""
+        for link in self.mount.scene_links:
+            if link[1] == "camera":
+                for d, name in enumerate(camera_names):
+                    yield self.mount.scene_path("camera", name), link, d
+            else:
+                yield self.mount.scene_path(link[1]), link, None
 
 
 def blueprint(camera_names, mount="eye-in-hand"):
     import rerun.blueprint as rrb
 
-    paths = Paths(mount)
+    paths = Paths(mount_named(mount))
     images = [rrb.Spatial2DView(origin=paths.image(n), name=n) for n in camera_names]
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial3DView(origin=paths.root, name="scene"),
@@ -101,31 +111,34 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
               axis_length: float | None = None):
     """Board, base, hand per stop, cameras; ``prefix`` nests it (for several methods)."""
     p = result.problem
-    X = result.world_T_base
     size = axis_length or 2 * p.board.square
     robot = result.robot_poses()
+    mount = p.mount
 
     def path(s):
         return f"{prefix}{s}" if prefix else s
 
-    if paths.mount == "eye-in-hand":
-        rec.log(path("world/base"), _transform(rr, X), rr.TransformAxes3D(size * 2), static=True)
-    else:
-        rec.log(path("base/hand/board"), _transform(rr, invert(X)), static=True)
+    for entity, link, d in paths.links(p.camera_names):
+        if mount.link_source(link) not in ("X", "Z"):
+            continue  # B moves per stop (below); identity links need no transform
+        Z = result.camera_T_hand[d] if d is not None else None
+        transform = _transform(rr, mount.link_pose(link, result.world_T_base, Z, None))
+        if link[1] == "board":  # the board shows its own outline
+            rec.log(path(entity), transform, static=True)
+        else:
+            rec.log(path(entity), transform,
+                    rr.TransformAxes3D(size * 2 if link[1] == "base" else size), static=True)
     for d, cam in enumerate(p.cameras):
-        # eye-in-hand: hand_T_camera = Z^-1; eye-to-hand: base_T_camera = Z^-1.
-        rec.log(path(paths.camera(cam.name)), _transform(rr, invert(result.camera_T_hand[d])),
-                rr.TransformAxes3D(size), static=True)
         if cam.K is not None and cam.image_size is not None:
             rec.log(path(paths.image(cam.name)),
                     rr.Pinhole(image_from_camera=cam.K, resolution=list(cam.image_size),
                                camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=size * 2),
                     static=True)
+    hand_link = next(link for link in mount.scene_links if mount.link_source(link) == "B")
     for i, B in enumerate(robot):
         rec.set_time(STOP_TIMELINE, sequence=i)
-        # eye-in-hand: B = hand_T_base, log base_T_hand; eye-to-hand: B = base_T_hand.
-        hand_pose = invert(B) if paths.mount == "eye-in-hand" else B
-        rec.log(path(paths.hand), _transform(rr, hand_pose), rr.TransformAxes3D(size))
+        rec.log(path(paths.hand), _transform(rr, mount.link_pose(hand_link, None, None, B)),
+                rr.TransformAxes3D(size))
         if images:
             _log_stop_images(rec, rr, result, paths, i, B)
 
@@ -157,50 +170,55 @@ def _log_stop_images(rec, rr, result, paths, i, B):
         rec.log(f"plots/rmse_per_stop/{cam.name}", rr.Scalars(float(np.sqrt(np.mean(lengths ** 2)))))
 
 
+def _truth_path(paths: Paths, entity: str) -> str:
+    """The ground-truth copy of an entity: ``<root>/truth/<the rest of its path>``."""
+    return f"{paths.root}/truth/{entity[len(paths.root) + 1:]}"
+
+
 def log_truth(rec, rr, result, paths: Paths):
-    gt = result.problem.ground_truth or {}
-    size = 2 * result.problem.board.square
-    if paths.mount == "eye-in-hand" and "world_T_base" in gt:
-        rec.log("world/truth/base", _transform(rr, np.asarray(gt["world_T_base"])),
-                rr.TransformAxes3D(size * 2), static=True)
-        for name, z in zip(result.problem.camera_names, gt.get("camera_T_hand", [])):
-            rec.log(f"world/truth/base/hand/{name}", _transform(rr, invert(np.asarray(z))),
-                    rr.TransformAxes3D(size), static=True)
-        true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
-        for i, b in enumerate(true_b):
-            rec.set_time(STOP_TIMELINE, sequence=i)
-            rec.log("world/truth/base/hand", _transform(rr, invert(np.asarray(b))))
-    elif paths.mount == "eye-to-hand" and "hand_T_board" in gt:
-        for name, z in zip(result.problem.camera_names, gt.get("camera_T_base", [])):
-            rec.log(f"base/truth/{name}", _transform(rr, invert(np.asarray(z))),
-                    rr.TransformAxes3D(size), static=True)
-        rec.log("base/truth/hand/board", _transform(rr, np.asarray(gt["hand_T_board"])),
-                rr.TransformAxes3D(size), static=True)
-        true_b = gt.get("hand_T_base") or [s.hand_T_base.tolist() for s in result.problem.stops]
-        for i, b in enumerate(true_b):
-            rec.set_time(STOP_TIMELINE, sequence=i)
-            rec.log("base/truth/hand", _transform(rr, invert(np.asarray(b))))
+    p = result.problem
+    truth = p.mount.truth(p.ground_truth)
+    if truth is None:
+        return
+    true_x, true_zs = truth
+    size = 2 * p.board.square
+    for entity, link, d in paths.links(p.camera_names):
+        if p.mount.link_source(link) not in ("X", "Z") or (d is not None and d >= len(true_zs)):
+            continue
+        pose = p.mount.link_pose(link, true_x, true_zs[d] if d is not None else None, None)
+        rec.log(_truth_path(paths, entity), _transform(rr, pose),
+                rr.TransformAxes3D(size * 2 if link[1] == "base" else size), static=True)
+    true_hand_T_bases = p.ground_truth.get("hand_T_base") or [s.hand_T_base for s in p.stops]
+    hand_link = next(link for link in p.mount.scene_links if p.mount.link_source(link) == "B")
+    for i, hand_T_base in enumerate(true_hand_T_bases):
+        rec.set_time(STOP_TIMELINE, sequence=i)
+        B = p.mount.robot_pose(np.asarray(hand_T_base, dtype=float))
+        rec.log(_truth_path(paths, paths.hand),
+                _transform(rr, p.mount.link_pose(hand_link, None, None, B)))
 
 
 def log_history(rec, rr, result, paths: Paths, method: str | None = None):
+    """The LM error per iteration, and X per iteration where X places a frame on the root."""
     method = method or result.method
     size = 2 * result.problem.board.square
+    mount = result.problem.mount
+    x_link = next(link for link in mount.scene_links if mount.link_source(link) == "X")
     for iteration, X, _, error in result.solution.history:
         rec.set_time(ITERATION_TIMELINE, sequence=int(iteration))
         rec.log(f"plots/optimizer/{method}/error", rr.Scalars(float(error)))
-        if paths.mount == "eye-in-hand":
-            rec.log(f"world/optimizer/{method}/base", _transform(rr, X), rr.TransformAxes3D(size))
+        if x_link[0] == paths.root:
+            rec.log(f"{paths.root}/optimizer/{method}/{x_link[1]}",
+                    _transform(rr, mount.link_pose(x_link, X, None, None)),
+                    rr.TransformAxes3D(size))
 
 
 def log_rae(rec, rr, result):
-    p = result.problem
     if result.triangulated_corners is None:
         return
     points = result.triangulated_corners
     points = points[np.all(np.isfinite(points), axis=1)]
-    root = "world" if p.mount == "eye-in-hand" else "base/hand/board"
-    rec.log(f"{root}/rae/triangulated", rr.Points3D(points, radii=0.8, colors=[255, 80, 80]),
-            static=True)
+    rec.log(f"{Paths(result.problem.mount).board_frame}/rae/triangulated",
+            rr.Points3D(points, radii=0.8, colors=[255, 80, 80]), static=True)
 
 
 def _log_static(rec, rr, problem, paths):
