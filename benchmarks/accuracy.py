@@ -65,7 +65,7 @@ def make_problem(n_cameras, seed, n_stops, pixel, robot_deg, robot_mm, miss, ren
         return detect(rendered(cfg)[0])[0]
     import tempfile
 
-    from rwhe_graph.io import load_dataset
+    from rwhe_graph.readers import load_dataset
     from rwhe_graph.simulate import write_rendered
 
     with tempfile.TemporaryDirectory() as tmp:

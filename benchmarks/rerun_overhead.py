@@ -37,7 +37,7 @@ def main():
         logged = best_of(base + ["--rerun", str(Path(tmp) / "s.rrd")], args.repeat)
         sys.path.insert(0, str(ROOT))
         from rwhe_graph.calibrate import calibrate
-        from rwhe_graph.io import load_dataset
+        from rwhe_graph.readers import load_dataset
         from rwhe_graph.viz import log_calibration
 
         problem = load_dataset(SAMPLE)

@@ -185,8 +185,10 @@ def calibrate(problem: Problem, method: str = "c2", start: str = "closed-form",
 
 def corner_images(problem: Problem) -> list[graph_mod.ImageCorners]:
     robot = loop_robot_poses(problem)
-    return [graph_mod.ImageCorners(d, robot[i], problem.stops[i].observations[name].corners)
-            for d, name in enumerate(problem.camera_names) for i in problem.corner_stops(name)]
+    points = problem.board.points
+    return [graph_mod.ImageCorners(d, robot[i], obs.corners, points[obs.point_ids])
+            for d, name in enumerate(problem.camera_names) for i in problem.corner_stops(name)
+            for obs in [problem.stops[i].observations[name]]]
 
 
 def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, weights: bool,
@@ -218,15 +220,14 @@ def solve(problem: Problem, method: str, loops, world_T_base0, camera_T_hand0, w
     c2 = graph_mod.solve_loops("c2", loops, n, world_T_base0, camera_T_hand0, loop_weights,
                                covariance=False)
     intrinsics = [(c.K, c.dist) for c in problem.cameras]
-    corners = problem.board.world_t_corners()
-    rp1 = graph_mod.solve_reprojection(images, n, corners, intrinsics, c2.world_T_base,
+    rp1 = graph_mod.solve_reprojection(images, n, intrinsics, c2.world_T_base,
                                        c2.camera_T_hand, image_weights,
                                        record_history=record_history and method == "rp1",
                                        covariance=method == "rp1")
     stages = {"c2": c2.solve_s, "rp1": rp1.solve_s}
     if method == "rp1":
         return rp1, stages
-    rp2 = graph_mod.solve_reprojection(images, n, corners, intrinsics, rp1.world_T_base,
+    rp2 = graph_mod.solve_reprojection(images, n, intrinsics, rp1.world_T_base,
                                        rp1.camera_T_hand, image_weights, refine_intrinsics=True,
                                        record_history=record_history)
     stages["rp2"] = rp2.solve_s
@@ -252,7 +253,7 @@ def compute_metrics(result: Calibration) -> dict:
     X = result.world_T_base
     a_all, b_all, z_all = [], [], []
     rrmse, per_stop = [], []
-    corners = p.board.world_t_corners()
+    points = p.board.points
     for d, cam in enumerate(p.cameras):
         for i in p.pose_stops(cam.name):
             a_all.append(p.stops[i].observations[cam.name].camera_T_world)
@@ -260,11 +261,12 @@ def compute_metrics(result: Calibration) -> dict:
             z_all.append(result.camera_T_hand[d])
         idx = p.corner_stops(cam.name)
         if idx and cam.K is not None:
+            seen = [p.stops[i].observations[cam.name] for i in idx]
             res = metrics.reprojection_residuals(
                 cam.K, cam.dist, X, result.camera_T_hand[d], [robot[i] for i in idx],
-                [p.stops[i].observations[cam.name].corners for i in idx], corners)
-            rrmse.append(float(np.sqrt(np.mean(res ** 2))))
-            per_stop.append({int(i): float(np.sqrt(np.mean(r ** 2))) for i, r in zip(idx, res)})
+                [o.corners for o in seen], [points[o.point_ids] for o in seen])
+            rrmse.append(metrics.rms(res))
+            per_stop.append({int(i): metrics.rms([r]) for i, r in zip(idx, res)})
         else:
             rrmse.append(None)
             per_stop.append({})
@@ -276,8 +278,8 @@ def compute_metrics(result: Calibration) -> dict:
     if any(p.corner_stops(c.name) for c in p.cameras) and all(c.K is not None for c in p.cameras):
         result.triangulated_corners = metrics.triangulated_corners(
             [(c.name, c.K, c.dist) for c in p.cameras], X, result.camera_T_hand,
-            result.chain_stops(), p.board.n_corners)
-        m["rae"] = metrics.rae_of_points(result.triangulated_corners, corners)
+            result.chain_stops(), p.board.n_points)
+        m["rae"] = metrics.rae_of_points(result.triangulated_corners, points)
     else:
         m["rae"] = None
     gt = p.ground_truth

@@ -64,7 +64,8 @@ def summary(doc: dict) -> str:
 
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
-    from .io import load_dataset, write_json_atomic
+    from .readers import load_dataset
+    from .writers import write_json_atomic
 
     _require_folder("--output", args.output)
     problem = load_dataset(args.dataset)
@@ -120,7 +121,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .io import write_native
+    from .readers import native
 
     out = Path(args.out_dir)
     if out.exists() and any(out.iterdir()) and not args.force:
@@ -129,7 +130,7 @@ def cmd_simulate(args) -> int:
         from .simulate import shah_protocol
         problem = shah_protocol(n_stops=args.stops, eta=args.eta,
                                 translation_scale=args.translation_scale, seed=args.seed)
-        write_native(problem, out)
+        native.write(problem, out)
     else:
         from .simulate import RenderConfig, write_rendered
         cfg = RenderConfig(n_stops=args.stops, n_cameras=args.cameras,
@@ -144,7 +145,8 @@ def cmd_simulate(args) -> int:
 
 def cmd_compare(args) -> int:
     from .compare import CSV_FIELDS_LAST, columns, compare, format_table, methods_for
-    from .io import load_dataset, write_csv_atomic, write_json_atomic
+    from .readers import load_dataset
+    from .writers import write_csv_atomic, write_json_atomic
 
     out = Path(args.output_dir)
     if not out.is_dir():
@@ -175,7 +177,7 @@ def cmd_compare(args) -> int:
 
 def cmd_experiment(args) -> int:
     from . import experiment
-    from .io import write_csv_atomic
+    from .writers import write_csv_atomic
 
     _require_folder("--rerun", args.rerun)  # before minutes of trials, not after
     out = Path(args.out_dir)

@@ -294,11 +294,13 @@ def separable_translations(kind, loops, n_cameras, world_R_base, camera_R_hands,
 
 @dataclass
 class ImageCorners:
-    """One image for the reprojection methods: camera index, robot pose, (m, 2) corners."""
+    """One image for the reprojection methods: camera index, the paper's B_i, the (k, 2)
+    corners (pixels) and the (k, 3) board points they are."""
 
     camera: int
     hand_T_base: np.ndarray
     corners: np.ndarray
+    points: np.ndarray
 
 
 def key_calibration(camera: int) -> int:
@@ -316,7 +318,7 @@ def calibration_of(K: np.ndarray, dist: np.ndarray | None):
     return cal, float(dist[4])
 
 
-def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corners: np.ndarray,
+def solve_reprojection(images: list[ImageCorners], n_cameras: int,
                        intrinsics: list[tuple[np.ndarray, np.ndarray]], world_T_base0,
                        camera_T_hand0, weights: list[float] | None = None,
                        refine_intrinsics: bool = False, pixel_sigma: float = 1.0,
@@ -328,16 +330,18 @@ def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corne
     graph = gtsam.NonlinearFactorGraph()
     initial = _initial_poses(world_T_base0, camera_T_hand0)
     calibrations = [calibration_of(K, dist) for K, dist in intrinsics]
-    m = len(world_t_corners)
-    noises = {d: gtsam.noiseModel.Isotropic.Sigma(2 * m, pixel_sigma / np.sqrt(w))
-              for d, w in enumerate(weights) if w > 0}
+    noises = {}  # by (camera, corners in view)
     for im in images:
         cal, k3 = calibrations[im.camera]
         kwargs = ({"key_calibration": key_calibration(im.camera)} if refine_intrinsics
                   else {"calibration": cal})
-        graph.add(make_reprojection_factor(noises[im.camera], key_world_T_base(),
+        size = (im.camera, len(im.corners))
+        if size not in noises:
+            noises[size] = gtsam.noiseModel.Isotropic.Sigma(
+                2 * size[1], pixel_sigma / np.sqrt(weights[im.camera]))
+        graph.add(make_reprojection_factor(noises[size], key_world_T_base(),
                                            key_camera_T_hand(im.camera), im.hand_T_base,
-                                           world_t_corners, im.corners, k3=k3, **kwargs))
+                                           im.points, im.corners, k3=k3, **kwargs))
     extra = []
     if refine_intrinsics:
         for d, (cal, _) in enumerate(calibrations):
@@ -347,7 +351,8 @@ def solve_reprojection(images: list[ImageCorners], n_cameras: int, world_t_corne
                       gtsam.noiseModel.Diagonal.Precisions(np.r_[0.0, 0.0, 1e12, [0.0] * 6])))
             extra.append(key_calibration(d))
     build_s = time.perf_counter() - t0
-    solution = _solve(graph, initial, n_cameras, 2 * m * len(images), record_history, covariance,
+    solution = _solve(graph, initial, n_cameras, sum(2 * len(im.corners) for im in images),
+                      record_history, covariance,
                       extra_keys=extra)
     solution.solve_s += build_s
     if refine_intrinsics:

@@ -66,67 +66,86 @@ def chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base) -> np.ndarray
 
 
 def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
-                           world_t_corners) -> np.ndarray:
-    """(n, m) pixel distances between detected corners and the chain's reprojections."""
+                           world_t_corners) -> list[np.ndarray]:
+    """Per view, the (k,) pixel distances between detected corners and the chain's
+    reprojections.  ``world_t_corners``: one (m, 3) array for every view, or a list of
+    each view's (k, 3) points (partial views)."""
+    per_view = isinstance(world_t_corners, (list, tuple))
     out = []
-    for hand_T_base, corners in zip(hand_T_bases, corner_sets):
+    for v, (hand_T_base, corners) in enumerate(zip(hand_T_bases, corner_sets)):
+        points = world_t_corners[v] if per_view else world_t_corners
         px = project(K, dist, chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base),
-                     world_t_corners)
+                     points)
         out.append(np.linalg.norm(px - corners, axis=1))
-    return np.array(out)
+    return out
+
+
+def rms(values) -> float:
+    """Root mean square over arrays of any lengths (NaN when empty)."""
+    flat = np.concatenate([np.ravel(v) for v in values]) if len(values) else np.zeros(0)
+    return float(np.sqrt(np.mean(flat ** 2))) if flat.size else float("nan")
 
 
 def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets, world_t_corners) -> float:
     """Eq. 29: reprojection RMS error through the calibrated chain, pixels."""
-    res = reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
-                                 world_t_corners)
-    return float(np.sqrt(np.mean(res ** 2))) if res.size else float("nan")
+    return rms(reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases,
+                                      corner_sets, world_t_corners))
 
 
-def triangulate_views(views) -> np.ndarray:
-    """Least-squares 3-D points (m, 3) from ``views`` = [(K, dist, camera_T_world, (m, 2)
-    pixels)], all views seeing the same m points.
+def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
+    """Least-squares 3-D points (n, 3) from ``views`` = [(K, dist, camera_T_world, (k, 2)
+    pixels[, (k,) point ids])]; without ids every view sees the same n points in order.
 
     Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
     minimiser of the paper's Eq. 30 for each point; vectorised over the points, one
-    OpenCV call per view and iteration.
+    OpenCV call per view and iteration.  A view adds nothing to a point it did not see
+    (its rows are zero), so a point seen by fewer than two views comes out NaN.
     """
-    rows = []
-    for K, dist, camera_T_world, px in views:
+    views = [v if len(v) == 5 else (*v, np.arange(len(v[3]))) for v in views]
+    n = n_points if n_points is not None else max(int(v[4].max()) + 1 for v in views)
+    seen = np.zeros((n, len(views)), bool)
+    rows = np.zeros((n, 2 * len(views), 4))
+    for k, (K, dist, camera_T_world, px, ids) in enumerate(views):
         rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
                                    np.zeros(5) if dist is None else dist).reshape(-1, 2)
         P = camera_T_world[:3]
-        rows += [rays[:, :1] * P[2] - P[0], rays[:, 1:] * P[2] - P[1]]
-    vt = np.linalg.svd(np.stack(rows, axis=1))[2]  # (m, 2 views, 4) -> one DLT per point
-    points = vt[:, -1, :3] / vt[:, -1, 3:]
+        rows[ids, 2 * k] = rays[:, :1] * P[2] - P[0]
+        rows[ids, 2 * k + 1] = rays[:, 1:] * P[2] - P[1]
+        seen[ids, k] = True
+    enough = seen.sum(axis=1) >= 2
+    points = np.full((n, 3), np.nan)
+    vt = np.linalg.svd(rows[enough])[2]  # (m, 2 views, 4) -> one DLT per point
+    points[enough] = vt[:, -1, :3] / vt[:, -1, 3:]
     for _ in range(5):
-        JtJ, Jtr = np.zeros((len(points), 3, 3)), np.zeros((len(points), 3))
-        for K, dist, camera_T_world, px in views:
+        JtJ, Jtr = np.zeros((n, 3, 3)), np.zeros((n, 3))
+        for K, dist, camera_T_world, px, ids in views:
             rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-            proj, d = cv2.projectPoints(points.reshape(-1, 1, 3), rvec, camera_T_world[:3, 3], K,
+            proj, d = cv2.projectPoints(points[ids].reshape(-1, 1, 3), rvec,
+                                        camera_T_world[:3, 3], K,
                                         np.zeros(5) if dist is None else dist)
             # d(pixel)/d(point): the tvec columns times R, for a point in the world frame.
             J = d[:, 3:6].reshape(-1, 2, 3) @ camera_T_world[:3, :3]
             r = proj.reshape(-1, 2) - px
-            JtJ += np.einsum("mki,mkj->mij", J, J)
-            Jtr += np.einsum("mki,mk->mi", J, r)
-        step = np.linalg.solve(JtJ, -Jtr[..., None])[..., 0]
-        points = points + step
-        if np.abs(step).max() < 1e-10:
+            JtJ[ids] += np.einsum("mki,mkj->mij", J, J)
+            Jtr[ids] += np.einsum("mki,mk->mi", J, r)
+        step = np.linalg.solve(JtJ[enough], -Jtr[enough][..., None])[..., 0]
+        points[enough] = points[enough] + step
+        if not step.size or np.abs(step).max() < 1e-10:
             break
     return points
 
 
 def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
-    """(m, 3) corners triangulated through the calibrated chain (paper Eq. 30); NaN when
-    fewer than two views saw the board.  Arguments as for :func:`rae`."""
+    """(n, 3) target points triangulated through the calibrated chain (paper Eq. 30); NaN
+    for points fewer than two views saw.  Arguments as for :func:`rae`."""
     views = [(K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d], stop.hand_T_base),
-              stop.observations[name].corners)
+              obs.corners, obs.point_ids if obs.point_ids is not None
+              else np.arange(len(obs.corners)))
              for d, (name, K, dist) in enumerate(cameras) for stop in stops
-             if name in stop.observations and stop.observations[name].corners is not None]
+             for obs in [stop.observations.get(name)] if obs is not None and obs.corners is not None]
     if len(views) < 2:
         return np.full((n_corners, 3), np.nan)
-    return triangulate_views(views)
+    return triangulate_views(views, n_corners)
 
 
 def rae(cameras, world_T_base, camera_T_hands, stops, world_t_corners, squared=False) -> float:

@@ -1,12 +1,13 @@
-"""The data model: board, cameras, robot stops and what each camera saw at each stop.
+"""The data model: target, cameras, robot stops and what each camera saw at each stop.
 
-Frames (see README "Frames"): ``world`` is the calibration board, ``base`` the
-robot base, ``hand`` the end-effector, ``camera`` one camera.  The paper's
-``A_i X = Z B_i`` reads ``camera_T_world @ world_T_base = camera_T_hand @ hand_T_base``.
+Frames (README "Frames"): the board's frame (the paper's ``world`` when the board
+stands still), ``base`` the robot base, ``hand`` the end-effector, ``camera`` one
+camera.  A stop always holds the robot's ``hand_T_base``; what the paper's A, B, X
+and Z are for the problem's mount is :mod:`.frames`' business.
 
-In eye-to-hand mode the camera is fixed beside the robot and the board rides
-on the hand; the same classes hold the data, ``camera_T_world`` then being the
-camera-to-board pose seen by PnP (the ``world`` frame *is* the board frame).
+Validation builds new objects: the caller's stops and observations are never
+changed, and validating an already valid problem again (``replace``) changes no
+number.
 """
 
 from __future__ import annotations
@@ -14,75 +15,32 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
 from .errors import CalibrationError
 from .frames import EYE_IN_HAND, Mount, mount as mount_named
 from .geometry import orthonormalize, rotation_problem
+from .targets import Chessboard, Target
 
 MIN_STOPS = 3
 
 
 @dataclass(frozen=True)
-class Board:
-    """A chessboard of ``rows`` x ``cols`` inner corners, ``square`` units apart.
+class Camera:
+    """One camera.
 
-    Corner ``k = r * cols + c`` sits at ``(c * square, r * square_height, 0)`` in
-    the world frame, the convention of the paper's own program.
+    Attributes
+    ----------
+    name : str - folder / key name, e.g. ``"camera0"``
+    image_size : (width, height) pixels, optional
+    K : (3, 3) array, optional - intrinsic matrix, pixels
+    dist : (5,) array, optional - OpenCV distortion k1 k2 p1 p2 [k3]
     """
 
-    rows: int
-    cols: int
-    square: float
-    square_height: float | None = None
-    kind: str = "chessboard"
-    #: How detected corners are put in board order (see ``detect.order_corners``):
-    #: "paper" - corner 0 below the last in the image (the paper program's rule);
-    #: "black-corner" - corner 0 diagonally next to a black outer corner square, which
-    #: is unambiguous for any camera roll but needs rows + cols odd.
-    corner_order: str = "paper"
-
-    def __post_init__(self):
-        if self.corner_order not in ("paper", "black-corner"):
-            raise CalibrationError(f"board corner_order must be 'paper' or 'black-corner',"
-                                   f" got {self.corner_order!r}")
-        if self.corner_order == "black-corner" and (self.rows + self.cols) % 2 == 0:
-            raise CalibrationError(
-                f"a {self.cols}x{self.rows} chessboard looks the same turned by 180 degrees, so"
-                " corner_order 'black-corner' cannot fix its origin; use 'paper'")
-        if self.kind != "chessboard":
-            raise CalibrationError(
-                f"board type {self.kind!r} is not supported yet; use a chessboard"
-                " (board.type = 'chessboard')")
-        if self.rows < 2 or self.cols < 2:
-            raise CalibrationError(
-                f"board needs at least 2x2 inner corners, got rows={self.rows} cols={self.cols}")
-        if not (np.isfinite(self.square) and self.square > 0):
-            raise CalibrationError(f"board square size must be a positive number, got {self.square}")
-
-    @property
-    def pattern_size(self) -> tuple[int, int]:
-        """OpenCV's (columns, rows) of inner corners."""
-        return (self.cols, self.rows)
-
-    @property
-    def n_corners(self) -> int:
-        return self.rows * self.cols
-
-    def world_t_corners(self) -> np.ndarray:
-        """(rows*cols, 3) corner positions in the world (board) frame, dataset units."""
-        sh = self.square if self.square_height is None else self.square_height
-        r, c = np.divmod(np.arange(self.n_corners), self.cols)
-        return np.column_stack([c * self.square, r * sh, np.zeros(self.n_corners)]).astype(float)
-
-
-@dataclass(frozen=True)
-class Camera:
-    """One camera. ``K`` (3, 3) pixels and ``dist`` (OpenCV order k1 k2 p1 p2 [k3 ...])."""
-
     name: str
-    image_size: tuple[int, int] | None = None  # (width, height) pixels
+    image_size: tuple[int, int] | None = None
     K: np.ndarray | None = None
     dist: np.ndarray | None = None
 
@@ -101,39 +59,61 @@ class Camera:
             object.__setattr__(self, "dist", dist)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Observation:
     """What one camera saw at one stop.
 
-    ``image``: path of the image (None for pose-only data); ``corners``: (m, 2)
-    detected corners in pixels, board order; ``camera_T_world``: (4, 4) board
-    pose from PnP or from the file.
+    Attributes
+    ----------
+    image : Path, optional - the image file (None for pose-only data)
+    corners : (k, 2) array, optional - detected target points, pixels
+    camera_T_world : (4, 4) array, optional - the board's pose in the camera (PnP or
+        the file), dataset units; the paper's A_i
+    searched : bool - detection has looked at ``image``; an image without the board
+        keeps its observation (the viewer shows it) with no corners and no pose
+    point_ids : (k,) int array, optional - which target points ``corners`` are (rows
+        of ``Target.points``); None means all of them, in order
     """
 
     image: Path | None = None
     corners: np.ndarray | None = None
     camera_T_world: np.ndarray | None = None
-    #: Set once detection looked at ``image``; an image without the board keeps its
-    #: observation (so the viewer can show it) with no corners and no pose.
     searched: bool = False
+    point_ids: np.ndarray | None = None
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class Stop:
-    """One robot stop: ``hand_T_base`` (4, 4), the paper's B_i, and per-camera observations."""
+    """One robot stop: ``hand_T_base`` (4, 4), and per-camera observations by camera name.
+
+    A problem's stops are validated copies whose observations are read-only.
+    """
 
     hand_T_base: np.ndarray
     observations: dict[str, Observation] = field(default_factory=dict)
 
 
-@dataclass
-class Problem:
-    """Everything one calibration needs, validated on construction."""
 
-    board: Board
+@dataclass(frozen=True)
+class Problem:
+    """Everything one calibration needs, validated on construction.
+
+    Attributes
+    ----------
+    board : Target - the calibration target (a :class:`~.targets.Chessboard`, ...)
+    cameras : list of Camera
+    stops : list of Stop - at least 3
+    mount : Mount or its name - ``"eye-in-hand"`` (default) or ``"eye-to-hand"``
+    units : str - the unit of every translation (``"mm"``)
+    source : str - where it came from, for messages
+    internal_images : {camera name: [Path]} - extra images for intrinsics only
+    ground_truth : dict, optional - ``ground_truth.json``
+    """
+
+    board: Target
     cameras: list[Camera]
     stops: list[Stop]
-    mount: Mount = EYE_IN_HAND  # or its name
+    mount: Mount = EYE_IN_HAND
     units: str = "mm"
     source: str = "<memory>"
     internal_images: dict[str, list[Path]] = field(default_factory=dict)
@@ -142,9 +122,12 @@ class Problem:
     def __post_init__(self):
         where = self.source
         try:
-            self.mount = mount_named(self.mount)
+            object.__setattr__(self, "mount", mount_named(self.mount))
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
+        if not isinstance(self.board, Target):
+            raise CalibrationError(f"{where}: board must be a calibration target, got"
+                                   f" {type(self.board).__name__}")
         if not self.cameras:
             raise CalibrationError(f"{where}: no cameras")
         names = [c.name for c in self.cameras]
@@ -154,23 +137,47 @@ class Problem:
             raise CalibrationError(
                 f"{where}: {len(self.stops)} robot stops; at least {MIN_STOPS} are needed"
                 " (more, with varied rotations, for a good calibration)")
-        for i, stop in enumerate(self.stops):
-            stop.hand_T_base = _checked_pose(stop.hand_T_base, f"{where}: stop {i}: hand_T_base")
-            for cam, obs in stop.observations.items():
-                if cam not in names:
+        object.__setattr__(self, "cameras", list(self.cameras))
+        object.__setattr__(self, "stops", [self._checked_stop(i, s, names)
+                                           for i, s in enumerate(self.stops)])
+
+    def _checked_stop(self, i: int, stop: Stop, names: list[str]) -> Stop:
+        where = f"{self.source}: stop {i}"
+        for cam in stop.observations:
+            if cam not in names:
+                raise CalibrationError(f"{where} has an observation for unknown camera {cam!r}"
+                                       f" (cameras: {names})")
+        observations = {cam: self._checked_observation(f"{where}, camera {cam}", obs)
+                        for cam, obs in stop.observations.items()}
+        return Stop(_checked_pose(stop.hand_T_base, f"{where}: hand_T_base"),
+                    MappingProxyType(observations))
+
+    def _checked_observation(self, where: str, obs: Observation) -> Observation:
+        pose, corners, ids = obs.camera_T_world, obs.corners, obs.point_ids
+        if pose is not None:
+            pose = _checked_pose(pose, f"{where}: camera_T_world")
+        if corners is not None:
+            corners = np.asarray(corners, dtype=float).reshape(-1, 2)
+            n = self.board.n_points
+            if ids is None:
+                if corners.shape[0] != n:
                     raise CalibrationError(
-                        f"{where}: stop {i} has an observation for unknown camera {cam!r}"
-                        f" (cameras: {names})")
-                if obs.camera_T_world is not None:
-                    obs.camera_T_world = _checked_pose(
-                        obs.camera_T_world, f"{where}: stop {i}, camera {cam}: camera_T_world")
-                if obs.corners is not None:
-                    corners = np.asarray(obs.corners, dtype=float).reshape(-1, 2)
-                    if corners.shape[0] != self.board.n_corners or not np.all(np.isfinite(corners)):
-                        raise CalibrationError(
-                            f"{where}: stop {i}, camera {cam}: expected {self.board.n_corners}"
-                            f" finite corners, got {corners.shape[0]}")
-                    obs.corners = corners
+                        f"{where}: expected {n} corners (or point ids beside them), got"
+                        f" {corners.shape[0]}")
+                ids = np.arange(n)
+            else:
+                ids = np.asarray(ids).ravel()
+                if ids.shape != (len(corners),) or not np.issubdtype(ids.dtype, np.integer) \
+                        or (ids.size and (ids.min() < 0 or ids.max() >= n)) \
+                        or len(np.unique(ids)) != ids.size:
+                    raise CalibrationError(
+                        f"{where}: point_ids must be {len(corners)} distinct whole numbers in"
+                        f" 0..{n - 1}, one per corner")
+            if not np.all(np.isfinite(corners)):
+                raise CalibrationError(f"{where}: corners have NaN or inf")
+        elif ids is not None:
+            raise CalibrationError(f"{where}: point_ids without corners")
+        return dataclasses.replace(obs, camera_T_world=pose, corners=corners, point_ids=ids)
 
     # -- convenience views -------------------------------------------------
 
@@ -202,4 +209,14 @@ def _checked_pose(matrix, what: str) -> np.ndarray:
     problem = rotation_problem(matrix)
     if problem:
         raise CalibrationError(f"{what}: {problem}; fix the pose in the file")
-    return orthonormalize(matrix)
+    if not matrix.flags.writeable and rotation_problem(matrix, 1e-12) is None:
+        return matrix  # snapped before (see below)
+    # Snapped once and made read-only, so that validating again (replace, new stops
+    # from detection) never re-projects it: an SVD of a rotation is not bit-exact, and
+    # that drift once flipped a borderline rp2 run.
+    snapped = orthonormalize(matrix)
+    snapped.flags.writeable = False
+    return snapped
+
+
+__all__ = ["Camera", "Chessboard", "MIN_STOPS", "Observation", "Problem", "Stop"]

@@ -15,9 +15,10 @@ import numpy as np
 from .frames import EYE_IN_HAND, Mount, mount as mount_named, reframe
 from .geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
                        rotation_to_quaternion)
-from .io import load_dataset, write_native, write_paper_layout
+from .readers import load_dataset, native, paper
 from .metrics import project
-from .problem import Board, Camera, Observation, Problem, Stop
+from .problem import Camera, Observation, Problem, Stop
+from .targets import Chessboard, Target
 
 
 def ground_truth_doc(mount: Mount, X, Zs, cameras=None) -> dict:
@@ -53,7 +54,7 @@ def shah_protocol(n_stops: int = 25, eta: float = 0.0, translation_scale: float 
             hand_T_base = make_pose(quaternion_to_rotation(q), hand_T_base[:3, 3])
         stops.append(Stop(hand_T_base=hand_T_base,
                           observations={"camera0": Observation(camera_T_world=camera_T_world)}))
-    return Problem(board=Board(rows=6, cols=8, square=1.0), cameras=[Camera("camera0")],
+    return Problem(board=Chessboard(rows=6, cols=8, square=1.0), cameras=[Camera("camera0")],
                    stops=stops, units="mm" if translation_scale > 1 else "m",
                    source=f"shah(seed={seed}, eta={eta})",
                    ground_truth=ground_truth_doc(EYE_IN_HAND, world_T_base, [camera_T_hand]))
@@ -68,7 +69,7 @@ class RenderConfig:
     n_stops: int = 20
     n_cameras: int = 1
     image_size: tuple[int, int] = (640, 480)
-    board: Board = field(default_factory=lambda: Board(rows=6, cols=8, square=25.0))
+    board: Chessboard = field(default_factory=lambda: Chessboard(rows=6, cols=8, square=25.0))
     distance_mm: tuple[float, float] = (330.0, 600.0)
     max_tilt_deg: float = 40.0
     max_roll_deg: float = 30.0
@@ -140,7 +141,7 @@ def _rays(K, dist, size, supersample):
     return np.vstack([und.T, np.ones(len(und))]).reshape(3, h * s, w * s)
 
 
-def _render(rays, camera_T_world, board: Board, rng, cfg: RenderConfig) -> np.ndarray:
+def _render(rays, camera_T_world, board: Chessboard, rng, cfg: RenderConfig) -> np.ndarray:
     w, h = cfg.image_size
     s = cfg.supersample
     world_R_camera = camera_T_world[:3, :3].T
@@ -265,7 +266,7 @@ def rendered(cfg: RenderConfig):
                     corners=seen[d] + rng.normal(scale=cfg.corner_noise_px, size=seen[d].shape))
     gt = ground_truth_doc(mount, X, Zs, cams)
     gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
-    gt["render"] = {k: (v if not isinstance(v, Board) else None) for k, v in vars(cfg).items()}
+    gt["render"] = {k: (v if not isinstance(v, Target) else None) for k, v in vars(cfg).items()}
     problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
                       stops=stops, mount=mount, source=f"rendered(seed={cfg.seed})",
                       ground_truth=gt)
@@ -276,14 +277,16 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
     """Render and write in the paper's layout plus ``ground_truth.json``."""
     problem, images = rendered(cfg)
     folder = Path(folder)
+    seen = [{} for _ in problem.stops]
     for d, cam in enumerate(problem.cameras):
         cam_dir = folder / "images" / cam.name
         cam_dir.mkdir(parents=True, exist_ok=True)
         for i, img in enumerate(images[d]):
             path = cam_dir / f"{i:03d}.png"
             cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-            problem.stops[i].observations[cam.name] = Observation(image=path)
-    write_paper_layout(problem, folder)
+            seen[i][cam.name] = Observation(image=path)
+    problem = problem.replace(stops=[Stop(s.hand_T_base, o) for s, o in zip(problem.stops, seen)])
+    paper.write(problem, folder)
     if not problem.mount.paper_layout:
-        write_native(problem, folder)  # the paper's layout cannot say the mount; dataset.json does
+        native.write(problem, folder)  # the paper's layout cannot say the mount; dataset.json does
     return load_dataset(folder)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .frames import mount as mount_named
-from .io import _public
+from .writers import make_public
 
 STOP_TIMELINE = "stop"
 ITERATION_TIMELINE = "iteration"
@@ -99,19 +99,11 @@ def blueprint(camera_names, mount="eye-in-hand"):
         column_shares=[3, 2, 2]))
 
 
-def _board_outline(board):
-    sq = board.square
-    sh = board.square if board.square_height is None else board.square_height
-    return np.array([[-sq, -sh, 0], [board.cols * sq, -sh, 0],
-                     [board.cols * sq, board.rows * sh, 0], [-sq, board.rows * sh, 0],
-                     [-sq, -sh, 0]])
-
-
 def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = True,
               axis_length: float | None = None):
     """Board, base, hand per stop, cameras; ``prefix`` nests it (for several methods)."""
     p = result.problem
-    size = axis_length or 2 * p.board.square
+    size = axis_length or 2 * p.board.scale
     robot = result.robot_poses()
     mount = p.mount
 
@@ -147,7 +139,7 @@ def _log_stop_images(rec, rr, result, paths, i, B):
     from .metrics import chain_camera_T_world, project
 
     p = result.problem
-    corners3d = p.board.world_t_corners()
+    points = p.board.points
     for d, cam in enumerate(p.cameras):
         base = paths.image(cam.name)
         obs = p.stops[i].observations.get(cam.name)
@@ -161,7 +153,8 @@ def _log_stop_images(rec, rr, result, paths, i, B):
                 rec.log(f"{base}/{child}", rr.Clear(recursive=False))
             continue
         px = project(cam.K, cam.dist, chain_camera_T_world(result.world_T_base,
-                                                           result.camera_T_hand[d], B), corners3d)
+                                                           result.camera_T_hand[d], B),
+                     points[obs.point_ids])
         lengths = np.linalg.norm(px - obs.corners, axis=1)
         rec.log(f"{base}/detected", rr.Points2D(obs.corners, radii=1.5, colors=[40, 120, 255]))
         rec.log(f"{base}/reprojected", rr.Points2D(px, radii=1.0, colors=[255, 60, 200]))
@@ -181,7 +174,7 @@ def log_truth(rec, rr, result, paths: Paths):
     if truth is None:
         return
     true_x, true_zs = truth
-    size = 2 * p.board.square
+    size = 2 * p.board.scale
     for entity, link, d in paths.links(p.camera_names):
         if p.mount.link_source(link) not in ("X", "Z") or (d is not None and d >= len(true_zs)):
             continue
@@ -200,7 +193,7 @@ def log_truth(rec, rr, result, paths: Paths):
 def log_history(rec, rr, result, paths: Paths, method: str | None = None):
     """The LM error per iteration, and X per iteration where X places a frame on the root."""
     method = method or result.method
-    size = 2 * result.problem.board.square
+    size = 2 * result.problem.board.scale
     mount = result.problem.mount
     x_link = next(link for link in mount.scene_links if mount.link_source(link) == "X")
     for iteration, X, _, error in result.solution.history:
@@ -223,9 +216,8 @@ def log_rae(rec, rr, result):
 
 def _log_static(rec, rr, problem, paths):
     rec.log(paths.root, rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)
-    rec.log(paths.board, rr.Points3D(problem.board.world_t_corners(), radii=1.0,
-                                     colors=[230, 230, 230]),
-            rr.LineStrips3D([_board_outline(problem.board)], colors=[200, 200, 60]), static=True)
+    rec.log(paths.board, rr.Points3D(problem.board.points, radii=1.0, colors=[230, 230, 230]),
+            rr.LineStrips3D([problem.board.outline()], colors=[200, 200, 60]), static=True)
     rec.log("description", rr.TextDocument(
         "Frames a_T_b map b to a. Cameras use RDF (x right, y down, z forward); the board frame"
         " has z into the board. Timelines: 'stop' (robot stops), 'iteration' (LM)."),
@@ -242,7 +234,7 @@ def _write(rec, path, default_blueprint, log_fn):
         log_fn()
         rec.flush()
         rec.disconnect()
-        _public(tmp)
+        make_public(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

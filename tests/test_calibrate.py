@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rwhe_graph.calibrate import calibrate
-from rwhe_graph.io import load_dataset
+from rwhe_graph.readers import load_dataset
 from rwhe_graph.simulate import RenderConfig, shah_protocol, write_rendered
 
 from conftest import SAMPLE

@@ -112,8 +112,8 @@ def test_board_found_in_no_image(tmp_path):
 
 def test_single_rotation_axis_is_degenerate(tmp_path):
     from rwhe_graph.geometry import make_pose
-    from rwhe_graph.io import write_native
-    from rwhe_graph.problem import Board, Camera, Observation, Problem, Stop
+    from rwhe_graph.readers.native import write as write_native
+    from rwhe_graph.problem import Camera, Chessboard, Observation, Problem, Stop
 
     stops = []
     for k in range(6):
@@ -122,7 +122,7 @@ def test_single_rotation_axis_is_degenerate(tmp_path):
                        [0, 0, 1]])
         stops.append(Stop(make_pose(rz, [k, 2 * k, 0]),
                           {"camera0": Observation(camera_T_world=make_pose(rz, [0, 0, 500]))}))
-    write_native(Problem(Board(6, 8, 25.0), [Camera("camera0")], stops), tmp_path / "d")
+    write_native(Problem(Chessboard(6, 8, 25.0), [Camera("camera0")], stops), tmp_path / "d")
     out = tmp_path / "r.json"
     _assert_clean_failure(_run("calibrate", tmp_path / "d", "--output", out), out, "one axis")
 

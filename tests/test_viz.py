@@ -11,7 +11,7 @@ import pytest
 
 from rwhe_graph.calibrate import calibrate
 from rwhe_graph.geometry import invert
-from rwhe_graph.io import load_dataset
+from rwhe_graph.readers import load_dataset
 
 from conftest import SAMPLE
 
