@@ -18,21 +18,23 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.calibrate import calibrate, loops_of  # noqa: E402
+from rwhe_graph.calibrate import calibrate  # noqa: E402
 from rwhe_graph.detect import detect  # noqa: E402
 from rwhe_graph.geometry import rotation_error_deg  # noqa: E402
-from rwhe_graph.init import opencv_robot_world_hand_eye, hand_eye_given_world  # noqa: E402
+from rwhe_graph.init import opencv_robot_world_hand_eye  # noqa: E402
+from rwhe_graph.measurements import loops_of, loops_per_camera  # noqa: E402
 from rwhe_graph.metrics import rrmse  # noqa: E402
 from rwhe_graph.simulate import RenderConfig, rendered  # noqa: E402
 
-METHODS = ["c1", "c2", "rp1", "rp2", "geodesic", "c1-separable", "c2-separable"]
+from rwhe_graph.methods import METHODS as REGISTRY  # noqa: E402
+
+#: Every method but the seven comparison methods (OpenCV's SHAH and LI stand in for them).
+METHODS = [name for name, m in REGISTRY.items() if m.family != "comparison"]
 
 
 def opencv_method(problem, flag):
     """OpenCV's closed form per camera (X from camera 0), as a user would call it."""
-    loops = loops_of(problem)
-    per = [([lp.camera_T_world for lp in loops if lp.camera == d],
-            [lp.hand_T_base for lp in loops if lp.camera == d]) for d in range(len(problem.cameras))]
+    per = loops_per_camera(loops_of(problem), len(problem.cameras))
     world_T_base, _ = opencv_robot_world_hand_eye(*per[0], method=flag)
     zs = [opencv_robot_world_hand_eye(a, b, method=flag)[1] for a, b in per]
     return world_T_base, zs
@@ -79,7 +81,7 @@ def run(n_cameras, seeds, n_stops, pixel, robot_deg, robot_mm, miss, render=Fals
         problem = make_problem(n_cameras, seed, n_stops, pixel, robot_deg, robot_mm, miss, render)
         for m in METHODS:
             r = calibrate(problem, m)
-            table[m].append(errors(r.problem, r.world_T_base, r.camera_T_hand))
+            table[m].append(errors(r.problem, r.X, r.Z))
         for name, flag in (("opencv-shah", cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH),
                            ("opencv-li", cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI)):
             table[name].append(errors(problem, *opencv_method(problem, flag)))

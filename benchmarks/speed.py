@@ -21,11 +21,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph import graph as graph_mod  # noqa: E402
-from rwhe_graph.calibrate import METHODS, calibrate, loops_of  # noqa: E402
+from rwhe_graph.calibrate import calibrate  # noqa: E402
 from rwhe_graph.detect import detect  # noqa: E402
 from rwhe_graph.geometry import invert, make_pose, rotation_error_deg  # noqa: E402
 from rwhe_graph.init import closed_form_start  # noqa: E402
+from rwhe_graph.measurements import loops_of, loops_per_camera  # noqa: E402
+from rwhe_graph.methods import METHODS, MethodInput  # noqa: E402
+from rwhe_graph.methods.loops import solve_loops  # noqa: E402
 from rwhe_graph.simulate import RenderConfig, rendered  # noqa: E402
 
 PROBLEMS = {"dataset1": dict(n_stops=88, n_cameras=1), "dataset8": dict(n_stops=42, n_cameras=3)}
@@ -92,20 +94,18 @@ def main():
             best = None
             for _ in range(args.repeat):
                 r = calibrate(problem, method)
-                if best is None or r.timing_s["solve"] < best.timing_s["solve"]:
+                if best is None or r.timing.solve < best.timing.solve:
                     best = r
-            stages = " ".join(f"{k}={v * 1e3:.1f}" for k, v in best.timing_s["solve_stages"].items())
-            rot, trans = gt_error(best.problem, best.world_T_base, best.camera_T_hand)
-            print(f"{name:9s} {method:14s} {best.timing_s['solve'] * 1e3:9.1f} {stages:>28s}"
-                  f" {max(best.metrics['rrmse_px']):8.4f} {rot:8.4f} {trans:9.3f}")
+            stages = " ".join(f"{k}={v * 1e3:.1f}" for k, v in best.timing.solve_stages.items())
+            rot, trans = gt_error(best.problem, best.X, best.Z)
+            print(f"{name:9s} {method:14s} {best.timing.solve * 1e3:9.1f} {stages:>28s}"
+                  f" {max(best.metrics.rrmse_px):8.4f} {rot:8.4f} {trans:9.3f}")
         # The same c2 start for scipy as the graph's rp1 gets.
         loops = loops_of(problem)
         n = len(problem.cameras)
-        per = [([lp.camera_T_world for lp in loops if lp.camera == d],
-                [lp.hand_T_base for lp in loops if lp.camera == d]) for d in range(n)]
-        x0, z0 = closed_form_start(per)
-        c2 = graph_mod.solve_loops("c2", loops, n, x0, z0, covariance=False)
-        elapsed, x, zs, rms = min((scipy_rp1(problem, c2.world_T_base, c2.camera_T_hand)
+        start = closed_form_start(loops_per_camera(loops, n))
+        c2 = solve_loops("c2", MethodInput(problem, loops, start, covariance=False))
+        elapsed, x, zs, rms = min((scipy_rp1(problem, c2.X, c2.Zs)
                                    for _ in range(max(1, args.repeat - 2))), key=lambda t: t[0])
         rot, trans = gt_error(problem, x, zs)
         print(f"{name:9s} {'scipy-rp1':14s} {elapsed * 1e3:9.1f} {'(LM, numerical J)':>28s}"

@@ -17,7 +17,6 @@ import gtsam
 import numpy as np
 
 
-
 def intrinsics_vector(calibration) -> np.ndarray:
     """gtsam calibration -> [fx, fy, s, u0, v0, k1, k2, p1, p2] (zeros for Cal3_S2)."""
     v = np.asarray(calibration.vector(), dtype=float)
@@ -98,11 +97,27 @@ def reprojection_residual(world_T_base, camera_T_hand, k, hand_T_base, world_t_c
     return residual, d_x.reshape(-1, 6), d_z.reshape(-1, 6), -d_k.reshape(-1, 9)
 
 
+#: How a calibration variable is read from gtsam.Values, by its type.
+CALIBRATION_READERS = {gtsam.Cal3DS2: gtsam.Values.atCal3DS2, gtsam.Cal3_S2: gtsam.Values.atCal3_S2}
+
+
+def _reader_for(values, key):
+    """The Values reader of a calibration variable of unknown type (tried once per factor)."""
+    for reader in CALIBRATION_READERS.values():
+        try:
+            reader(values, key)
+            return reader
+        except RuntimeError:
+            continue
+    raise TypeError(f"variable {gtsam.DefaultKeyFormatter(key)} is not a Cal3DS2 or Cal3_S2")
+
+
 def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_base,
                              world_t_corners, corners_px, calibration=None, key_calibration=None,
-                             k3: float = 0.0) -> gtsam.CustomFactor:
+                             k3: float = 0.0, calibration_type=None) -> gtsam.CustomFactor:
     """One image's corners. Fixed intrinsics: pass ``calibration`` (Cal3_S2 / Cal3DS2);
-    variable intrinsics (rp2): pass ``key_calibration`` of a Cal3_S2 or Cal3DS2 variable."""
+    variable intrinsics (rp2): pass ``key_calibration`` of a Cal3_S2 or Cal3DS2 variable
+    (and its ``calibration_type``, or it is found on the first evaluation)."""
     hand_T_base = np.asarray(hand_T_base, float)
     world_t_corners = np.asarray(world_t_corners, float)
     corners_px = np.asarray(corners_px, float).reshape(-1, 2)
@@ -110,17 +125,19 @@ def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_
         raise ValueError("pass exactly one of calibration (fixed) or key_calibration (variable)")
     keys = [key_world_T_base, key_camera_T_hand]
     fixed_k = None if calibration is None else intrinsics_vector(calibration)
+    reader = [None]
     if key_calibration is not None:
         keys.append(key_calibration)
+        if calibration_type is not None:
+            reader[0] = CALIBRATION_READERS[calibration_type]
 
     def error(this, values, H):
         world_T_base = values.atPose3(keys[0]).matrix()
         camera_T_hand = values.atPose3(keys[1]).matrix()
         if fixed_k is None:
-            try:
-                calib = values.atCal3DS2(keys[2])
-            except RuntimeError:
-                calib = values.atCal3_S2(keys[2])
+            if reader[0] is None:
+                reader[0] = _reader_for(values, keys[2])
+            calib = reader[0](values, keys[2])
             k, dim = intrinsics_vector(calib), calib.dim()
         else:
             k, dim = fixed_k, 0

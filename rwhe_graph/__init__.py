@@ -1,15 +1,48 @@
 """rwhe-graph: robot-world hand-eye(s) calibration on a gtsam factor graph.
 
-Data flows one way: files (:mod:`.io`) -> :class:`.problem.Problem` ->
-detection (:mod:`.detect`) -> graph (:mod:`.graph`) -> results and metrics.
+Solves the paper's ``A_i X = Z_d B_i`` (Tabb & Ahmad Yousef 2017) for one robot and
+any number of cameras.  Frames are named ``a_T_b`` (maps frame b to frame a):
+eye-in-hand ``X = world_T_base``, ``Z_d = camera_T_hand``; eye-to-hand
+``X = board_T_hand`` (reported as ``hand_T_board``), ``Z_d = camera_T_base``.
+
+Data flows one way::
+
+    load_dataset(folder) -> Problem -> calibrate(problem, method) -> Result
+
+Public names
+------------
+calibrate, Result : one calibration, and its typed result (``summary()``, ``to_json()``)
+load_dataset, READERS : read a dataset folder in any supported layout
+Problem, Stop, Observation, Camera : the data model
+Target, Chessboard, Detection, TARGETS : calibration targets
+METHODS, Method : the method registry
+Mount, EYE_IN_HAND, EYE_TO_HAND : which frames A, B, X, Z are
+Keys, Loop, ImageCorners, add_loop_factors, add_reprojection_factors, ... : factor
+    builders for your own gtsam graph (see also the ``factors`` package)
+levenberg_marquardt, pose_covariances : the solver and covariance steps
+CalibrationError : the one exception for bad input and degenerate data
 """
 
-from .calibrate import METHODS, Calibration, calibrate
+from .builders import (ImageCorners, Loop, add_intrinsics, add_loop_factors,
+                       add_reprojection_factors, add_rotation_factors, calibration_of,
+                       camera_weights, loop_noise, loop_noise_models, pose_values)
+from .calibrate import calibrate
+from .covariance import pose_covariances
 from .errors import CalibrationError
-from .readers import load_dataset
+from .frames import EYE_IN_HAND, EYE_TO_HAND, Mount
+from .keys import KEYS, Keys
+from .methods import METHODS, Method
 from .problem import Camera, Observation, Problem, Stop
-from .targets import Chessboard, Target
+from .readers import READERS, load_dataset
+from .result import Result
+from .solvers import levenberg_marquardt
+from .targets import TARGETS, Chessboard, Detection, Target
 
-__version__ = "0.1.0"
-__all__ = ["METHODS", "Calibration", "calibrate", "CalibrationError", "load_dataset", "Chessboard", "Target",
-           "Camera", "Observation", "Problem", "Stop"]
+__version__ = "0.2.0"
+__all__ = ["calibrate", "Result", "load_dataset", "READERS", "Problem", "Stop", "Observation",
+           "Camera", "Target", "Chessboard", "Detection", "TARGETS", "METHODS", "Method",
+           "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "Keys", "KEYS", "Loop", "ImageCorners",
+           "add_loop_factors", "add_rotation_factors", "add_reprojection_factors",
+           "add_intrinsics", "calibration_of", "camera_weights", "loop_noise",
+           "loop_noise_models", "pose_values", "levenberg_marquardt", "pose_covariances",
+           "CalibrationError", "__version__"]

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .builders import Loop
 from .errors import CalibrationError
-from .graph import Loop
-from .graph import separable_translations as solve_translations
 from .geometry import (average_poses, invert, make_pose, project_to_so3,
                        quaternion_to_rotation, rotation_to_quaternion)
+from .translations import solve_translations
 
 
 # -- quaternion algebra (w, x, y, z) --------------------------------------------

@@ -27,41 +27,6 @@ def _viewer() -> str:
     return viewer
 
 
-def _matrix_text(name: str, matrix) -> str:
-    rows = "\n".join("   " + " ".join(f"{v:12.6f}" for v in row) for row in np.asarray(matrix))
-    return f"{name}\n{rows}"
-
-
-def summary(doc: dict) -> str:
-    start = f", start: {doc['start']}" if doc["start"] else ""
-    from .frames import mount
-
-    lines = [f"method {doc['method']} ({doc['mount']}{start}), units {doc['units']}"]
-    m = mount(doc["mount"])
-    lines.append(_matrix_text(f"{m.x_name} ({m.symbol(m.x_name)})", doc[m.x_name]))
-    for name, z in zip(doc["cameras"], doc[m.z_name]):
-        lines.append(_matrix_text(f"{m.z_name} ({m.symbol(m.z_name)}) {name}", z))
-    m = doc["metrics"]
-    for name, value in zip(doc["cameras"], m["rrmse_px"]):
-        lines.append(f"reprojection RMSE {name}: "
-                     + ("n/a (no corners)" if value is None else f"{value:.4f} px"))
-    lines.append(f"e_R2 {m['e_R2_deg']:.4f} deg   e_t {m['e_t']:.4f}   rae "
-                 + ("n/a" if m.get("rae") is None else f"{m['rae']:.4f}"))
-    gt = m.get("ground_truth")
-    if gt:
-        lines.append(f"vs ground truth: X {gt['X']['angle_deg']:.4f} deg {gt['X']['e_t']:.4f}; "
-                     + "; ".join(f"Z{d} {z['angle_deg']:.4f} deg {z['e_t']:.4f}"
-                                 for d, z in enumerate(gt["Z"])))
-    for name, det in (doc.get("detection") or {}).items():
-        if det["missing_images"]:
-            lines.append(f"{name}: board not found in {len(det['missing_images'])} images: "
-                         + ", ".join(Path(p).name for p in det["missing_images"]))
-    t = doc["timing_s"]
-    lines.append(f"time: detection {t['detection']:.3f} s, intrinsics {t['intrinsics']:.3f} s,"
-                 f" solve {t['solve']:.4f} s, total {t['total']:.3f} s")
-    return "\n".join(lines)
-
-
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
     from .readers import load_dataset
@@ -73,13 +38,13 @@ def cmd_calibrate(args) -> int:
         problem = problem.replace(mount=args.mount)
     _check_rerun_target(args)
     preload = _preload_rerun() if (args.rerun or args.rerun_spawn) else None
+    own = {"geodesic_sigmas": tuple(args.geodesic_sigmas)} if args.method == "geodesic" else {}
     result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
                        distortion=args.distortion,
-                       record_history=bool(args.rerun or args.rerun_spawn),
-                       geodesic_sigmas=tuple(args.geodesic_sigmas))
-    doc = result.document()
+                       record_history=bool(args.rerun or args.rerun_spawn), **own)
+    doc = result.to_json()
     if not args.quiet:
-        print(summary(doc))
+        print(result.summary())
     if args.output:
         write_json_atomic(args.output, doc)
         if not args.quiet:
@@ -164,7 +129,7 @@ def cmd_compare(args) -> int:
     print(format_table(rows))
     write_csv_atomic(out / "compare.csv", rows, columns(rows) + CSV_FIELDS_LAST)
     write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
-                                             "results": [r.document() for r in results]})
+                                             "results": [r.to_json() for r in results]})
     print(f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
     if (args.rerun or args.rerun_spawn) and results:
         from .viz import log_comparison
@@ -213,7 +178,7 @@ def cmd_experiment(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .calibrate import METHODS
+    from .methods import METHODS
     from .detect import DISTORTION_MODELS
     from .init import STARTS
     from .frames import MOUNTS

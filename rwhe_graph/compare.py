@@ -4,21 +4,24 @@ from __future__ import annotations
 
 import time
 
-from .calibrate import BASELINE_METHODS, PAPER_METHODS, Calibration, calibrate, needs_detection
-from .detect import detect
+from .calibrate import calibrate
+from .detect import detect, needs_detection
 from .errors import CalibrationError
+from .methods import METHODS, method_names
 from .problem import Problem
+from .result import Result
 
 
 def methods_for(problem: Problem, include_baselines: bool | None = None) -> list[str]:
     """The paper runs its comparison methods on one-camera datasets only."""
     if include_baselines is None:
         include_baselines = len(problem.cameras) == 1
-    return list(PAPER_METHODS) + (list(BASELINE_METHODS) if include_baselines else [])
+    return [name for name, m in METHODS.items()
+            if m.family != "comparison" or include_baselines]
 
 
 def compare(problem: Problem, methods: list[str] | None = None, start: str = "closed-form",
-            progress=None, record_history: bool = False) -> tuple[list[dict], list[Calibration]]:
+            progress=None, record_history: bool = False) -> tuple[list[dict], list[Result]]:
     """Detect once, run each method; returns (rows, results). Failing methods get a row
     with their error instead of numbers, so one bad method does not hide the others."""
     t0 = time.perf_counter()
@@ -29,7 +32,7 @@ def compare(problem: Problem, methods: list[str] | None = None, start: str = "cl
     has_corners = any(problem.corner_stops(c.name) for c in problem.cameras)
     rows, results = [], []
     for method in methods:
-        if method in ("rp1", "rp2") and not has_corners:
+        if METHODS[method].needs_corners and not has_corners:
             continue
         if progress:
             progress(method)
@@ -45,17 +48,17 @@ def compare(problem: Problem, methods: list[str] | None = None, start: str = "cl
     return rows, results
 
 
-def row_of(result: Calibration) -> dict:
+def row_of(result: Result) -> dict:
     m = result.metrics
-    row = {"method": result.method, "time_s": result.timing_s["solve"], "e_R1": m["e_R1"],
-           "e_R2_deg": m["e_R2_deg"], "e_t": m["e_t"], "e_C": m["e_C"], "rae": m["rae"]}
-    for name, value in zip(result.problem.camera_names, m["rrmse_px"]):
+    row = {"method": result.method, "time_s": result.timing.solve, "e_R1": m.e_R1,
+           "e_R2_deg": m.e_R2_deg, "e_t": m.e_t, "e_C": m.e_C, "rae": m.rae}
+    for name, value in zip(result.problem.camera_names, m.rrmse_px):
         row[f"rmse_px_{name}"] = value
-    gt = m.get("ground_truth")
+    gt = m.ground_truth
     if gt:
-        row["gt_X_deg"], row["gt_X_t"] = gt["X"]["angle_deg"], gt["X"]["e_t"]
-        for name, z in zip(result.problem.camera_names, gt["Z"]):
-            row[f"gt_Z_{name}_deg"], row[f"gt_Z_{name}_t"] = z["angle_deg"], z["e_t"]
+        row["gt_X_deg"], row["gt_X_t"] = gt.X.angle_deg, gt.X.e_t
+        for name, z in zip(result.problem.camera_names, gt.Z):
+            row[f"gt_Z_{name}_deg"], row[f"gt_Z_{name}_t"] = z.angle_deg, z.e_t
     return row
 
 

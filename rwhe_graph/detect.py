@@ -167,3 +167,11 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
 def _view(obs, points):
     """((k, 3) board points, (k, 2) pixels) of one observation."""
     return points[obs.point_ids], obs.corners
+
+
+def needs_detection(problem: Problem) -> bool:
+    """Whether some image is still unsearched, or a camera with corners lacks intrinsics."""
+    return any(o.image is not None and not o.searched and
+               (o.corners is None or o.camera_T_world is None)
+               for s in problem.stops for o in s.observations.values()) or \
+        any(c.K is None for c in problem.cameras if problem.corner_stops(c.name))

@@ -14,12 +14,14 @@ import numpy as np
 
 from .calibrate import calibrate
 from .errors import CalibrationError
+from .methods import METHODS as REGISTRY
 from .simulate import shah_protocol
 
 DATASETS = {"I": 1.0, "II": 1000.0}
-METHODS = ("zhuang", "dornaika-horaud", "dornaika-horaud-iterative", "hirsh",
-           "li-dual-quaternion", "li-kronecker", "shah", "c1", "c2", "c1-separable",
-           "c2-separable")
+#: The paper's Sect. 4 line-up: the comparison methods, then its own pose methods.
+METHODS = tuple(sorted((name for name, m in REGISTRY.items()
+                        if m.origin in ("comparison", "paper") and not m.needs_corners),
+                       key=lambda name: REGISTRY[name].origin != "comparison"))
 FIELDS = ("dataset", "eta", "trial", "method", "e_RX", "e_RZ", "e_tX", "e_tZ", "angle_X_deg",
           "angle_Z_deg", "time_s", "error")
 
@@ -42,10 +44,10 @@ def run_trial(args) -> list[dict]:
             row["error"] = str(exc)
             rows.append(row)
             continue
-        gt = result.metrics["ground_truth"]
-        row.update(e_RX=gt["X"]["e_R_frobenius"], e_RZ=gt["Z"][0]["e_R_frobenius"],
-                   e_tX=gt["X"]["e_t"], e_tZ=gt["Z"][0]["e_t"], angle_X_deg=gt["X"]["angle_deg"],
-                   angle_Z_deg=gt["Z"][0]["angle_deg"], time_s=result.timing_s["solve"])
+        gt = result.metrics.ground_truth
+        row.update(e_RX=gt.X.e_R_frobenius, e_RZ=gt.Z[0].e_R_frobenius, e_tX=gt.X.e_t,
+                   e_tZ=gt.Z[0].e_t, angle_X_deg=gt.X.angle_deg, angle_Z_deg=gt.Z[0].angle_deg,
+                   time_s=result.timing.solve)
         rows.append(row)
     return rows
 

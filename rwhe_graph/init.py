@@ -11,12 +11,15 @@ import numpy as np
 
 from .errors import CalibrationError
 from .geometry import average_poses, invert, make_pose
+from .measurements import busiest_camera, loops_per_camera
 
 STARTS = ("closed-form", "identity")
 
 
-def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases, method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH):
-    """OpenCV's closed form on one camera: returns (world_T_base, camera_T_hand), (4, 4) each."""
+def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
+                                method=cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH):
+    """OpenCV's closed form on one camera: the paper's A_i and B_i (lists of (4, 4))
+    in, (X, Z) (4, 4) each out (eye-in-hand: world_T_base, camera_T_hand)."""
     if len(camera_T_worlds) < 3:
         raise CalibrationError(
             f"closed-form start needs at least 3 stops with a board pose, got {len(camera_T_worlds)}")
@@ -32,19 +35,26 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases, method=cv2.CALIB_
 def closed_form_start(loops_per_camera):
     """Per-camera Shah solutions; X from the camera with the most stops.
 
-    ``loops_per_camera``: list over cameras of (camera_T_worlds, hand_T_bases).
-    Returns (world_T_base, [camera_T_hand per camera]).
+    ``loops_per_camera``: list over cameras of (As, Bs).  Returns (X, [Z_d per camera]).
     """
-    best = int(np.argmax([len(a) for a, _ in loops_per_camera]))
-    world_T_base, _ = opencv_robot_world_hand_eye(*loops_per_camera[best])
+    X, _ = opencv_robot_world_hand_eye(*loops_per_camera[busiest_camera(loops_per_camera)])
     # Every Z from the same X keeps the start consistent across cameras.
-    return world_T_base, [hand_eye_given_world(world_T_base, a, b) for a, b in loops_per_camera]
+    return X, [hand_eye_given_world(X, a, b) for a, b in loops_per_camera]
 
 
 def hand_eye_given_world(world_T_base, camera_T_worlds, hand_T_bases):
-    """Least-squares camera_T_hand for a known world_T_base: mean of A X B^-1 on SE(3)."""
+    """Least-squares Z for a known X: the mean of A_i X B_i^-1 on SE(3)."""
     return average_poses([a @ world_T_base @ invert(b) for a, b in zip(camera_T_worlds, hand_T_bases)])
 
 
 def identity_start(n_cameras: int):
     return np.eye(4), [np.eye(4) for _ in range(n_cameras)]
+
+
+def starting_point(loops, n_cameras: int, start: str):
+    """(X, [Z_d]) to iterate from: ``"closed-form"`` or ``"identity"``."""
+    if start == "identity":
+        return identity_start(n_cameras)
+    if start == "closed-form":
+        return closed_form_start(loops_per_camera(loops, n_cameras))
+    raise CalibrationError(f"unknown start {start!r}; use one of {STARTS}")

@@ -13,10 +13,23 @@ rae are of the size of the corner errors, not of their squares); pass
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+
 import cv2
 import numpy as np
 
 from .geometry import invert, rotation_angle_deg
+
+#: What each metric measures, in which unit (for --help, the summary and the README).
+UNITS = {
+    "rrmse_px": "reprojection RMSE through the calibrated chain Z B_i X^-1 (Eq. 29), pixels",
+    "e_R1": "mean ||R_A R_X - R_Z R_B||_F^2 over loops (Eq. 24), no unit",
+    "e_R2_deg": "mean rotation angle of the loop error (Eq. 25-26), degrees",
+    "e_t": "mean translation of the loop error (Eq. 27), dataset units",
+    "e_C": "mean ||A X - Z B||_F^2 (Eq. 28), mixes units as the paper does",
+    "rae": "mean distance of triangulated board points to the true ones (Eq. 30-31),"
+           " dataset units",
+}
 
 
 def _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
@@ -174,3 +187,99 @@ def ground_truth_errors(estimate_T, true_T) -> dict:
     return {"e_R_frobenius": float(np.linalg.norm(estimate_T[:3, :3] - true_T[:3, :3])),
             "e_t": float(np.linalg.norm(estimate_T[:3, 3] - true_T[:3, 3])),
             "angle_deg": rotation_angle_deg(estimate_T[:3, :3].T @ true_T[:3, :3])}
+
+
+@dataclass(frozen=True)
+class PoseError:
+    """One estimated transform against the truth (paper Eq. 33-34).
+
+    e_R_frobenius : ||R - R_true||_F, no unit; e_t : ||t - t_true||, dataset units;
+    angle_deg : angle of R^T R_true, degrees.
+    """
+
+    e_R_frobenius: float
+    e_t: float
+    angle_deg: float
+
+
+@dataclass(frozen=True)
+class GroundTruthErrors:
+    """Errors of the paper's X and of each Z_d against ``ground_truth.json``."""
+
+    X: PoseError
+    Z: list[PoseError]
+
+    def to_dict(self) -> dict:
+        return {"X": asdict(self.X), "Z": [asdict(z) for z in self.Z]}
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The paper's metrics of one calibration (units in :data:`UNITS`).
+
+    rrmse_px : per camera, None without corners; rrmse_per_stop_px : per camera
+    {stop: px}; e_R1, e_R2_deg, e_t, e_C : loop errors over every loop; rae : None
+    without corners; ground_truth : when the dataset has one.
+    """
+
+    rrmse_px: list
+    rrmse_per_stop_px: list
+    e_R1: float
+    e_R2_deg: float
+    e_t: float
+    e_C: float
+    rae: float | None
+    ground_truth: GroundTruthErrors | None = None
+
+    def to_dict(self) -> dict:
+        out = {"rrmse_px": self.rrmse_px, "rrmse_per_stop_px": self.rrmse_per_stop_px,
+               "e_R1": self.e_R1, "e_R2_deg": self.e_R2_deg, "e_t": self.e_t, "e_C": self.e_C,
+               "rae": self.rae}
+        if self.ground_truth is not None:
+            out["ground_truth"] = self.ground_truth.to_dict()
+        return out
+
+
+def pose_error(estimate_T, true_T) -> PoseError:
+    return PoseError(**ground_truth_errors(estimate_T, true_T))
+
+
+def evaluate(problem, X, Zs):
+    """Metrics of the calibration (X, [Z_d]) (paper symbols) on ``problem``.
+
+    Returns (Metrics, (n, 3) triangulated target points or None).
+    """
+    robot = [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
+    a_all, b_all, z_all = [], [], []
+    rrmse_px, per_stop = [], []
+    points = problem.board.points
+    for d, cam in enumerate(problem.cameras):
+        for i in problem.pose_stops(cam.name):
+            a_all.append(problem.stops[i].observations[cam.name].camera_T_world)
+            b_all.append(robot[i])
+            z_all.append(Zs[d])
+        idx = problem.corner_stops(cam.name)
+        if idx and cam.K is not None:
+            seen = [problem.stops[i].observations[cam.name] for i in idx]
+            res = reprojection_residuals(cam.K, cam.dist, X, Zs[d], [robot[i] for i in idx],
+                                         [o.corners for o in seen],
+                                         [points[o.point_ids] for o in seen])
+            rrmse_px.append(rms(res))
+            per_stop.append({int(i): rms([r]) for i, r in zip(idx, res)})
+        else:
+            rrmse_px.append(None)
+            per_stop.append({})
+    # Per-loop Z (n, 4, 4): each loop with its own camera's Z (Eq. 22's sum over d).
+    loops = (np.array(a_all), np.array(b_all), X, np.array(z_all))
+    triangulated, rae_value = None, None
+    if any(problem.corner_stops(c.name) for c in problem.cameras) and \
+            all(c.K is not None for c in problem.cameras):
+        chain_stops = [type(s)(B, s.observations) for B, s in zip(robot, problem.stops)]
+        triangulated = triangulated_corners([(c.name, c.K, c.dist) for c in problem.cameras], X,
+                                            Zs, chain_stops, problem.board.n_points)
+        rae_value = rae_of_points(triangulated, points)
+    truth = problem.mount.truth(problem.ground_truth)
+    gt = None if truth is None else GroundTruthErrors(
+        pose_error(X, truth[0]), [pose_error(z, t) for z, t in zip(Zs, truth[1])])
+    return Metrics(rrmse_px, per_stop, e_r1(*loops), e_r2_deg(*loops), e_t(*loops),
+                   e_c(*loops), rae_value, gt), triangulated

@@ -113,8 +113,8 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
     for entity, link, d in paths.links(p.camera_names):
         if mount.link_source(link) not in ("X", "Z"):
             continue  # B moves per stop (below); identity links need no transform
-        Z = result.camera_T_hand[d] if d is not None else None
-        transform = _transform(rr, mount.link_pose(link, result.world_T_base, Z, None))
+        Z = result.Z[d] if d is not None else None
+        transform = _transform(rr, mount.link_pose(link, result.X, Z, None))
         if link[1] == "board":  # the board shows its own outline
             rec.log(path(entity), transform, static=True)
         else:
@@ -152,8 +152,7 @@ def _log_stop_images(rec, rr, result, paths, i, B):
             for child in ("detected", "reprojected", "residuals"):
                 rec.log(f"{base}/{child}", rr.Clear(recursive=False))
             continue
-        px = project(cam.K, cam.dist, chain_camera_T_world(result.world_T_base,
-                                                           result.camera_T_hand[d], B),
+        px = project(cam.K, cam.dist, chain_camera_T_world(result.X, result.Z[d], B),
                      points[obs.point_ids])
         lengths = np.linalg.norm(px - obs.corners, axis=1)
         rec.log(f"{base}/detected", rr.Points2D(obs.corners, radii=1.5, colors=[40, 120, 255]))
@@ -196,7 +195,7 @@ def log_history(rec, rr, result, paths: Paths, method: str | None = None):
     size = 2 * result.problem.board.scale
     mount = result.problem.mount
     x_link = next(link for link in mount.scene_links if mount.link_source(link) == "X")
-    for iteration, X, _, error in result.solution.history:
+    for iteration, X, _, error in result.optimizer.history:
         rec.set_time(ITERATION_TIMELINE, sequence=int(iteration))
         rec.log(f"plots/optimizer/{method}/error", rr.Scalars(float(error)))
         if x_link[0] == paths.root:
@@ -206,9 +205,9 @@ def log_history(rec, rr, result, paths: Paths, method: str | None = None):
 
 
 def log_rae(rec, rr, result):
-    if result.triangulated_corners is None:
+    if result.triangulated is None:
         return
-    points = result.triangulated_corners
+    points = result.triangulated
     points = points[np.all(np.isfinite(points), axis=1)]
     rec.log(f"{Paths(result.problem.mount).board_frame}/rae/triangulated",
             rr.Points3D(points, radii=0.8, colors=[255, 80, 80]), static=True)

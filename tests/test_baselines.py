@@ -51,12 +51,12 @@ def test_noisy_data_close_to_truth(name):
     for seed in range(5):
         problem = shah_protocol(25, eta=0.01, translation_scale=1000.0, seed=seed)
         result = calibrate(problem, name)
-        errs.append(result.metrics["ground_truth"]["X"]["angle_deg"])
+        errs.append(result.metrics.ground_truth.X.angle_deg)
     assert np.median(errs) < 3.0, errs
 
 
 def test_baselines_run_per_camera_from_the_cli_path():
     problem = shah_protocol(10, seed=2)
     result = calibrate(problem, "zhuang")
-    assert result.start is None and result.solution.covariance is None
-    assert result.document()["method"] == "zhuang"
+    assert result.start is None and result.covariance is None
+    assert result.to_json()["method"] == "zhuang"

@@ -11,8 +11,8 @@ from conftest import SAMPLE
 
 
 def _gt_errors(result):
-    gt = result.metrics["ground_truth"]
-    return [gt["X"]] + gt["Z"]
+    gt = result.metrics.ground_truth
+    return [gt.X] + gt.Z
 
 
 @pytest.mark.parametrize("method", ["c1", "c2"])
@@ -23,7 +23,7 @@ def test_shah_noise_free_is_exact(method, scale):
     np.testing.assert_allclose(result.world_T_base, gt["world_T_base"], atol=1e-6 * max(1, scale))
     np.testing.assert_allclose(result.camera_T_hand[0], gt["camera_T_hand"][0],
                                atol=1e-6 * max(1, scale))
-    assert _gt_errors(result)[0]["e_R_frobenius"] < 1e-6
+    assert _gt_errors(result)[0].e_R_frobenius < 1e-6
 
 
 @pytest.mark.parametrize("method", ["c1", "c2"])
@@ -33,8 +33,8 @@ def test_closed_form_start_is_the_reliable_default(method):
     identity_worse = 0
     for seed in range(20):
         problem = shah_protocol(25, eta=0.1, translation_scale=1.0, seed=seed)
-        closed = calibrate(problem, method, start="closed-form").solution.final_error
-        identity = calibrate(problem, method, start="identity").solution.final_error
+        closed = calibrate(problem, method, start="closed-form").optimizer.final_error
+        identity = calibrate(problem, method, start="identity").optimizer.final_error
         assert closed <= identity * (1 + 1e-6) + 1e-12
         identity_worse += identity > closed * (1 + 1e-6) + 1e-12
     assert identity_worse >= 5
@@ -46,8 +46,8 @@ def test_sample_dataset_recovers_ground_truth(method):
     errors = _gt_errors(result)
     assert len(errors) == 3  # X and two cameras
     for e in errors:
-        assert e["angle_deg"] < 0.5 and e["e_t"] < 3.0, errors
-    assert all(r < 0.6 for r in result.metrics["rrmse_px"])
+        assert e.angle_deg < 0.5 and e.e_t < 3.0, errors
+    assert all(r < 0.6 for r in result.metrics.rrmse_px)
     # The sample has a stop where camera1 misses the board.
     assert len(result.problem.pose_stops("camera1")) < len(result.problem.stops)
 
@@ -56,7 +56,7 @@ def test_sample_dataset_recovers_ground_truth(method):
 def test_fresh_rendered_dataset(rendered_small, method):
     result = calibrate(load_dataset(rendered_small), method)
     for e in _gt_errors(result):
-        assert e["angle_deg"] < 0.5 and e["e_t"] < 3.0
+        assert e.angle_deg < 0.5 and e.e_t < 3.0
 
 
 def test_fresh_rendered_two_cameras_other_seed(tmp_path):
@@ -67,12 +67,12 @@ def test_fresh_rendered_two_cameras_other_seed(tmp_path):
     for method in ("c1", "c2"):
         result = calibrate(problem, method)
         for e in _gt_errors(result):
-            assert e["angle_deg"] < 0.5 and e["e_t"] < 3.0
+            assert e.angle_deg < 0.5 and e.e_t < 3.0
 
 
 def test_result_document_contract():
     result = calibrate(load_dataset(SAMPLE), "c2")
-    doc = result.document()
+    doc = result.to_json()
     for key in ("method", "mount", "world_T_base", "camera_T_hand", "intrinsics", "metrics",
                 "covariance", "timing_s"):
         assert key in doc

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from rwhe_graph.calibrate import PAPER_METHODS as METHODS, calibrate
+from rwhe_graph.calibrate import calibrate
+from rwhe_graph.methods import method_names
 from rwhe_graph.detect import detect
 from rwhe_graph.geometry import rotation_error_deg
 from rwhe_graph.simulate import RenderConfig, rendered, shah_protocol
@@ -18,12 +19,12 @@ def _corner_problem(n_cameras=1, seed=0, mount="eye-in-hand", miss=0.0, stops=20
 
 
 def _worst(result):
-    gt = result.metrics["ground_truth"]
-    parts = [gt["X"]] + gt["Z"]
-    return max(p["angle_deg"] for p in parts), max(p["e_t"] for p in parts)
+    gt = result.metrics.ground_truth
+    parts = [gt.X] + gt.Z
+    return max(p.angle_deg for p in parts), max(p.e_t for p in parts)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", [m for m in method_names() if m not in method_names(family="comparison")])
 @pytest.mark.parametrize("n_cameras", [1, 2])
 def test_method_recovers_ground_truth_with_noise(method, n_cameras):
     result = calibrate(_corner_problem(n_cameras, seed=3), method)
@@ -34,16 +35,16 @@ def test_method_recovers_ground_truth_with_noise(method, n_cameras):
 @pytest.mark.parametrize("method", ["c1-separable", "c2-separable", "geodesic"])
 def test_pose_only_methods_exact_without_noise(method):
     result = calibrate(shah_protocol(25, eta=0.0, translation_scale=1000.0, seed=2), method)
-    gt = result.metrics["ground_truth"]
-    assert gt["X"]["e_R_frobenius"] < 1e-6 and gt["X"]["e_t"] < 1e-5
-    assert gt["Z"][0]["e_R_frobenius"] < 1e-6 and gt["Z"][0]["e_t"] < 1e-5
+    gt = result.metrics.ground_truth
+    assert gt.X.e_R_frobenius < 1e-6 and gt.X.e_t < 1e-5
+    assert gt.Z[0].e_R_frobenius < 1e-6 and gt.Z[0].e_t < 1e-5
 
 
 def test_reprojection_methods_lower_rmse_every_seed():
     """rp1 and rp2 minimise reprojection error: lower than c1/c2 in every seed."""
     for seed in range(4):
         problem = _corner_problem(2, seed=seed)
-        rmse = {m: max(calibrate(problem, m).metrics["rrmse_px"]) for m in ("c1", "c2", "rp1",
+        rmse = {m: max(calibrate(problem, m).metrics.rrmse_px) for m in ("c1", "c2", "rp1",
                                                                             "rp2")}
         assert rmse["rp1"] < min(rmse["c1"], rmse["c2"]), rmse
         assert rmse["rp2"] <= rmse["rp1"] + 1e-9, rmse
@@ -51,7 +52,7 @@ def test_reprojection_methods_lower_rmse_every_seed():
 
 def test_rp2_returns_refined_intrinsics():
     problem = _corner_problem(1, seed=5)
-    doc = calibrate(problem, "rp2").document()
+    doc = calibrate(problem, "rp2").to_json()
     K0 = problem.cameras[0].K
     K2 = np.asarray(doc["intrinsics"][0]["K"])
     assert K2.shape == (3, 3) and not np.allclose(K0, K2) and abs(K2[0, 1]) < 1e-6
@@ -77,7 +78,7 @@ def test_weights_can_be_turned_off():
 @pytest.mark.parametrize("method", ["c2", "rp1"])
 def test_eye_to_hand_as_accurate_as_eye_in_hand(method):
     result = calibrate(_corner_problem(2, seed=4, mount="eye-to-hand"), method)
-    doc = result.document()
+    doc = result.to_json()
     assert "camera_T_base" in doc and "hand_T_board" in doc and "world_T_base" not in doc
     gt = result.problem.ground_truth
     hand_T_board = np.asarray(doc["hand_T_board"])
@@ -99,5 +100,5 @@ def test_geodesic_sigmas_weigh_rotation_against_translation():
     tight_translation = calibrate(problem, "geodesic", geodesic_sigmas=(5.0, 0.1))
     assert not np.allclose(tight_rotation.world_T_base, tight_translation.world_T_base)
     # Trusting rotations more leaves a smaller mean loop rotation error, and vice versa.
-    assert tight_rotation.metrics["e_R2_deg"] < tight_translation.metrics["e_R2_deg"]
-    assert tight_translation.metrics["e_t"] < tight_rotation.metrics["e_t"]
+    assert tight_rotation.metrics.e_R2_deg < tight_translation.metrics.e_R2_deg
+    assert tight_translation.metrics.e_t < tight_rotation.metrics.e_t

@@ -35,22 +35,22 @@ def results():
 
 @pytest.mark.parametrize("name", CHESSBOARD_SETS)
 def test_rp1_beats_opencv_chain_rmse(results, name):
-    ours = results[name]["rp1"].metrics["rrmse_px"][0]
+    ours = results[name]["rp1"].metrics.rrmse_px[0]
     assert ours < _opencv_best_chain_rmse(name), (ours, _opencv_best_chain_rmse(name))
 
 
 def test_cs_synthetic_ground_truth(results):
     """The rendered set with ground truth: rp1 within 0.05 deg and 3 mm (board squares 200 mm)."""
-    gt = results["rwhe_cs_synthetic_2"]["rp1"].metrics["ground_truth"]
-    for part in [gt["X"]] + gt["Z"]:
-        assert part["angle_deg"] < 0.05 and part["e_t"] < 3.0, gt
+    gt = results["rwhe_cs_synthetic_2"]["rp1"].metrics.ground_truth
+    for part in [gt.X] + gt.Z:
+        assert part.angle_deg < 0.05 and part.e_t < 3.0, gt
 
 
 def test_black_corner_rule_makes_orders_consistent(results):
     """visp has a stop rolled by ~90 degrees: the colour rule keeps the board frame fixed,
     so every stop's loop error is small."""
     r = results["visp_eye_in_hand"]["c2"]
-    assert r.metrics["e_R2_deg"] < 2.0
+    assert r.metrics.e_R2_deg < 2.0
 
 
 def test_non_chessboard_targets_are_refused_clearly():

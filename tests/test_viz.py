@@ -69,7 +69,7 @@ def test_entities_archetypes_and_stop_counts(recording):
     assert _rows(chunks, "/world/truth/base", "Transform3D:translation") == 1
     assert _rows(chunks, "/world/rae/triangulated", "Points3D:positions") == 1
     assert _rows(chunks, "/plots/optimizer/rp1/error", "Scalars:scalars") == len(
-        result.solution.history)
+        result.optimizer.history)
     for cam in result.problem.camera_names:
         image = f"/world/base/hand/{cam}/image"
         seen = len(result.problem.corner_stops(cam))

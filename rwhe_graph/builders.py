@@ -1,0 +1,169 @@
+"""Factor builders: add a dataset's (or one stop's) factors to any gtsam graph.
+
+They take the keys and noise models from the caller, so the calibration can live in a
+larger graph (a SLAM back-end, an online solver).  Measurements are in the paper's
+symbols (``A_i X = Z_d B_i``; :mod:`.frames` says which frames they are per mount).
+Solving is :mod:`.solvers`' job, covariance :mod:`.covariance`'s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from factors.loop import make_loop_factor
+from factors.reprojection import make_reprojection_factor
+from factors.rotation import make_rotation_factor
+
+from .errors import CalibrationError
+from .keys import KEYS, Keys
+
+#: Default geodesic noise per stop: rotation (rad) and translation (dataset units).
+GEODESIC_SIGMAS = (0.01, 1.0)
+
+
+@dataclass(frozen=True)
+class Loop:
+    """One loop measurement of camera ``camera`` at a stop.
+
+    Attributes
+    ----------
+    camera : int - camera index d
+    A : (4, 4) array - the board's pose in the camera (eye-in-hand camera_T_world), PnP
+    B : (4, 4) array - the robot's pose (eye-in-hand hand_T_base)
+    """
+
+    camera: int
+    A: np.ndarray
+    B: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImageCorners:
+    """One image for the reprojection factors.
+
+    Attributes
+    ----------
+    camera : int - camera index d
+    B : (4, 4) array - the robot's pose at the image's stop (eye-in-hand hand_T_base)
+    corners : (k, 2) array - detected points, pixels
+    points : (k, 3) array - the same points in the board frame, dataset units
+    """
+
+    camera: int
+    B: np.ndarray
+    corners: np.ndarray
+    points: np.ndarray
+
+
+def camera_weights(stops_per_camera: list[int], enabled: bool = True) -> list[float]:
+    """Paper Eq. 23: ``w_d = min_s / |S_d|`` so that every camera counts equally."""
+    if not enabled:
+        return [1.0] * len(stops_per_camera)
+    smallest = min(n for n in stops_per_camera if n > 0)
+    return [smallest / n if n else 0.0 for n in stops_per_camera]
+
+
+def loop_noise(kind: str, weight: float = 1.0, rotation_sigma: float = GEODESIC_SIGMAS[0],
+               translation_sigma: float = GEODESIC_SIGMAS[1]) -> gtsam.noiseModel.Base:
+    """Noise model of one loop factor; weight w scales the cost, i.e. sigma / sqrt(w).
+
+    geodesic: diagonal, ``rotation_sigma`` (rad) on the 3 rotation entries and
+    ``translation_sigma`` (dataset units) on the 3 translation entries; c1/c2: the
+    paper's plain Frobenius cost, all 12 entries (the top 3x4 block of the loop
+    error, row-major: 9 unitless rotation entries mixed with 3 translations) alike.
+    """
+    scale = 1.0 / np.sqrt(weight)
+    if kind == "geodesic":
+        return gtsam.noiseModel.Diagonal.Sigmas(
+            np.r_[[rotation_sigma] * 3, [translation_sigma] * 3] * scale)
+    return gtsam.noiseModel.Isotropic.Sigma(12, scale)
+
+
+def loop_noise_models(kind: str, weights: list[float], **sigmas) -> dict[int, gtsam.noiseModel.Base]:
+    """One loop noise model per camera with a positive weight."""
+    return {d: loop_noise(kind, w, **sigmas) for d, w in enumerate(weights) if w > 0}
+
+
+def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
+                     noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS) -> None:
+    """One ``kind`` factor (c1, c2 or geodesic) per loop on (X, Z_d), with camera d's noise."""
+    for loop in loops:
+        graph.add(make_loop_factor(kind, noise_models[loop.camera], keys.x, keys.z(loop.camera),
+                                   loop.A, loop.B))
+
+
+def add_rotation_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
+                         weights: list[float], keys: Keys = KEYS) -> None:
+    """The separable methods' first stage: c1 / c2 rotation factors on Rot3 (R_X, R_Z_d)."""
+    noises = {d: gtsam.noiseModel.Isotropic.Sigma(9, 1.0 / np.sqrt(w))
+              for d, w in enumerate(weights) if w > 0}
+    for lp in loops:
+        graph.add(make_rotation_factor(kind, noises[lp.camera], keys.x, keys.z(lp.camera),
+                                       lp.A[:3, :3], lp.B[:3, :3]))
+
+
+def calibration_of(K: np.ndarray, dist: np.ndarray | None):
+    """OpenCV K, dist -> gtsam Cal3DS2 (zero skew) and the fixed k3 left outside it."""
+    raw = np.zeros(5) if dist is None else np.ravel(dist)
+    if raw.size > 5 and np.any(raw[5:] != 0):
+        raise CalibrationError("only the k1 k2 p1 p2 [k3] lens model is supported, got"
+                               f" {raw.size} distortion coefficients")
+    dist = np.r_[raw, np.zeros(5)][:5]
+    cal = gtsam.Cal3DS2(K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], *dist[:4])
+    return cal, float(dist[4])
+
+
+def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[ImageCorners],
+                             calibrations: list[tuple[gtsam.Cal3DS2, float]],
+                             pixel_sigmas: list[float], refine_intrinsics: bool = False,
+                             keys: Keys = KEYS) -> None:
+    """One reprojection factor per image on (X, Z_d) [and K_d when refined].
+
+    ``calibrations``: per camera (Cal3DS2, fixed k3), e.g. from :func:`calibration_of`;
+    ``pixel_sigmas``: per camera, the corner noise in pixels (divide by sqrt(w_d) to
+    weight cameras).
+    """
+    noises = {}  # by (camera, corners in view)
+    for im in images:
+        cal, k3 = calibrations[im.camera]
+        kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        size = (im.camera, len(im.corners))
+        if size not in noises:
+            noises[size] = gtsam.noiseModel.Isotropic.Sigma(2 * size[1], pixel_sigmas[im.camera])
+        graph.add(make_reprojection_factor(noises[size], keys.x, keys.z(im.camera), im.B,
+                                           im.points, im.corners, k3=k3, **kwargs))
+
+
+def add_intrinsics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
+                   calibrations: list[tuple[gtsam.Cal3DS2, float]], keys: Keys = KEYS) -> list[int]:
+    """Each camera's Cal3DS2 as a variable (initial: ``calibrations``), skew pinned at 0 as
+    in OpenCV's model.  Returns the keys."""
+    added = []
+    for d, (cal, _) in enumerate(calibrations):
+        values.insert(keys.k(d), cal)
+        graph.add(gtsam.PriorFactorCal3DS2(keys.k(d), cal, gtsam.noiseModel.Diagonal.Precisions(
+            np.r_[0.0, 0.0, 1e12, [0.0] * 6])))
+        added.append(keys.k(d))
+    return added
+
+
+def pose_values(X: np.ndarray, Zs: list[np.ndarray], keys: Keys = KEYS) -> gtsam.Values:
+    """Initial values: X and every Z_d as Pose3."""
+    values = gtsam.Values()
+    values.insert(keys.x, gtsam.Pose3(X))
+    for d, z in enumerate(Zs):
+        values.insert(keys.z(d), gtsam.Pose3(z))
+    return values
+
+
+def rotation_values(X: np.ndarray, Zs: list[np.ndarray], keys: Keys = KEYS) -> gtsam.Values:
+    """Initial values for the separable methods: the rotations of X and Z_d as Rot3."""
+    values = gtsam.Values()
+    values.insert(keys.x, gtsam.Rot3(X[:3, :3]))
+    for d, z in enumerate(Zs):
+        values.insert(keys.z(d), gtsam.Rot3(z[:3, :3]))
+    return values

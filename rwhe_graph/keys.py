@@ -1,0 +1,33 @@
+"""gtsam keys of the calibration's variables (``gtsam.symbol_shorthand`` style).
+
+The builders take a :class:`Keys`; pass your own to put the calibration into a
+larger graph beside variables of yours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from gtsam.symbol_shorthand import H, K, X, Z
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Where each variable lives in a graph.
+
+    Attributes
+    ----------
+    x : int - the paper's X (``world_T_base`` eye-in-hand), a Pose3; default ``X(0)``
+    z : camera index -> key of its Z_d (``camera_T_hand``), a Pose3; default ``Z(d)``
+    k : camera index -> key of its intrinsics (Cal3DS2 / Cal3_S2); default ``K(d)``
+    b : stop index -> key of its robot pose B_i (``hand_T_base``), a Pose3; default ``H(i)``
+    """
+
+    x: int = X(0)
+    z: Callable[[int], int] = Z
+    k: Callable[[int], int] = K
+    b: Callable[[int], int] = H
+
+
+KEYS = Keys()

@@ -1,0 +1,25 @@
+"""Every calibration method, one registry entry each.
+
+The CLI's ``--method`` choices and help, ``rwhe compare``, ``rwhe experiment`` and
+the benchmarks read this registry.  To add a method: write a module here with a
+``METHODS`` list of :class:`~.base.Method` entries and add it to ``_MODULES``.
+"""
+
+from __future__ import annotations
+
+from . import comparison, loops, reprojection, separable
+from .base import Method, MethodInput, Option, Solution
+
+_MODULES = (loops, separable, reprojection, comparison)
+
+#: name -> Method, in the order the CLI and tables list them.
+METHODS: dict[str, Method] = {m.name: m for module in _MODULES for m in module.METHODS}
+
+
+def method_names(**where) -> list[str]:
+    """Names of the methods whose attributes equal ``where`` (e.g. ``family="loop"``)."""
+    return [name for name, m in METHODS.items()
+            if all(getattr(m, k) == v for k, v in where.items())]
+
+
+__all__ = ["METHODS", "Method", "MethodInput", "Option", "Solution", "method_names"]

@@ -1,0 +1,148 @@
+"""What a method is: a registry entry (name, help, family, options) and a solve function.
+
+A method's ``solve(MethodInput) -> Solution`` builds its graph with :mod:`..builders`,
+runs a solver from :mod:`..solvers` and, when asked, :mod:`..covariance`.  It sees
+the problem after detection, the loops, a start, and its own options.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Callable
+
+import gtsam
+import numpy as np
+
+from ..builders import ImageCorners, Loop, camera_weights
+from ..errors import CalibrationError
+from ..measurements import corner_images
+from ..problem import Problem
+
+
+@dataclass(frozen=True)
+class Option:
+    """A method's own parameter: ``calibrate(..., name=value)`` and ``--name`` on the CLI.
+
+    ``nargs``/``metavar`` shape the CLI flag; ``check(value) -> value`` validates and
+    converts (raising CalibrationError with a message that says what to give).
+    """
+
+    name: str
+    default: Any
+    help: str
+    nargs: int | None = None
+    metavar: tuple[str, ...] | str | None = None
+    type: Callable = float
+    check: Callable[[Any], Any] = staticmethod(lambda value: value)
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One calibration method.
+
+    Attributes
+    ----------
+    name : CLI / result name, e.g. ``"c2"``
+    help : one line for ``--help`` and the README
+    family : "loop" | "separable" | "reprojection" | "comparison"
+    origin : "paper" (Tabb & Ahmad Yousef), "comparison" (their seven comparison
+        methods) or "ours"
+    solve : MethodInput -> Solution
+    needs_corners : True when it needs detected corners and intrinsics, not just poses
+    uses_start : True when it iterates from the closed-form (or identity) start
+    options : its own parameters
+    reference : where it comes from (paper equations)
+    """
+
+    name: str
+    help: str
+    family: str
+    origin: str
+    solve: Callable[["MethodInput"], "Solution"]
+    needs_corners: bool = False
+    uses_start: bool = True
+    options: tuple[Option, ...] = ()
+    reference: str = ""
+
+
+@dataclass(frozen=True)
+class MethodInput:
+    """What a method solves from.
+
+    Attributes
+    ----------
+    problem : Problem after detection (poses, and corners where there were images)
+    loops : the paper's (A_i, B_i) per camera and stop
+    start : (X, [Z_d]) initial values, or None for methods that need none
+    weights : apply the per-camera weights w_d = min_s / |S_d| (paper Eq. 23)
+    options : the method's own options, checked
+    record_history : keep the optimiser's path (for the viewer)
+    covariance : compute covariances
+    """
+
+    problem: Problem
+    loops: list[Loop]
+    start: tuple[np.ndarray, list[np.ndarray]] | None
+    weights: bool = True
+    options: dict = field(default_factory=dict)
+    record_history: bool = False
+    covariance: bool = True
+
+    @property
+    def n_cameras(self) -> int:
+        return len(self.problem.cameras)
+
+    @cached_property
+    def images(self) -> list[ImageCorners]:
+        return corner_images(self.problem)
+
+    def loop_weights(self) -> list[float]:
+        return camera_weights([sum(lp.camera == d for lp in self.loops)
+                               for d in range(self.n_cameras)], self.weights)
+
+    def image_weights(self) -> list[float]:
+        return camera_weights([sum(im.camera == d for im in self.images)
+                               for d in range(self.n_cameras)], self.weights)
+
+    def require_corners(self, method: str) -> None:
+        if not self.images or any(c.K is None for c in self.problem.cameras):
+            raise CalibrationError(
+                f"{self.problem.source}: {method} needs detected corners and intrinsics for"
+                " every camera; this dataset has board poses only (use c1, c2, geodesic or a"
+                " separable method)")
+
+
+@dataclass
+class Solution:
+    """A method's answer in the paper's symbols, and what it took.
+
+    Attributes
+    ----------
+    X : (4, 4) array - the paper's X (frames: ``problem.mount.X``)
+    Zs : list of (4, 4) arrays - the paper's Z_d per camera (frames: ``problem.mount.Z``)
+    stages : {stage name: seconds} - graph building plus solving, per stage
+    iterations, initial_error, final_error : the last stage's optimiser figures
+    covariance : ``{"variance_scale", "blocks": [(6, 6) of X, of each Z_d]}`` or None
+    history : [(iteration, X, [Z_d], error)] of the last stage, when recorded
+    calibrations : refined gtsam calibrations per camera (rp2), or None
+    """
+
+    X: np.ndarray
+    Zs: list[np.ndarray]
+    stages: dict[str, float] = field(default_factory=dict)
+    iterations: int = 0
+    initial_error: float = float("nan")
+    final_error: float = float("nan")
+    covariance: dict | None = None
+    history: list = field(default_factory=list)
+    calibrations: list | None = None
+    values: gtsam.Values | None = None
+
+    @property
+    def solve_s(self) -> float:
+        return sum(self.stages.values())

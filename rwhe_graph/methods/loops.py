@@ -1,0 +1,79 @@
+"""The simultaneous loop methods: c1, c2 (paper Eq. 5-6, 9-10, 22-23) and geodesic (ours)."""
+
+from __future__ import annotations
+
+import time
+
+import gtsam
+import numpy as np
+
+from ..builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
+from ..covariance import pose_covariances
+from ..errors import CalibrationError
+from ..keys import KEYS
+from ..solvers import levenberg_marquardt
+from .base import Method, MethodInput, Option, Solution
+
+
+def history_recorder(history: list, n_cameras: int, pose=lambda values, key: values.atPose3(key)
+                     .matrix()):
+    """An ``on_iteration`` that appends (iteration, X, [Z_d], error) to ``history``."""
+    def record(iteration, values, error):
+        history.append((iteration, pose(values, KEYS.x),
+                        [pose(values, KEYS.z(d)) for d in range(n_cameras)], error))
+    return record
+
+
+def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None = None,
+                record_history: bool | None = None, **sigmas) -> Solution:
+    """One X and one Z_d per camera from every loop's ``kind`` factor."""
+    n = inp.n_cameras
+    X0, Zs0 = start or inp.start
+    t0 = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    add_loop_factors(graph, kind, inp.loops, loop_noise_models(kind, inp.loop_weights(),
+                                                               **sigmas))
+    history: list = []
+    record = inp.record_history if record_history is None else record_history
+    report = levenberg_marquardt(graph, pose_values(X0, Zs0),
+                                 on_iteration=history_recorder(history, n) if record else None)
+    elapsed = time.perf_counter() - t0
+    keys = [KEYS.x] + [KEYS.z(d) for d in range(n)]
+    values = report.values
+    want_cov = inp.covariance if covariance is None else covariance
+    per_factor = 6 if kind == "geodesic" else 12
+    cov = pose_covariances(graph, values, keys, per_factor * len(inp.loops)) if want_cov else None
+    return Solution(values.atPose3(KEYS.x).matrix(),
+                    [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
+                    stages={kind: elapsed}, iterations=report.iterations,
+                    initial_error=report.initial_error, final_error=report.final_error,
+                    covariance=cov, history=history, values=values)
+
+
+def _geodesic_sigmas(value):
+    rot_deg, trans = (float(v) for v in value)
+    if not (np.isfinite(rot_deg) and np.isfinite(trans) and rot_deg > 0 and trans > 0):
+        raise CalibrationError(f"geodesic sigmas must be two positive numbers (rotation deg,"
+                               f" translation in dataset units), got {list(value)}")
+    return rot_deg, trans
+
+
+def _geodesic(inp: MethodInput) -> Solution:
+    rot_deg, trans = inp.options["geodesic_sigmas"]
+    return solve_loops("geodesic", inp, rotation_sigma=np.radians(rot_deg),
+                       translation_sigma=trans)
+
+
+METHODS = [
+    Method("c1", "sum ||A_i X - Z B_i||_F^2 over all loops, simultaneous", "loop", "paper",
+           lambda inp: solve_loops("c1", inp), reference="Eq. 5-6, 22"),
+    Method("c2", "sum ||A_i - Z B_i X^-1||_F^2 over all loops, simultaneous", "loop", "paper",
+           lambda inp: solve_loops("c2", inp), reference="Eq. 9-10"),
+    Method("geodesic", "sum ||Log((A_i X)^-1 Z B_i)||^2 with rotation / translation sigmas:"
+           " the unit-consistent loop error", "loop", "ours", _geodesic,
+           options=(Option("geodesic_sigmas", (float(np.degrees(GEODESIC_SIGMAS[0])),
+                                               GEODESIC_SIGMAS[1]),
+                           "geodesic: expected loop error per stop, rotation (deg) and"
+                           " translation (dataset units)", nargs=2,
+                           metavar=("ROT_DEG", "TRANS"), check=_geodesic_sigmas),)),
+]

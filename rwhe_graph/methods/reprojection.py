@@ -1,0 +1,73 @@
+"""The reprojection methods: rp1 (paper Eq. 16, intrinsics fixed) and rp2 (Eq. 17, each
+camera's Cal3DS2 refined).  rp1 starts from c2 and rp2 from rp1, as the paper does."""
+
+from __future__ import annotations
+
+import time
+
+import gtsam
+import numpy as np
+
+from ..builders import add_intrinsics, add_reprojection_factors, calibration_of, pose_values
+from ..covariance import pose_covariances
+from ..keys import KEYS
+from ..measurements import require_stops
+from ..solvers import levenberg_marquardt
+from .base import Method, MethodInput, Solution
+from .loops import history_recorder, solve_loops
+
+PIXEL_SIGMA = 1.0
+
+
+def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_history: bool,
+                       covariance: bool) -> Solution:
+    """X and every Z_d (and, refined, every camera's Cal3DS2) from all images' corners."""
+    n = inp.n_cameras
+    X0, Zs0 = start
+    t0 = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    initial = pose_values(X0, Zs0)
+    calibrations = [calibration_of(c.K, c.dist) for c in inp.problem.cameras]
+    sigmas = [PIXEL_SIGMA / np.sqrt(w) if w > 0 else np.inf for w in inp.image_weights()]
+    add_reprojection_factors(graph, inp.images, calibrations, sigmas, refine_intrinsics)
+    extra = add_intrinsics(graph, initial, calibrations) if refine_intrinsics else []
+    history: list = []
+    report = levenberg_marquardt(graph, initial, on_iteration=history_recorder(history, n)
+                                 if record_history else None)
+    elapsed = time.perf_counter() - t0
+    values = report.values
+    cov = pose_covariances(graph, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
+                           sum(2 * len(im.corners) for im in inp.images),
+                           len(extra)) if covariance else None
+    return Solution(values.atPose3(KEYS.x).matrix(),
+                    [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
+                    stages={"rp2" if refine_intrinsics else "rp1": elapsed},
+                    iterations=report.iterations, initial_error=report.initial_error,
+                    final_error=report.final_error, covariance=cov, history=history,
+                    values=values,
+                    calibrations=[values.atCal3DS2(k) for k in extra] if extra else None)
+
+
+def _chain(inp: MethodInput, refine: bool) -> Solution:
+    inp.require_corners("rp2" if refine else "rp1")
+    require_stops(inp.problem, corners=True)
+    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
+    rp1 = solve_reprojection(inp, (c2.X, c2.Zs), False, inp.record_history and not refine,
+                             inp.covariance and not refine)
+    stages = {"c2": c2.solve_s, "rp1": rp1.solve_s}
+    if not refine:
+        rp1.stages = stages
+        return rp1
+    rp2 = solve_reprojection(inp, (rp1.X, rp1.Zs), True, inp.record_history, inp.covariance)
+    rp2.stages = {**stages, "rp2": rp2.solve_s}
+    return rp2
+
+
+METHODS = [
+    Method("rp1", "reprojection error of every corner through Z B_i X^-1, intrinsics fixed;"
+           " starts from c2", "reprojection", "paper", lambda inp: _chain(inp, False),
+           needs_corners=True, reference="Eq. 16"),
+    Method("rp2", "as rp1, each camera's intrinsics refined (Cal3DS2); starts from rp1",
+           "reprojection", "paper", lambda inp: _chain(inp, True), needs_corners=True,
+           reference="Eq. 17"),
+]

@@ -1,0 +1,240 @@
+"""The typed result of one calibration: named frames, metrics, covariance, timing.
+
+``Result.to_json()`` is the ``result.json`` contract (README "Result file");
+``Result.summary()`` the text the CLI prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .detect import DetectionReport
+from .frames import Mount, mount as mount_named
+from .metrics import UNITS, Metrics
+from .problem import Problem
+
+#: The tangent of every covariance block (gtsam's right perturbation).
+TANGENT = ("right perturbation [rx, ry, rz (rad), tx, ty, tz (units)] of X and each Z_d (the"
+           " paper's symbols; see README Frames)")
+
+
+@dataclass(frozen=True)
+class Covariance:
+    """Marginal covariances of the paper's X and each Z_d.
+
+    Attributes
+    ----------
+    blocks : {"X": (6, 6), "Z0": (6, 6), ...} - right-perturbation tangent
+        ``[rx, ry, rz (rad), tx, ty, tz (dataset units)]``
+    variance_scale : the residual variance the blocks were scaled by
+    """
+
+    blocks: dict[str, np.ndarray]
+    variance_scale: float
+
+    def sigma(self, name: str) -> np.ndarray:
+        """(6,) one-sigma per axis of ``name`` ("X", "Z0", ...): rad, then dataset units."""
+        return np.sqrt(np.diag(self.blocks[name]))
+
+    def to_dict(self) -> dict:
+        return {"tangent": TANGENT, "variance_scale": self.variance_scale,
+                **{n: c.tolist() for n, c in self.blocks.items()},
+                "sigma": {n: self.sigma(n).tolist() for n in self.blocks}}
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Seconds: detection, intrinsics (calibrateCamera + PnP), solve (graph building and
+    the optimiser, all stages), total (the whole call)."""
+
+    detection: float
+    intrinsics: float
+    solve: float
+    total: float
+    solve_stages: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"detection": self.detection, "intrinsics": self.intrinsics, "solve": self.solve,
+                "solve_stages": self.solve_stages, "total": self.total}
+
+
+@dataclass(frozen=True)
+class OptimizerReport:
+    """The last optimiser stage: iterations, gtsam errors (0.5 * whitened sum of squares)
+    and, when recorded, the path [(iteration, X, [Z_d], error)]."""
+
+    iterations: int = 0
+    initial_error: float = float("nan")
+    final_error: float = float("nan")
+    history: list = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict:
+        return {"iterations": self.iterations, "initial_error": self.initial_error,
+                "final_error": self.final_error}
+
+
+@dataclass(frozen=True, repr=False)
+class Result:
+    """One calibration.
+
+    The unknowns are held in the paper's symbols (``X``, ``Z``; frames per
+    ``mount``: see :mod:`rwhe_graph.frames`) and read by their names:
+    eye-in-hand ``world_T_base`` and ``camera_T_hand``, eye-to-hand
+    ``hand_T_board`` and ``camera_T_base`` (``frames()`` gives them all).
+
+    Attributes
+    ----------
+    method : str
+    problem : Problem - after detection (with refined intrinsics for rp2)
+    X : (4, 4) array - the paper's X, dataset units
+    Z : list of (4, 4) arrays - the paper's Z_d per camera, dataset units
+    metrics : Metrics
+    covariance : Covariance or None
+    timing : Timing
+    optimizer : OptimizerReport
+    detection : DetectionReport or None (no images)
+    start : "closed-form", "identity" or None (closed-form methods)
+    triangulated : (n, 3) array or None - target points triangulated for rae
+    """
+
+    method: str
+    problem: Problem
+    X: np.ndarray
+    Z: list[np.ndarray]
+    metrics: Metrics
+    covariance: Covariance | None
+    timing: Timing
+    optimizer: OptimizerReport = field(default_factory=OptimizerReport)
+    detection: DetectionReport | None = None
+    start: str | None = "closed-form"
+    triangulated: np.ndarray | None = None
+
+    # -- named frames ----------------------------------------------------------------
+
+    @property
+    def mount(self) -> Mount:
+        return self.problem.mount
+
+    def frames(self) -> dict:
+        """The unknowns by name: ``{x_name: (4, 4), z_name: [(4, 4) per camera]}``."""
+        return {self.mount.x_name: self.mount.named_x(self.X),
+                self.mount.z_name: [self.mount.named_z(z) for z in self.Z]}
+
+    def _named(self, name: str):
+        frames = self.frames()
+        if name not in frames:
+            raise AttributeError(f"a {self.mount.name} result has {' and '.join(frames)},"
+                                 f" not {name}")
+        return frames[name]
+
+    @property
+    def world_T_base(self) -> np.ndarray:
+        """(4, 4) robot base -> world (board), eye-in-hand only."""
+        return self._named("world_T_base")
+
+    @property
+    def camera_T_hand(self) -> list[np.ndarray]:
+        """[(4, 4) hand -> camera d], eye-in-hand only."""
+        return self._named("camera_T_hand")
+
+    @property
+    def hand_T_board(self) -> np.ndarray:
+        """(4, 4) board -> hand, eye-to-hand only."""
+        return self._named("hand_T_board")
+
+    @property
+    def camera_T_base(self) -> list[np.ndarray]:
+        """[(4, 4) robot base -> camera d], eye-to-hand only."""
+        return self._named("camera_T_base")
+
+    @property
+    def intrinsics(self) -> list[tuple[np.ndarray | None, np.ndarray | None]]:
+        """[(K (3, 3), dist (5,))] per camera, pixels."""
+        return [(c.K, c.dist) for c in self.problem.cameras]
+
+    def robot_poses(self) -> list[np.ndarray]:
+        """The paper's B_i the graph used (frames: ``mount.B``)."""
+        return [self.mount.robot_pose(s.hand_T_base) for s in self.problem.stops]
+
+    # -- output ----------------------------------------------------------------------
+
+    def to_json(self) -> dict:
+        """The ``result.json`` document (nested lists, row-major, dataset units)."""
+        p = self.problem
+        doc = {"method": self.method, "mount": p.mount.name, "units": p.units,
+               "cameras": p.camera_names, "start": self.start}
+        doc.update(p.mount.unknowns_document(self.X, self.Z))
+        doc["intrinsics"] = [{"K": K.tolist() if K is not None else None,
+                              "dist": dist.tolist() if dist is not None else None}
+                             for K, dist in self.intrinsics]
+        doc["metrics"] = self.metrics.to_dict()
+        if self.covariance is not None:
+            doc["covariance"] = self.covariance.to_dict()
+        doc["optimizer"] = self.optimizer.to_dict()
+        doc["timing_s"] = self.timing.to_dict()
+        if self.detection is not None:
+            doc["detection"] = {r.name: {"found_stops": r.found, "missing_images": r.missing,
+                                         "internal_found": r.internal_found,
+                                         "calibration_rms_px": r.calibration_rms_px,
+                                         "intrinsics_from": r.intrinsics_from}
+                                for r in self.detection.cameras}
+        return doc
+
+    def summary(self) -> str:
+        """What the CLI prints: the named frames, the metrics with units, the timing."""
+        return summary(self.to_json())
+
+    def __repr__(self) -> str:
+        rmse = "/".join("-" if v is None else f"{v:.3g}" for v in self.metrics.rrmse_px)
+        return (f"<Result {self.method} {self.mount.name}: {len(self.Z)} camera(s),"
+                f" {len(self.problem.stops)} stops, rrmse {rmse} px, e_R2"
+                f" {self.metrics.e_R2_deg:.3g} deg, e_t {self.metrics.e_t:.3g}"
+                f" {self.problem.units}>")
+
+
+def _matrix_text(name: str, matrix) -> str:
+    rows = "\n".join("   " + " ".join(f"{v:12.6f}" for v in row) for row in np.asarray(matrix))
+    return f"{name}\n{rows}"
+
+
+def summary(doc: dict) -> str:
+    """The summary of a ``result.json`` document."""
+    start = f", start: {doc['start']}" if doc["start"] else ""
+    units = doc["units"]
+    lines = [f"method {doc['method']} ({doc['mount']}{start}), units {units}"]
+    m = mount_named(doc["mount"])
+    lines.append(_matrix_text(f"{m.x_name} ({m.symbol(m.x_name)})", doc[m.x_name]))
+    for name, z in zip(doc["cameras"], doc[m.z_name]):
+        lines.append(_matrix_text(f"{m.z_name} ({m.symbol(m.z_name)}) {name}", z))
+    met = doc["metrics"]
+    for name, value in zip(doc["cameras"], met["rrmse_px"]):
+        lines.append(f"reprojection RMSE {name}: "
+                     + ("n/a (no corners)" if value is None else f"{value:.4f} px"))
+    lines.append(f"e_R2 {met['e_R2_deg']:.4f} deg   e_t {met['e_t']:.4f} {units}   rae "
+                 + ("n/a" if met.get("rae") is None else f"{met['rae']:.4f} {units}")
+                 + "   (loop rotation / translation errors, triangulation error)")
+    cov = doc.get("covariance")
+    if cov:
+        for name in cov["sigma"]:
+            s = np.asarray(cov["sigma"][name])
+            lines.append(f"1-sigma {name}: rotation {np.degrees(s[:3]).round(4).tolist()} deg,"
+                         f" translation {s[3:].round(4).tolist()} {units}")
+    gt = met.get("ground_truth")
+    if gt:
+        lines.append(f"vs ground truth: X {gt['X']['angle_deg']:.4f} deg {gt['X']['e_t']:.4f}; "
+                     + "; ".join(f"Z{d} {z['angle_deg']:.4f} deg {z['e_t']:.4f}"
+                                 for d, z in enumerate(gt["Z"])) + f" ({units})")
+    for name, det in (doc.get("detection") or {}).items():
+        if det["missing_images"]:
+            lines.append(f"{name}: board not found in {len(det['missing_images'])} images: "
+                         + ", ".join(Path(p).name for p in det["missing_images"]))
+    t = doc["timing_s"]
+    lines.append(f"time: detection {t['detection']:.3f} s, intrinsics {t['intrinsics']:.3f} s,"
+                 f" solve {t['solve']:.4f} s, total {t['total']:.3f} s")
+    return "\n".join(lines)
+
+
+__all__ = ["Covariance", "OptimizerReport", "Result", "Timing", "UNITS", "summary"]
