@@ -18,15 +18,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.calibrate import calibrate  # noqa: E402
-from rwhe_graph.detect import detect  # noqa: E402
-from rwhe_graph.geometry import rotation_error_deg  # noqa: E402
-from rwhe_graph.init import opencv_robot_world_hand_eye  # noqa: E402
-from rwhe_graph.measurements import loops_of, loops_per_camera  # noqa: E402
-from rwhe_graph.metrics import rrmse  # noqa: E402
-from rwhe_graph.simulate import RenderConfig, rendered  # noqa: E402
+from rwhe_graph.calibrate import calibrate
+from rwhe_graph.detect import detect
+from rwhe_graph.geometry import rotation_error_deg
+from rwhe_graph.init import opencv_robot_world_hand_eye
+from rwhe_graph.measurements import loops_of, loops_per_camera
+from rwhe_graph.metrics import rrmse
+from rwhe_graph.simulate import RenderConfig, rendered
 
-from rwhe_graph.methods import METHODS as REGISTRY  # noqa: E402
+from rwhe_graph.methods import METHODS as REGISTRY
 
 #: Every method but the seven comparison methods (OpenCV's SHAH and LI stand in for them).
 METHODS = [name for name, m in REGISTRY.items() if m.family != "comparison"]
@@ -113,7 +113,7 @@ def main():
             better = (np.sum(rp1[:, 0] < v[:, 0]), np.sum(rp1[:, 1] < v[:, 1]),
                       np.sum(rp1[:, 2] <= v[:, 2] + 1e-9))
             print(f"{m:14s} {np.median(v[:, 0]):9.4f} {np.median(v[:, 1]):9.3f}"
-                  f" {np.median(v[:, 2]):8.4f} {'%d / %d / %d' % better:>34s}")
+                  f" {np.median(v[:, 2]):8.4f} {'{} / {} / {}'.format(*better):>34s}")
 
 
 if __name__ == "__main__":

@@ -53,9 +53,11 @@ def main():
         size = (Path(tmp) / "x.rrd").stat().st_size / 1e6
     print(f"{'measure':44s} {'seconds':>8s}")
     print(f"{'rwhe calibrate --method rp1 (whole command)':44s} {plain:8.3f}")
-    print(f"{'  ... with --rerun out.rrd':44s} {logged:8.3f}   (+{100 * (logged / plain - 1):.0f}%)")
+    print(f"{'  ... with --rerun out.rrd':44s} {logged:8.3f}"
+          f"   (+{100 * (logged / plain - 1):.0f}%)")
     print(f"{'in process: calibrate (detection + rp1)':44s} {min(cal):8.3f}")
-    print(f"{'in process: log_calibration':44s} {min(log):8.3f}   (+{100 * min(log) / min(cal):.0f}%)")
+    print(f"{'in process: log_calibration':44s} {min(log):8.3f}"
+          f"   (+{100 * min(log) / min(cal):.0f}%)")
     print(f"recording size {size:.1f} MB")
 
 

@@ -21,16 +21,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.calibrate import calibrate  # noqa: E402
-from rwhe_graph.detect import detect  # noqa: E402
-from rwhe_graph.geometry import invert, make_pose, rotation_error_deg  # noqa: E402
-from rwhe_graph.init import closed_form_start  # noqa: E402
-from rwhe_graph.measurements import loops_of, loops_per_camera  # noqa: E402
-from rwhe_graph.methods import METHODS, MethodInput  # noqa: E402
-from rwhe_graph.methods.loops import solve_loops  # noqa: E402
-from rwhe_graph.simulate import RenderConfig, rendered  # noqa: E402
+from rwhe_graph.calibrate import calibrate
+from rwhe_graph.detect import detect
+from rwhe_graph.geometry import invert, make_pose, rotation_error_deg
+from rwhe_graph.init import closed_form_start
+from rwhe_graph.measurements import loops_of, loops_per_camera
+from rwhe_graph.methods import METHODS, MethodInput
+from rwhe_graph.methods.loops import solve_loops
+from rwhe_graph.simulate import RenderConfig, rendered
 
-PROBLEMS = {"dataset1": dict(n_stops=88, n_cameras=1), "dataset8": dict(n_stops=42, n_cameras=3)}
+PROBLEMS = {"dataset1": {"n_stops": 88, "n_cameras": 1},
+            "dataset8": {"n_stops": 42, "n_cameras": 3}}
 
 
 def scipy_rp1(problem, world_T_base0, camera_T_hand0):
@@ -74,7 +75,8 @@ def scipy_rp1(problem, world_T_base0, camera_T_hand0):
 
 def gt_error(problem, x, zs):
     gt = problem.ground_truth
-    pairs = [(x, np.asarray(gt["world_T_base"]))] + list(zip(zs, map(np.asarray, gt["camera_T_hand"])))
+    pairs = [(x, np.asarray(gt["world_T_base"]))] + list(zip(zs, map(np.asarray,
+                                                                      gt["camera_T_hand"])))
     return (max(rotation_error_deg(a[:3, :3], b[:3, :3]) for a, b in pairs),
             max(np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in pairs))
 

@@ -10,8 +10,8 @@ from .loop import (c1_residual, c2_residual, geodesic_residual, make_c1_factor,
 __all__ = ["c1_residual", "c2_residual", "geodesic_residual", "make_c1_factor",
            "make_c2_factor", "make_geodesic_factor", "make_loop_factor"]
 
-from .reprojection import make_reprojection_factor, reprojection_residual  # noqa: E402
-from .rotation import (c1_rotation_residual, c2_rotation_residual,  # noqa: E402
+from .reprojection import make_reprojection_factor, reprojection_residual
+from .rotation import (c1_rotation_residual, c2_rotation_residual,
                        make_rotation_factor)
 
 __all__ += ["make_reprojection_factor", "reprojection_residual", "c1_rotation_residual",

@@ -82,7 +82,8 @@ def loop_noise(kind: str, weight: float = 1.0, rotation_sigma: float = GEODESIC_
     return gtsam.noiseModel.Isotropic.Sigma(12, scale)
 
 
-def loop_noise_models(kind: str, weights: list[float], **sigmas) -> dict[int, gtsam.noiseModel.Base]:
+def loop_noise_models(kind: str, weights: list[float],
+                      **sigmas) -> dict[int, gtsam.noiseModel.Base]:
     """One loop noise model per camera with a positive weight."""
     return {d: loop_noise(kind, w, **sigmas) for d, w in enumerate(weights) if w > 0}
 

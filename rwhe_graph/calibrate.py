@@ -35,7 +35,7 @@ def method_options(method: str, options: dict) -> dict:
         allowed = sorted(known) + list(COMMON_OPTIONS)
         raise CalibrationError(f"method {method} has no option {', '.join(unknown)}; it takes"
                                f" {', '.join(allowed)}")
-    return {name: o.check(options.get(name, o.default)) for name, o in known.items()}
+    return {name: o.checked(options.get(name, o.default)) for name, o in known.items()}
 
 
 def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,

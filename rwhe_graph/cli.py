@@ -63,7 +63,7 @@ def _preload_rerun():
     import threading
 
     def load():
-        import rerun  # noqa: F401
+        import rerun
         import rerun.blueprint  # noqa: F401
 
     thread = threading.Thread(target=load, daemon=True)
@@ -168,7 +168,8 @@ def cmd_experiment(args) -> int:
         try:
             files = experiment.plot(rows, out)
         except ImportError:
-            raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'")
+            raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'"
+                                   ) from None
         print("wrote " + ", ".join(Path(f).name for f in files))
     if args.rerun:
         from .viz import log_experiment
@@ -262,7 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="shah: translations U(0, scale); 1 = Dataset I, 1000 = Dataset II")
     sim.add_argument("--cameras", type=int, default=1, help="rendered: cameras on the hand")
     sim.add_argument("--image-size", type=int, nargs=2, default=(640, 480), metavar=("W", "H"))
-    sim.add_argument("--pixel-noise", type=float, default=2.0, help="rendered: grey-level noise std")
+    sim.add_argument("--pixel-noise", type=float, default=2.0,
+                     help="rendered: grey-level noise std")
     sim.add_argument("--blur", type=float, default=0.7, help="rendered: blur sigma, px")
     sim.add_argument("--robot-rotation-noise", type=float, default=0.0, help="deg std on B")
     sim.add_argument("--robot-translation-noise", type=float, default=0.0, help="mm std on B")

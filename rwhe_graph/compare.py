@@ -7,7 +7,7 @@ import time
 from .calibrate import calibrate
 from .detect import detect, needs_detection
 from .errors import CalibrationError
-from .methods import METHODS, method_names
+from .methods import METHODS
 from .problem import Problem
 from .result import Result
 
@@ -81,8 +81,8 @@ def format_table(rows: list[dict]) -> str:
 
     table = [cols] + [[cell(r.get(c)) for c in cols] for r in rows if "error" not in r]
     widths = [max(len(line[i]) for line in table) for i in range(len(cols))]
-    lines = ["  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(line, widths)))
-             for line in table]
+    lines = ["  ".join(v.rjust(w) if i else v.ljust(w)
+                       for i, (v, w) in enumerate(zip(line, widths))) for line in table]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines += [f"{r['method']}: failed: {r['error']}" for r in rows if "error" in r]
     return "\n".join(lines)

@@ -33,7 +33,7 @@ def etas(count: int = 19, largest: float = 0.25) -> np.ndarray:
 def run_trial(args) -> list[dict]:
     dataset, eta, trial, n_stops, methods = args
     # One seed per (dataset, eta, trial) so that every method sees the same data.
-    seed = (list(DATASETS).index(dataset) * 1_000_003 + int(round(eta * 1e6))) * 101 + trial
+    seed = (list(DATASETS).index(dataset) * 1_000_003 + round(eta * 1e6)) * 101 + trial
     problem = shah_protocol(n_stops, eta=eta, translation_scale=DATASETS[dataset], seed=seed)
     rows = []
     for method in methods:
@@ -103,7 +103,7 @@ def plot(rows: list[dict], folder) -> list[str]:
                            ("e_tX", "translation error X"), ("e_tZ", "translation error Z")):
             fig, ax = plt.subplots(figsize=(7, 4.5))
             colours = plt.get_cmap("tab20").colors
-            for k, ((d, method), s) in enumerate(x for x in stats.items() if x[0][0] == dataset):
+            for k, ((_d, method), s) in enumerate(x for x in stats.items() if x[0][0] == dataset):
                 style = "-" if method in ("c1", "c2", "c1-separable", "c2-separable") else "--"
                 ax.plot(s["eta"], s[key], style, marker=".", label=method,
                         color=colours[(2 * k) % 20 + (k >= 10)])

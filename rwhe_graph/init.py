@@ -22,7 +22,8 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
     in, (X, Z) (4, 4) each out (eye-in-hand: world_T_base, camera_T_hand)."""
     if len(camera_T_worlds) < 3:
         raise CalibrationError(
-            f"closed-form start needs at least 3 stops with a board pose, got {len(camera_T_worlds)}")
+            "closed-form start needs at least 3 stops with a board pose, got"
+            f" {len(camera_T_worlds)}")
     # OpenCV wants (3, 1) translations; 1-D ones trip a gemm assertion.
     r_a = [np.ascontiguousarray(a[:3, :3]) for a in camera_T_worlds]
     t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in camera_T_worlds]
@@ -44,7 +45,8 @@ def closed_form_start(loops_per_camera):
 
 def hand_eye_given_world(world_T_base, camera_T_worlds, hand_T_bases):
     """Least-squares Z for a known X: the mean of A_i X B_i^-1 on SE(3)."""
-    return average_poses([a @ world_T_base @ invert(b) for a, b in zip(camera_T_worlds, hand_T_bases)])
+    return average_poses([a @ world_T_base @ invert(b)
+                          for a, b in zip(camera_T_worlds, hand_T_bases)])
 
 
 def identity_start(n_cameras: int):

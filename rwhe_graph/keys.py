@@ -7,7 +7,7 @@ larger graph beside variables of yours.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 from gtsam.symbol_shorthand import H, K, X, Z
 

@@ -47,8 +47,8 @@ def e_r1(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
 def e_r2_deg(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
     """Eq. 25-26: mean angle of (R_Z R_B)^T R_A R_X, degrees."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
-    return float(np.mean([rotation_angle_deg(r[:3, :3].T @ l[:3, :3])
-                          for l, r in zip(left, right)]))
+    return float(np.mean([rotation_angle_deg(r[:3, :3].T @ lhs[:3, :3])
+                          for lhs, r in zip(left, right)]))
 
 
 def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=False) -> float:
@@ -99,7 +99,8 @@ def rms(values) -> float:
     return float(np.sqrt(np.mean(flat ** 2))) if flat.size else float("nan")
 
 
-def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets, world_t_corners) -> float:
+def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
+          world_t_corners) -> float:
     """Eq. 29: reprojection RMS error through the calibrated chain, pixels."""
     return rms(reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases,
                                       corner_sets, world_t_corners))
@@ -155,7 +156,8 @@ def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners
               obs.corners, obs.point_ids if obs.point_ids is not None
               else np.arange(len(obs.corners)))
              for d, (name, K, dist) in enumerate(cameras) for stop in stops
-             for obs in [stop.observations.get(name)] if obs is not None and obs.corners is not None]
+             for obs in [stop.observations.get(name)]
+             if obs is not None and obs.corners is not None]
     if len(views) < 2:
         return np.full((n_corners, 3), np.nan)
     return triangulate_views(views, n_corners)

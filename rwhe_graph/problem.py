@@ -188,7 +188,7 @@ class Problem:
     def camera(self, name: str) -> Camera:
         return self.cameras[self.camera_names.index(name)]
 
-    def replace(self, **changes) -> "Problem":
+    def replace(self, **changes) -> Problem:
         return dataclasses.replace(self, **changes)
 
     def pose_stops(self, camera: str) -> list[int]:

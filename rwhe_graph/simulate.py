@@ -253,7 +253,8 @@ def rendered(cfg: RenderConfig):
         observed_B = B
         if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
             axis = rng.normal(size=3)
-            axis *= np.radians(rng.normal(scale=cfg.robot_rotation_noise_deg)) / np.linalg.norm(axis)
+            axis *= np.radians(rng.normal(scale=cfg.robot_rotation_noise_deg)) \
+                / np.linalg.norm(axis)
             noise_R, _ = cv2.Rodrigues(axis)
             observed_B = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm,
                                                        size=3)) @ B

@@ -120,7 +120,7 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
         else:
             rec.log(path(entity), transform,
                     rr.TransformAxes3D(size * 2 if link[1] == "base" else size), static=True)
-    for d, cam in enumerate(p.cameras):
+    for cam in p.cameras:
         if cam.K is not None and cam.image_size is not None:
             rec.log(path(paths.image(cam.name)),
                     rr.Pinhole(image_from_camera=cam.K, resolution=list(cam.image_size),
@@ -159,7 +159,8 @@ def _log_stop_images(rec, rr, result, paths, i, B):
         rec.log(f"{base}/reprojected", rr.Points2D(px, radii=1.0, colors=[255, 60, 200]))
         rec.log(f"{base}/residuals", rr.LineStrips2D(np.stack([obs.corners, px], axis=1),
                                                      colors=residual_colors(lengths), radii=0.6))
-        rec.log(f"plots/rmse_per_stop/{cam.name}", rr.Scalars(float(np.sqrt(np.mean(lengths ** 2)))))
+        rec.log(f"plots/rmse_per_stop/{cam.name}",
+                rr.Scalars(float(np.sqrt(np.mean(lengths ** 2)))))
 
 
 def _truth_path(paths: Paths, entity: str) -> str:
@@ -296,7 +297,7 @@ def log_experiment(rows, path):
     def log_all():
         for (dataset, method), s in stats.items():
             for k, eta in enumerate(s["eta"]):
-                rec.set_time("eta_x1000", sequence=int(round(eta * 1000)))
+                rec.set_time("eta_x1000", sequence=round(eta * 1000))
                 for key in ("e_RX", "e_RZ", "e_tX", "e_tZ"):
                     rec.log(f"dataset_{dataset}/{key}/{method}", rr.Scalars(s[key][k]))
 

@@ -60,7 +60,8 @@ def test_rae_grows_with_a_wrong_calibration():
     cfg = RenderConfig(n_stops=8, n_cameras=1, render_images=False, corner_noise_px=0.0, seed=2)
     problem, _ = rendered(cfg)
     gt = problem.ground_truth
-    cams = [("camera0", np.asarray(gt["intrinsics"][0]["K"]), np.asarray(gt["intrinsics"][0]["dist"]))]
+    cams = [("camera0", np.asarray(gt["intrinsics"][0]["K"]),
+             np.asarray(gt["intrinsics"][0]["dist"]))]
     stops = [type(s)(hand_T_base=np.asarray(b), observations=s.observations)
              for s, b in zip(problem.stops, gt["hand_T_base"])]
     wrong_z = make_pose(np.eye(3), [2.0, 0, 0]) @ np.asarray(gt["camera_T_hand"][0])

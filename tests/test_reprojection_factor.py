@@ -36,7 +36,7 @@ def test_jacobians_match_numerical(rng, cal_name, k3):
         cal = CALIBRATIONS[cal_name]()
         observed = rng.normal(size=(48, 2)) + 300
 
-        def f(x_, z_, c_):
+        def f(x_, z_, c_, b=b, corners=corners, observed=observed):
             return reprojection_residual(x_.matrix(), z_.matrix(), intrinsics_vector(c_),
                                          b.matrix(), corners, observed, k3)
 
@@ -49,7 +49,7 @@ def test_jacobians_match_numerical(rng, cal_name, k3):
 
 
 def test_projection_equals_opencv_and_gtsam(rng):
-    corners, x, z, b, camera_T_world = _scene(rng)
+    corners, _x, _z, _b, camera_T_world = _scene(rng)
     k = np.array([600.0, 605.0, 0.0, 320.0, 240.0, -0.12, 0.05, 1e-3, -2e-3])
     points = corners @ camera_T_world.rotation().matrix().T + camera_T_world.translation()
     for k3 in (0.0, 0.03):
@@ -88,7 +88,7 @@ def test_factor_zero_at_truth_and_linearizes(rng, variable, cal_name):
 
 
 def test_factor_needs_exactly_one_intrinsics_source(rng):
-    corners, x, z, b, _ = _scene(rng)
+    corners, _x, _z, b, _ = _scene(rng)
     with pytest.raises(ValueError):
         make_reprojection_factor(gtsam.noiseModel.Unit.Create(96), 1, 2, b.matrix(), corners,
                                  np.zeros((48, 2)))
@@ -100,7 +100,7 @@ def test_rotation_factor_jacobians(rng, kind):
         x, z, a, b = (gtsam.Rot3.Expmap(rng.normal(size=3)) for _ in range(4))
         fn = ROTATION_RESIDUALS[kind]
 
-        def f(x_, z_):
+        def f(x_, z_, fn=fn, a=a, b=b):
             return fn(x_.matrix(), z_.matrix(), a.matrix(), b.matrix())
 
         _, d_x, d_z = fn(x.matrix(), z.matrix(), a.matrix(), b.matrix(), jacobians=True)

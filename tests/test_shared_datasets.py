@@ -7,7 +7,6 @@ LI is the figure to beat.  Skipped when the folder is absent (a user's clone).
 
 import json
 
-import numpy as np
 import pytest
 
 from rwhe_graph.calibrate import calibrate

@@ -87,9 +87,9 @@ def test_entities_archetypes_and_stop_counts(recording):
 def _logged_translation(text: str, entity: str) -> np.ndarray:
     start = re.search(rf"\* entity_path: {re.escape(entity)} +│", text).end()
     block = text[start:].split("\n\n", 1)[0]
-    header = [line for line in block.splitlines() if "Transform3D:translation" in line][0]
+    header = next(line for line in block.splitlines() if "Transform3D:translation" in line)
     column = [c.strip() for c in header.split("┆")].index("Transform3D:translation")
-    row = [line for line in block.splitlines() if line.strip("│ ").startswith("row_")][0]
+    row = next(line for line in block.splitlines() if line.strip("│ ").startswith("row_"))
     cell = [c.strip() for c in row.split("┆")][column]
     return np.array([float(v) for v in re.findall(r"-?\d+\.?\d*(?:e-?\d+)?", cell)])
 

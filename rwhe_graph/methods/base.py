@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import gtsam
 import numpy as np
@@ -24,8 +25,9 @@ from ..problem import Problem
 class Option:
     """A method's own parameter: ``calibrate(..., name=value)`` and ``--name`` on the CLI.
 
-    ``nargs``/``metavar`` shape the CLI flag; ``check(value) -> value`` validates and
-    converts (raising CalibrationError with a message that says what to give).
+    ``nargs``/``metavar`` shape the CLI flag; ``check(value) -> value``, when given,
+    validates and converts (raising CalibrationError with a message that says what to
+    give).
     """
 
     name: str
@@ -34,11 +36,14 @@ class Option:
     nargs: int | None = None
     metavar: tuple[str, ...] | str | None = None
     type: Callable = float
-    check: Callable[[Any], Any] = staticmethod(lambda value: value)
+    check: Callable[[Any], Any] | None = None
 
     @property
     def flag(self) -> str:
         return "--" + self.name.replace("_", "-")
+
+    def checked(self, value):
+        return value if self.check is None else self.check(value)
 
 
 @dataclass(frozen=True)
@@ -63,7 +68,7 @@ class Method:
     help: str
     family: str
     origin: str
-    solve: Callable[["MethodInput"], "Solution"]
+    solve: Callable[[MethodInput], Solution]
     needs_corners: bool = False
     uses_start: bool = True
     options: tuple[Option, ...] = ()

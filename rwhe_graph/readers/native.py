@@ -130,7 +130,8 @@ def to_document(problem: Problem, folder: Path) -> dict:
     doc = {"units": problem.units, "mount": problem.mount.name,
            "board": problem.board.to_dict(), "cameras": cameras, "stops": stops}
     if problem.internal_images:
-        doc["internal_images"] = {k: [rel(p) for p in v] for k, v in problem.internal_images.items()}
+        doc["internal_images"] = {k: [rel(p) for p in v]
+                                  for k, v in problem.internal_images.items()}
     return doc
 
 

@@ -71,7 +71,7 @@ class Target(ABC):
 
     @classmethod
     @abstractmethod
-    def from_dict(cls, entry: dict) -> "Target":
+    def from_dict(cls, entry: dict) -> Target:
         """The target an entry of dataset.json describes (its ``type`` already matched)."""
 
 

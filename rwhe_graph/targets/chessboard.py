@@ -56,7 +56,8 @@ class Chessboard(Target):
             raise CalibrationError(
                 f"board needs at least 2x2 inner corners, got rows={self.rows} cols={self.cols}")
         if not (np.isfinite(self.square) and self.square > 0):
-            raise CalibrationError(f"board square size must be a positive number, got {self.square}")
+            raise CalibrationError(
+                f"board square size must be a positive number, got {self.square}")
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -147,7 +148,7 @@ class Chessboard(Target):
         return entry
 
     @classmethod
-    def from_dict(cls, entry: dict) -> "Chessboard":
+    def from_dict(cls, entry: dict) -> Chessboard:
         rows, cols = int(entry["rows"]), int(entry["cols"])
         # Odd boards have a colour-fixed origin; that is the native layout's default.
         order = entry.get("corner_order", "black-corner" if (rows + cols) % 2 else "paper")
