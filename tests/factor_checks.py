@@ -25,7 +25,10 @@ def check_pose_pair_jacobians(residual_fn, world_T_base, camera_T_hand, *measure
 
 
 def check_factor_matches_residual(factor, values, residual):
-    """The CustomFactor's unwhitened error equals the pure residual, and linearises."""
+    """The CustomFactor's unwhitened error equals the pure residual, and it linearises to
+    the whitened residual (b = -whitened error) with the factor's dimension."""
     np.testing.assert_allclose(factor.unwhitenedError(values), residual, atol=1e-9)
-    linear = factor.linearize(values)
-    assert linear is not None
+    A, b = factor.linearize(values).jacobian()
+    assert A.shape[0] == b.shape[0] == len(residual) == factor.dim()
+    np.testing.assert_allclose(b, -factor.whitenedError(values), atol=1e-9)
+    np.testing.assert_allclose(0.5 * b @ b, factor.error(values), rtol=1e-9)

@@ -1,3 +1,7 @@
+import json
+import subprocess
+import sys
+
 import cv2
 import numpy as np
 import pytest
@@ -6,6 +10,8 @@ from rwhe_graph.baselines import BASELINES
 from rwhe_graph.calibrate import calibrate
 from rwhe_graph.init import opencv_robot_world_hand_eye
 from rwhe_graph.simulate import shah_protocol
+
+from conftest import SAMPLE
 
 
 def _poses(eta, scale, seed):
@@ -55,8 +61,21 @@ def test_noisy_data_close_to_truth(name):
     assert np.median(errs) < 3.0, errs
 
 
-def test_baselines_run_per_camera_from_the_cli_path():
-    problem = shah_protocol(10, seed=2)
-    result = calibrate(problem, "zhuang")
+def test_baselines_run_per_camera_from_the_cli_path(tmp_path):
+    """Through the CLI on the two-camera sample: one Z per camera, X from the camera with
+    the most stops, no start and no covariance (closed forms report none)."""
+    out = tmp_path / "zhuang.json"
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE),
+                           "--method", "zhuang", "-o", str(out), "-q"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["start"] is None and "covariance" not in doc
+    assert doc["method"] == "zhuang" and len(doc["camera_T_hand"]) == 2
+    gt = doc["metrics"]["ground_truth"]
+    for part in [gt["X"]] + gt["Z"]:
+        assert part["angle_deg"] < 0.5 and part["e_t"] < 3.0, gt
+    # In process, the same: the typed result has no start and no covariance.
+    result = calibrate(shah_protocol(10, seed=2), "zhuang")
     assert result.start is None and result.covariance is None
     assert result.to_json()["method"] == "zhuang"

@@ -80,8 +80,17 @@ def test_result_document_contract():
     assert len(doc["camera_T_hand"]) == 2 and np.asarray(doc["intrinsics"][1]["K"]).shape == (3, 3)
     for key in ("rrmse_px", "e_R1", "e_R2_deg", "e_t", "e_C", "rae"):
         assert key in doc["metrics"]
+    t = doc["timing_s"]
     for key in ("detection", "intrinsics", "solve", "total"):
-        assert doc["timing_s"][key] >= 0
-    # Covariance is positive definite and small for a good dataset.
-    cov = np.asarray(doc["covariance"]["X"])
-    assert np.all(np.linalg.eigvalsh(cov) > 0)
+        assert t[key] > 0
+    # Detection, intrinsics and the solve happen inside the call, one after the other.
+    assert t["detection"] + t["intrinsics"] + t["solve"] <= t["total"]
+    assert abs(sum(t["solve_stages"].values()) - t["solve"]) < 1e-12
+    # Covariance is positive definite and small for a good dataset: under a degree and
+    # a centimetre (whether the sigmas are right is for the coverage tests).
+    for name in ("X", "Z0", "Z1"):
+        cov = np.asarray(doc["covariance"][name])
+        assert np.all(np.linalg.eigvalsh(cov) > 0)
+        sigma = np.asarray(doc["covariance"]["sigma"][name])
+        np.testing.assert_allclose(sigma, np.sqrt(np.diag(cov)))
+        assert np.all(np.degrees(sigma[:3]) < 1.0) and np.all(sigma[3:] < 10.0), (name, sigma)
