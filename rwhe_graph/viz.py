@@ -25,7 +25,10 @@ board under ``base/hand``):
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +227,25 @@ def _log_static(rec, rr, problem, paths):
         static=True)
 
 
+@dataclass(frozen=True)
+class Sink:
+    """Where a recording goes.
+
+    kind : "file" (``path``, written atomically), "spawn" (a new viewer), "connect" (a
+        running viewer at ``url``, rerun's default when None), "serve" (a web viewer
+        served from this process until Ctrl-C) or "stdout" (an .rrd stream to pipe)
+    """
+
+    kind: str
+    path: Path | None = None
+    url: str | None = None
+
+    @classmethod
+    def of(cls, target) -> Sink:
+        """A Sink passes through; a path means a file."""
+        return target if isinstance(target, Sink) else cls("file", Path(target))
+
+
 def _write(rec, path, default_blueprint, log_fn):
     """Log into a temporary file next to ``path`` and move it in place when complete."""
     path = Path(path)
@@ -241,13 +263,33 @@ def _write(rec, path, default_blueprint, log_fn):
         raise
 
 
-def _emit(rec, path, spawn, default_blueprint, log_fn):
-    if spawn:
+def _emit(rec, target, default_blueprint, log_fn):
+    sink = Sink.of(target)
+    if sink.kind == "file":
+        _write(rec, sink.path, default_blueprint, log_fn)
+        return
+    if sink.kind == "spawn":
         rec.spawn(default_blueprint=default_blueprint)
-        log_fn()
-        rec.flush()
+    elif sink.kind == "connect":
+        rec.connect_grpc(sink.url, default_blueprint=default_blueprint)
+    elif sink.kind == "stdout":
+        rec.stdout(default_blueprint=default_blueprint)
+    elif sink.kind == "serve":
+        rr = _rr()
+        url = rec.serve_grpc(default_blueprint=default_blueprint)
+        rr.serve_web_viewer(open_browser=False, connect_to=url)
+        print(f"serving the recording at {url} (web viewer on http://localhost:9090);"
+              " Ctrl-C to stop", file=sys.stderr)
     else:
-        _write(rec, path, default_blueprint, log_fn)
+        raise ValueError(f"unknown recording sink {sink.kind!r}")
+    log_fn()
+    rec.flush()
+    if sink.kind == "serve":
+        try:
+            while True:
+                time.sleep(1)
+        except KeyboardInterrupt:
+            pass
 
 
 def _log_main(rec, rr, result, paths, images=True):
@@ -257,8 +299,8 @@ def _log_main(rec, rr, result, paths, images=True):
     log_truth(rec, rr, result, paths)
 
 
-def log_calibration(result, path=None, spawn: bool = False, images: bool = True):
-    """Write (or, with ``spawn``, show) a recording of one calibration."""
+def log_calibration(result, target, images: bool = True):
+    """Record one calibration to ``target``: a path (an .rrd file) or a :class:`Sink`."""
     rr, p = _rr(), result.problem
     paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
 
@@ -267,10 +309,10 @@ def log_calibration(result, path=None, spawn: bool = False, images: bool = True)
         log_history(rec, rr, result, paths)
         log_rae(rec, rr, result)
 
-    _emit(rec, path, spawn, blueprint(p.camera_names, p.mount), log_all)
+    _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
 
 
-def log_comparison(results, path=None, spawn: bool = False):
+def log_comparison(results, target):
     """Every method's frames under ``<root>/methods/<method>``; the first one in full."""
     rr, p = _rr(), results[0].problem
     paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
@@ -281,10 +323,10 @@ def log_comparison(results, path=None, spawn: bool = False):
             log_scene(rec, rr, r, paths, prefix=f"{paths.root}/methods/{r.method}/", images=False)
             log_history(rec, rr, r, paths, method=r.method)
 
-    _emit(rec, path, spawn, blueprint(p.camera_names, p.mount), log_all)
+    _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
 
 
-def log_experiment(rows, path):
+def log_experiment(rows, target):
     """The Shah-protocol curves (mean error vs eta) as scalar series, one per method."""
     from .experiment import summary
 
@@ -303,4 +345,4 @@ def log_experiment(rows, path):
 
     views = [rrb.TimeSeriesView(origin=f"dataset_{d}/{k}", name=f"{d} {k}")
              for d in sorted({d for d, _ in stats}) for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")]
-    _write(rec, path, rrb.Blueprint(rrb.Grid(*views)), log_all)
+    _emit(rec, target, rrb.Blueprint(rrb.Grid(*views)), log_all)

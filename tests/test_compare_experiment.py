@@ -46,8 +46,8 @@ def test_experiment_small_run_and_plots(tmp_path):
 
 
 def test_experiment_cli(tmp_path):
-    proc = _run("experiment", "shah", tmp_path, "--n-eta", "1", "--trials", "1", "--workers", "1",
-                "-q")
+    proc = _run("experiment", "shah", "--output-dir", tmp_path, "--n-eta", "1", "--trials", "1",
+                "--workers", "1", "-q")
     assert proc.returncode == 0, proc.stderr
     assert "Simulated Dataset II" in proc.stdout
     assert len(list(csv.DictReader((tmp_path / "shah_trials.csv").open()))) == 2 * len(
