@@ -19,6 +19,8 @@ METHODS, Method : the method registry
 Mount, EYE_IN_HAND, EYE_TO_HAND : which frames A, B, X, Z are
 Keys, Loop, ImageCorners, add_loop_factors, add_reprojection_factors, ... : factor
     builders for your own gtsam graph (see also the ``factors`` package)
+loops_of, corner_images, loops_per_camera : a problem's measurements in the paper's symbols
+closed_form_start, starting_point : initial X and Z_d
 levenberg_marquardt, pose_covariances : the solver and covariance steps
 CalibrationError : the one exception for bad input and degenerate data
 """
@@ -28,6 +30,8 @@ from .builders import (ImageCorners, Loop, add_intrinsics, add_loop_factors,
                        camera_weights, loop_noise, loop_noise_models, pose_values)
 from .calibrate import calibrate
 from .covariance import pose_covariances
+from .init import closed_form_start, starting_point
+from .measurements import corner_images, loops_of, loops_per_camera
 from .errors import CalibrationError
 from .frames import EYE_IN_HAND, EYE_TO_HAND, Mount
 from .keys import KEYS, Keys
@@ -44,5 +48,6 @@ __all__ = ["calibrate", "Result", "load_dataset", "READERS", "Problem", "Stop", 
            "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "Keys", "KEYS", "Loop", "ImageCorners",
            "add_loop_factors", "add_rotation_factors", "add_reprojection_factors",
            "add_intrinsics", "calibration_of", "camera_weights", "loop_noise",
-           "loop_noise_models", "pose_values", "levenberg_marquardt", "pose_covariances",
+           "loop_noise_models", "pose_values", "loops_of", "corner_images", "loops_per_camera",
+           "closed_form_start", "starting_point", "levenberg_marquardt", "pose_covariances",
            "CalibrationError", "__version__"]

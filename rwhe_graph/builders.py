@@ -90,7 +90,18 @@ def loop_noise_models(kind: str, weights: list[float],
 
 def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
                      noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS) -> None:
-    """One ``kind`` factor (c1, c2 or geodesic) per loop on (X, Z_d), with camera d's noise."""
+    """One ``kind`` factor per loop on (X, Z_d), with camera d's noise model.
+
+    Parameters
+    ----------
+    graph : the graph to add to (yours)
+    kind : "c1" (top 3x4 of A X - Z B), "c2" (of A - Z B X^-1) or "geodesic"
+        (Log((A X)^-1 Z B), [rot rad, trans])
+    loops : the measurements (A_i (4, 4), B_i (4, 4), camera d), dataset units
+    noise_models : {camera d: noise model} of matching dimension (12, 12 or 6), e.g.
+        :func:`loop_noise_models`
+    keys : where X (``keys.x``, Pose3) and Z_d (``keys.z(d)``, Pose3) live
+    """
     for loop in loops:
         graph.add(make_loop_factor(kind, noise_models[loop.camera], keys.x, keys.z(loop.camera),
                                    loop.A, loop.B))
@@ -98,7 +109,11 @@ def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[L
 
 def add_rotation_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
                          weights: list[float], keys: Keys = KEYS) -> None:
-    """The separable methods' first stage: c1 / c2 rotation factors on Rot3 (R_X, R_Z_d)."""
+    """The separable methods' first stage: c1 / c2 rotation factors on Rot3 variables.
+
+    ``keys.x`` and ``keys.z(d)`` must hold Rot3 (the rotations of X and Z_d; see
+    :func:`rotation_values`); camera d's 9 residuals get sigma 1 / sqrt(weights[d]).
+    """
     noises = {d: gtsam.noiseModel.Isotropic.Sigma(9, 1.0 / np.sqrt(w))
               for d, w in enumerate(weights) if w > 0}
     for lp in loops:
@@ -107,7 +122,10 @@ def add_rotation_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: li
 
 
 def calibration_of(K: np.ndarray, dist: np.ndarray | None):
-    """OpenCV K, dist -> gtsam Cal3DS2 (zero skew) and the fixed k3 left outside it."""
+    """OpenCV intrinsics as gtsam's: (Cal3DS2 with K's skew, the fixed k3 outside it).
+
+    ``K`` (3, 3) pixels, ``dist`` OpenCV's k1 k2 p1 p2 [k3] (longer only with zeros).
+    """
     raw = np.zeros(5) if dist is None else np.ravel(dist)
     if raw.size > 5 and np.any(raw[5:] != 0):
         raise CalibrationError("only the k1 k2 p1 p2 [k3] lens model is supported, got"
@@ -141,8 +159,18 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
 
 def add_intrinsics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                    calibrations: list[tuple[gtsam.Cal3DS2, float]], keys: Keys = KEYS) -> list[int]:
-    """Each camera's Cal3DS2 as a variable (initial: ``calibrations``), skew pinned at 0 as
-    in OpenCV's model.  Returns the keys."""
+    """Each camera's Cal3DS2 as a variable, skew pinned at 0 as in OpenCV's model.
+
+    Parameters
+    ----------
+    graph, values : yours; gets a skew prior per camera, and the initial calibrations
+    calibrations : per camera (Cal3DS2, k3), e.g. from :func:`calibration_of` (pixels)
+    keys : ``keys.k(d)`` is camera d's variable
+
+    Returns
+    -------
+    list of int - the calibration keys, camera order
+    """
     added = []
     for d, (cal, _) in enumerate(calibrations):
         values.insert(keys.k(d), cal)
@@ -153,7 +181,7 @@ def add_intrinsics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
 
 
 def pose_values(X: np.ndarray, Zs: list[np.ndarray], keys: Keys = KEYS) -> gtsam.Values:
-    """Initial values: X and every Z_d as Pose3."""
+    """Initial values: X (4, 4) and every Z_d (4, 4), dataset units, as Pose3 at ``keys``."""
     values = gtsam.Values()
     values.insert(keys.x, gtsam.Pose3(X))
     for d, z in enumerate(Zs):

@@ -45,7 +45,13 @@ def reframe(a_T_b: np.ndarray, have: Frames, want: Frames) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Mount:
-    """Where the cameras and the board are rigidly fixed, and what that makes A, B, X, Z."""
+    """Where the cameras and the board are rigidly fixed, and what that makes A, B, X, Z.
+
+    The two mounts are :data:`EYE_IN_HAND` and :data:`EYE_TO_HAND`; :func:`mount` finds
+    one by name.  ``A``, ``B``, ``X``, ``Z`` are (a, b) frame pairs meaning a_T_b;
+    ``robot_pose``, ``named_x``, ``truth``... convert between the paper's symbols, the
+    problem's ``hand_T_base`` and the result's names.
+    """
 
     name: str
     #: The board's frame (the paper's "world" when the board stands still).

@@ -34,9 +34,17 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
 
 
 def closed_form_start(loops_per_camera):
-    """Per-camera Shah solutions; X from the camera with the most stops.
+    """OpenCV's Shah on the camera with the most stops gives X; each Z_d is then the
+    least-squares hand-eye for that X.
 
-    ``loops_per_camera``: list over cameras of (As, Bs).  Returns (X, [Z_d per camera]).
+    Parameters
+    ----------
+    loops_per_camera : [(As, Bs)] per camera - the paper's A_i and B_i, (4, 4) each
+        (:func:`~rwhe_graph.measurements.loops_per_camera`), dataset units
+
+    Returns
+    -------
+    (X (4, 4), [Z_d (4, 4) per camera]) in the paper's symbols
     """
     X, _ = opencv_robot_world_hand_eye(*loops_per_camera[busiest_camera(loops_per_camera)])
     # Every Z from the same X keeps the start consistent across cameras.

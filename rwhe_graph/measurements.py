@@ -31,7 +31,7 @@ def corner_images(problem: Problem) -> list[ImageCorners]:
 
 
 def loops_per_camera(loops: list[Loop], n_cameras: int):
-    """[(As, Bs)] per camera."""
+    """[(As, Bs)] per camera: each camera's A_i and B_i (lists of (4, 4)), stop order."""
     return [([lp.A for lp in loops if lp.camera == d], [lp.B for lp in loops if lp.camera == d])
             for d in range(n_cameras)]
 

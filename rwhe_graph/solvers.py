@@ -35,8 +35,20 @@ def lm_params(max_iterations: int = 200) -> gtsam.LevenbergMarquardtParams:
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
                         params: gtsam.LevenbergMarquardtParams | None = None,
                         on_iteration=None) -> SolveReport:
-    """gtsam's LM; ``on_iteration(iteration, values, error)`` sees the start (iteration 0)
-    and every iteration after it (through ``params.iterationHook``, which this sets)."""
+    """gtsam's Levenberg-Marquardt on any graph.
+
+    Parameters
+    ----------
+    graph, initial : the graph and its initial values
+    params : LM parameters (default :func:`lm_params`: 200 iterations, relative
+        error tolerance 1e-12); its ``iterationHook`` is set here
+    on_iteration : optional ``(iteration, values, error)`` callback; it sees the start
+        (iteration 0) and every iteration after it
+
+    Returns
+    -------
+    SolveReport - values, iterations, initial and final error, seconds
+    """
     params = params or lm_params()
     t0 = time.perf_counter()
     errors: list[float] = []
