@@ -3,6 +3,15 @@
 import numpy as np
 
 
+def invert(a_T_b: np.ndarray) -> np.ndarray:
+    """Exact inverse b_T_a of a (4, 4) rigid transform (the one implementation; geometry
+    re-exports it)."""
+    b_T_a = np.eye(4)
+    b_T_a[:3, :3] = a_T_b[:3, :3].T
+    b_T_a[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
+    return b_T_a
+
+
 def skew(w: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 

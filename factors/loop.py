@@ -22,13 +22,7 @@ import numpy as np
 
 from ._custom import pair_factor
 from ._lie import SE3_GENERATORS, columns
-
-
-def _inv(a_T_b: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = a_T_b[:3, :3].T
-    out[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
-    return out
+from ._lie import invert as _inv
 
 
 def c1_residual(world_T_base, camera_T_hand, camera_T_world, hand_T_base, jacobians=False):

@@ -8,6 +8,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from factors._lie import invert  # noqa: F401 (the one pose inversion, shared with the factors)
+
 #: Largest accepted deviation of R^T R from I (and of det R from 1) in input files.
 ROTATION_TOLERANCE = 1e-4
 
@@ -20,18 +22,6 @@ def make_pose(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     return a_T_b
 
 
-def invert(a_T_b: np.ndarray) -> np.ndarray:
-    """Exact inverse of a rigid transform (b_T_a)."""
-    rotation = a_T_b[:3, :3]
-    return make_pose(rotation.T, -rotation.T @ a_T_b[:3, 3])
-
-
-def to_gtsam(a_T_b: np.ndarray) -> gtsam.Pose3:
-    return gtsam.Pose3(np.asarray(a_T_b, dtype=float))
-
-
-def from_gtsam(pose: gtsam.Pose3) -> np.ndarray:
-    return np.asarray(pose.matrix(), dtype=float)
 
 
 def rotation_angle_deg(rotation: np.ndarray) -> float:
