@@ -10,3 +10,16 @@ def test_ruff_passes():
     proc = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache", str(ROOT)],
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_only_frames_branches_on_the_mount():
+    """frames.py is the one module that knows which frames the paper's symbols are."""
+    import re
+
+    pattern = re.compile(r"mount\s*[!=]=|mount\.name\s*[!=]=|[!=]=\s*[\"']eye-(in|to)-hand|"
+                         r"[\"']eye-(in|to)-hand[\"']\s*[!=]=|mount\s+in\s*\(")
+    offenders = [f"{path.relative_to(ROOT)}:{n}" for path in (ROOT / "rwhe_graph").rglob("*.py")
+                 if path.name != "frames.py"
+                 for n, line in enumerate(path.read_text().splitlines(), 1)
+                 if pattern.search(line)]
+    assert not offenders, offenders
