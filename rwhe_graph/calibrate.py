@@ -15,7 +15,7 @@ from .init import STARTS, starting_point
 from .measurements import loops_of, require_stops
 from .methods import METHODS, MethodInput
 from .metrics import evaluate
-from .observability import check_motions
+from .observability import check_motions, weak_directions
 from .problem import Camera, Problem
 from .readers import load_dataset
 from .result import Covariance, OptimizerReport, Result, Timing
@@ -71,7 +71,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     report = None
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion)
-    check_motions(problem)
+    warnings = check_motions(problem)
     require_stops(problem)
     loops = loops_of(problem)
     if entry.uses_start:
@@ -91,6 +91,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
         names = ["X"] + [f"Z{d}" for d in range(len(solution.Zs))]
         cov = Covariance(dict(zip(names, solution.covariance["blocks"])),
                          solution.covariance["variance_scale"])
+        warnings += weak_directions(cov.blocks, problem.board.scale, problem.units)
     timing = Timing(detection=report.detection_s if report else 0.0,
                     intrinsics=report.intrinsics_s if report else 0.0,
                     solve=solution.solve_s, total=time.perf_counter() - t_start,
@@ -98,7 +99,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     return Result(method, problem, solution.X, solution.Zs, metrics, cov, timing,
                   OptimizerReport(solution.iterations, solution.initial_error,
                                   solution.final_error, solution.history),
-                  report, start, triangulated)
+                  report, start, triangulated, warnings)
 
 
 __all__ = ["COMMON_OPTIONS", "STARTS", "calibrate", "method_options"]

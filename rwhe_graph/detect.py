@@ -25,6 +25,11 @@ DISTORTION_MODELS = {
     "k1k2p1p2": cv2.CALIB_FIX_K3,
     "k1k2p1p2k3": 0,
 }
+#: A detection must fit its own PnP (or calibrateCamera's view pose): its reprojection
+#: RMSE may not exceed max(FLOOR, FACTOR x the camera's median), else it is rejected as
+#: a false board.  Real views fit to 0.1-0.4 px; a board "found" in clutter does not.
+FIT_FLOOR_PX = 1.0
+FIT_FACTOR = 5.0
 
 
 @dataclass
@@ -37,6 +42,10 @@ class CameraReport:
     internal_found: int = 0
     calibration_rms_px: float | None = None
     intrinsics_from: str = "file"                            # "file" or "calibrateCamera"
+    #: detections that did not fit their own pose: {"image", "rms_px", "reason"}
+    rejected: list[dict] = field(default_factory=list)
+    #: PnP reprojection RMSE of each kept view, by stop
+    pnp_rms_px: dict[int, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -72,14 +81,29 @@ def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:
     return make_pose(cv2.Rodrigues(rvec)[0], tvec)
 
 
+def view_rms(board_t_points, pixels, K, dist, camera_T_world) -> float:
+    """Reprojection RMSE (pixels) of one view through its own pose."""
+    rvec, _ = cv2.Rodrigues(np.ascontiguousarray(camera_T_world[:3, :3]))
+    projected, _ = cv2.projectPoints(np.asarray(board_t_points, float).reshape(-1, 1, 3), rvec,
+                                     np.ascontiguousarray(camera_T_world[:3, 3]), K, dist)
+    return float(np.sqrt(np.mean(np.sum((projected.reshape(-1, 2) - pixels) ** 2, axis=1))))
+
+
+def fit_bound(rms_values) -> float:
+    """The largest reprojection RMSE a view of this camera may have (see FIT_FLOOR_PX)."""
+    return max(FIT_FLOOR_PX, FIT_FACTOR * float(np.median(rms_values)))
+
+
 def calibrate_intrinsics(views, image_size, distortion="k1k2p1p2"):
     """OpenCV's calibrateCamera (Zhang) over ``views`` = [((k, 3) board points, (k, 2)
-    pixels)]; returns (K (3, 3), dist (5,), rms_px)."""
+    pixels)]; returns (K (3, 3), dist (5,), rms_px, [per-view RMSE px])."""
     obj = [np.asarray(points, np.float32) for points, _ in views]
     img = [np.asarray(pixels, np.float32).reshape(-1, 1, 2) for _, pixels in views]
-    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
-                                             flags=DISTORTION_MODELS[distortion])
-    return K, dist.ravel()[:5], float(rms)
+    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
+                                                     flags=DISTORTION_MODELS[distortion])
+    per_view = [view_rms(points, pixels, K, dist, make_pose(cv2.Rodrigues(r)[0], t))
+                for (points, pixels), r, t in zip(views, rvecs, tvecs)]
+    return K, dist.ravel()[:5], float(rms), per_view
 
 
 def detect(problem: Problem, distortion: str = "k1k2p1p2",
@@ -137,22 +161,30 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
         t0 = time.perf_counter()
         K, dist = cam.K, cam.dist
         if with_corners and K is None:
-            views = [_view(observations[i][cam.name], points) for i in with_corners] + internal
-            if len(views) < 3:
-                raise CalibrationError(
-                    f"{problem.source}: camera {cam.name}: board found in only {len(views)}"
-                    " images; calibrating intrinsics needs at least 3")
-            K, dist, report.calibration_rms_px = calibrate_intrinsics(views, image_size,
-                                                                      distortion)
-            report.intrinsics_from = "calibrateCamera"
+            K, dist = _intrinsics(problem, cam.name, observations, with_corners, internal,
+                                  points, image_size, distortion, report)
+            with_corners = [i for i in with_corners if observations[i][cam.name].corners
+                            is not None]
         if K is not None and dist is None:
             dist = np.zeros(5)
+        fits = {}
         for i in with_corners:
             obs = observations[i][cam.name]
-            observations[i][cam.name] = dataclasses.replace(
-                obs, camera_T_world=solve_pnp(*_view(obs, points), K, dist))
+            pose = solve_pnp(*_view(obs, points), K, dist)
+            fits[i] = view_rms(*_view(obs, points), K, dist, pose)
+            observations[i][cam.name] = dataclasses.replace(obs, camera_T_world=pose)
+        if fits:
+            bound = fit_bound(list(fits.values()))
+            for i, rms in fits.items():
+                if rms > bound:
+                    _reject(observations, i, cam.name, report, rms,
+                            f"does not fit its own PnP pose ({rms:.2f} px RMSE > {bound:.2f} px)")
+                else:
+                    report.pnp_rms_px[i] = rms
+            with_corners = [i for i in with_corners if i in report.pnp_rms_px]
         t_intr += time.perf_counter() - t0
-        usable = len(set(with_corners) | set(with_pose))
+        usable = sum(cam.name in seen and seen[cam.name].camera_T_world is not None
+                     for seen in observations)
         if usable < MIN_STOPS:
             raise CalibrationError(
                 f"{problem.source}: camera {cam.name}: only {usable} usable stops (board not"
@@ -167,6 +199,41 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
 def _view(obs, points):
     """((k, 3) board points, (k, 2) pixels) of one observation."""
     return points[obs.point_ids], obs.corners
+
+
+def _reject(observations, i, camera, report, rms, reason):
+    obs = observations[i][camera]
+    observations[i][camera] = dataclasses.replace(obs, corners=None, point_ids=None,
+                                                  camera_T_world=None)
+    if i in report.found:
+        report.found.remove(i)
+    report.rejected.append({"stop": i, "image": str(obs.image), "rms_px": rms,
+                            "reason": reason})
+
+
+def _intrinsics(problem, camera, observations, stops, internal, points, image_size, distortion,
+                report):
+    """calibrateCamera over the camera's views; views that do not fit their own pose are
+    rejected and the camera calibrated again without them."""
+    views = [_view(observations[i][camera], points) for i in stops] + internal
+    if len(views) < 3:
+        raise CalibrationError(
+            f"{problem.source}: camera {camera}: board found in only {len(views)}"
+            " images; calibrating intrinsics needs at least 3")
+    K, dist, rms, per_view = calibrate_intrinsics(views, image_size, distortion)
+    bound = fit_bound(per_view)
+    bad = [k for k, value in enumerate(per_view[:len(stops)]) if value > bound]
+    if bad and len(views) - len(bad) >= 3:
+        for k in bad:
+            _reject(observations, stops[k], camera, report, per_view[k],
+                    f"does not fit calibrateCamera's view pose ({per_view[k]:.2f} px RMSE >"
+                    f" {bound:.2f} px)")
+        kept = [_view(observations[i][camera], points) for i in stops
+                if observations[i][camera].corners is not None] + internal
+        K, dist, rms, _ = calibrate_intrinsics(kept, image_size, distortion)
+    report.calibration_rms_px = rms
+    report.intrinsics_from = "calibrateCamera"
+    return K, dist
 
 
 def needs_detection(problem: Problem) -> bool:

@@ -98,6 +98,7 @@ class Result:
     detection : DetectionReport or None (no images)
     start : "closed-form", "identity" or None (closed-form methods)
     triangulated : (n, 3) array or None - target points triangulated for rae
+    warnings : what makes this calibration less trustworthy, each with what to do
     """
 
     method: str
@@ -111,6 +112,7 @@ class Result:
     detection: DetectionReport | None = None
     start: str | None = "closed-form"
     triangulated: np.ndarray | None = None
+    warnings: list[str] = field(default_factory=list)
 
     # -- named frames ----------------------------------------------------------------
 
@@ -173,13 +175,16 @@ class Result:
         doc["metrics"] = self.metrics.to_dict()
         if self.covariance is not None:
             doc["covariance"] = self.covariance.to_dict()
+        doc["warnings"] = list(self.warnings)
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:
             doc["detection"] = {r.name: {"found_stops": r.found, "missing_images": r.missing,
                                          "internal_found": r.internal_found,
                                          "calibration_rms_px": r.calibration_rms_px,
-                                         "intrinsics_from": r.intrinsics_from}
+                                         "intrinsics_from": r.intrinsics_from,
+                                         "rejected": r.rejected,
+                                         "pnp_rms_px": r.pnp_rms_px}
                                 for r in self.detection.cameras}
         return doc
 
@@ -231,6 +236,11 @@ def summary(doc: dict) -> str:
         if det["missing_images"]:
             lines.append(f"{name}: board not found in {len(det['missing_images'])} images: "
                          + ", ".join(Path(p).name for p in det["missing_images"]))
+        for rejected in det.get("rejected", []):
+            lines.append(f"{name}: detection in {Path(rejected['image']).name} (stop"
+                         f" {rejected['stop']}) rejected: {rejected['reason']}")
+    for warning in doc.get("warnings", []):
+        lines.append(f"warning: {warning}")
     t = doc["timing_s"]
     lines.append(f"time: detection {t['detection']:.3f} s, intrinsics {t['intrinsics']:.3f} s,"
                  f" solve {t['solve']:.4f} s, total {t['total']:.3f} s")

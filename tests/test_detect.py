@@ -1,0 +1,46 @@
+"""Detection keeps only boards that fit their own pose."""
+
+import dataclasses
+
+import numpy as np
+
+from rwhe_graph.detect import detect
+from rwhe_graph.problem import Stop
+from rwhe_graph.simulate import RenderConfig, rendered
+
+
+def _corner_problem(seed=2, stops=12):
+    cfg = RenderConfig(n_stops=stops, n_cameras=1, render_images=False, corner_noise_px=0.3,
+                       seed=seed)
+    return rendered(cfg)[0]
+
+
+def _with_corners(problem, stop, corners):
+    stops = list(problem.stops)
+    obs = stops[stop].observations["camera0"]
+    stops[stop] = Stop(stops[stop].hand_T_base,
+                       {"camera0": dataclasses.replace(obs, corners=corners)})
+    return problem.replace(stops=stops)
+
+
+def test_false_board_is_rejected_with_a_reason():
+    """A 'board' whose corners are the right pixels in the wrong order (what a detector
+    finds in clutter) does not fit any pose: rejected before intrinsics are trusted."""
+    problem = _corner_problem()
+    rng = np.random.default_rng(0)
+    bad = problem.stops[4].observations["camera0"].corners[rng.permutation(48)]
+    detected, report = detect(_with_corners(problem, 4, bad))
+    rejected = report.cameras[0].rejected
+    assert [r["stop"] for r in rejected] == [4]
+    assert "does not fit" in rejected[0]["reason"] and rejected[0]["rms_px"] > 5
+    assert detected.stops[4].observations["camera0"].corners is None
+    assert 4 not in detected.pose_stops("camera0") and 4 not in report.cameras[0].found
+    # The good views are all kept and fit to well under a pixel.
+    assert len(detected.pose_stops("camera0")) == 11
+    assert max(report.cameras[0].pnp_rms_px.values()) < 1.0
+
+
+def test_good_views_are_all_kept():
+    detected, report = detect(_corner_problem(seed=5))
+    assert report.cameras[0].rejected == []
+    assert len(detected.pose_stops("camera0")) == 12
