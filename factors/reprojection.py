@@ -3,7 +3,13 @@
 Residual (2m,): ``x_ij - project(K_d, camera_T_world_i @ P_j)`` with the chain
 ``camera_T_world_i = Z_d B_i X^-1`` (paper Eq. 13-15), ordered u0, v0, u1, v1...
 Variables: ``X = world_T_base`` and ``Z = camera_T_hand`` (``gtsam.Pose3``) and,
-for rp2, the intrinsics (``gtsam.Cal3_S2`` or ``gtsam.Cal3DS2``).
+for rp2, the intrinsics (``gtsam.Cal3_S2`` or ``gtsam.Cal3DS2``); in the joint
+factor the stop's robot pose ``B_i = hand_T_base`` is a ``Pose3`` variable too.
+
+Cheirality: a corner behind the camera (depth <= 0) has no projection.  As gtsam's
+own projection factors do when they do not throw, such a corner gets the residual
+``2 fx`` in both coordinates and zero Jacobians (``cheirality="penalize"``, the
+default: LM backs away); ``cheirality="raise"`` raises :class:`CheiralityError`.
 
 Lens model: OpenCV's (= gtsam's Cal3DS2 plus an optional fixed k3):
 ``x_d = x g + 2 p1 x y + p2 (r^2 + 2 x^2)``, ``y_d = y g + p1 (r^2 + 2 y^2) + 2 p2 x y``,
@@ -15,6 +21,10 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
+
+
+class CheiralityError(ValueError):
+    """A board point lies behind the camera (``cheirality="raise"``)."""
 
 
 def intrinsics_vector(calibration) -> np.ndarray:
@@ -72,16 +82,38 @@ def _cross_rows(rows: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.stack([a1 * q2 - a2 * q1, a2 * q0 - a0 * q2, a0 * q1 - a1 * q0], axis=-1)
 
 
+def _behind(camera_t_points, cheirality: str) -> np.ndarray | None:
+    """Mask of points behind the camera (None when all are in front)."""
+    behind = camera_t_points[:, 2] <= 0
+    if not behind.any():
+        return None
+    if cheirality == "raise":
+        raise CheiralityError(f"{int(behind.sum())} board points lie behind the camera")
+    return behind
+
+
 def reprojection_residual(world_T_base, camera_T_hand, k, hand_T_base, world_t_corners,
-                          corners_px, k3=0.0, jacobians=False):
-    """``x_ij - project(...)`` (2m,); with ``jacobians`` also d/dX (2m, 6), d/dZ, d/dk (2m, 9)."""
+                          corners_px, k3=0.0, jacobians=False, cheirality="penalize"):
+    """``x_ij - project(...)`` (2m,); with ``jacobians`` also d/dX (2m, 6), d/dZ, d/dk (2m, 9).
+
+    A point behind the camera: see the module docstring (``cheirality``).
+    """
     base_t_points = (world_t_corners - world_T_base[:3, 3]) @ world_T_base[:3, :3]
     hand_t_points = base_t_points @ hand_T_base[:3, :3].T + hand_T_base[:3, 3]
     camera_t_points = hand_t_points @ camera_T_hand[:3, :3].T + camera_T_hand[:3, 3]
+    behind = _behind(camera_t_points, cheirality)
     if not jacobians:
-        return (corners_px - project_with_jacobians(k, camera_t_points, k3, False)).ravel()
+        residual = corners_px - project_with_jacobians(k, camera_t_points, k3, False)
+        if behind is not None:
+            residual[behind] = 2.0 * k[0]
+        return residual.ravel()
     pixels, d_point, d_k = project_with_jacobians(k, camera_t_points, k3)
-    residual = (corners_px - pixels).ravel()
+    residual = corners_px - pixels
+    if behind is not None:
+        residual[behind] = 2.0 * k[0]
+        d_point[behind] = 0.0
+        d_k[behind] = 0.0
+    residual = residual.ravel()
     m = len(base_t_points)
     # X Exp(xi): p_c changes by -R_zb (w x q + v), q the point in the base frame; a row
     # vector a times [q]x is cross(a, q).
@@ -112,18 +144,19 @@ def _reader_for(values, key):
     raise TypeError(f"variable {gtsam.DefaultKeyFormatter(key)} is not a Cal3DS2 or Cal3_S2")
 
 
-def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_base,
-                             world_t_corners, corners_px, calibration=None, key_calibration=None,
-                             k3: float = 0.0, calibration_type=None) -> gtsam.CustomFactor:
-    """One image's corners. Fixed intrinsics: pass ``calibration`` (Cal3_S2 / Cal3DS2);
-    variable intrinsics (rp2): pass ``key_calibration`` of a Cal3_S2 or Cal3DS2 variable
-    (and its ``calibration_type``, or it is found on the first evaluation)."""
-    hand_T_base = np.asarray(hand_T_base, float)
+def _image_factor(noise, key_world_T_base, key_camera_T_hand, robot, world_t_corners,
+                  corners_px, calibration, key_calibration, k3, calibration_type,
+                  cheirality) -> gtsam.CustomFactor:
+    """The reprojection factor of one image; ``robot`` is a fixed (4, 4) hand_T_base or
+    the key of a Pose3 variable holding it."""
     world_t_corners = np.asarray(world_t_corners, float)
     corners_px = np.asarray(corners_px, float).reshape(-1, 2)
     if (calibration is None) == (key_calibration is None):
         raise ValueError("pass exactly one of calibration (fixed) or key_calibration (variable)")
-    keys = [key_world_T_base, key_camera_T_hand]
+    if cheirality not in ("penalize", "raise"):
+        raise ValueError(f"cheirality must be 'penalize' or 'raise', got {cheirality!r}")
+    robot_is_variable = not isinstance(robot, np.ndarray)
+    keys = [key_world_T_base, key_camera_T_hand] + ([robot] if robot_is_variable else [])
     fixed_k = None if calibration is None else intrinsics_vector(calibration)
     reader = [None]
     if key_calibration is not None:
@@ -134,27 +167,69 @@ def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_
     def error(this, values, H):
         world_T_base = values.atPose3(keys[0]).matrix()
         camera_T_hand = values.atPose3(keys[1]).matrix()
+        hand_T_base = values.atPose3(keys[2]).matrix() if robot_is_variable else robot
         if fixed_k is None:
             if reader[0] is None:
-                reader[0] = _reader_for(values, keys[2])
-            calib = reader[0](values, keys[2])
+                reader[0] = _reader_for(values, keys[-1])
+            calib = reader[0](values, keys[-1])
             k, dim = intrinsics_vector(calib), calib.dim()
         else:
             k, dim = fixed_k, 0
         if H is None:
             return reprojection_residual(world_T_base, camera_T_hand, k, hand_T_base,
-                                         world_t_corners, corners_px, k3)
+                                         world_t_corners, corners_px, k3, cheirality=cheirality)
         residual, d_x, d_z, d_k = reprojection_residual(
             world_T_base, camera_T_hand, k, hand_T_base, world_t_corners, corners_px, k3,
-            jacobians=True)
+            jacobians=True, cheirality=cheirality)
         H[0] = np.asfortranarray(d_x)
         H[1] = np.asfortranarray(d_z)
+        if robot_is_variable:
+            # B Exp(xi) moves a point in the hand frame exactly as X Exp(-xi) does.
+            H[2] = np.asfortranarray(-d_x)
         if dim:
-            H[2] = np.asfortranarray(d_k[:, :dim])
+            H[len(keys) - 1] = np.asfortranarray(d_k[:, :dim])
         return residual
 
     return gtsam.CustomFactor(noise, keys, error)
 
 
-__all__ = ["make_reprojection_factor", "reprojection_residual", "project_with_jacobians",
-           "intrinsics_vector"]
+def make_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_base,
+                             world_t_corners, corners_px, calibration=None, key_calibration=None,
+                             k3: float = 0.0, calibration_type=None,
+                             cheirality: str = "penalize") -> gtsam.CustomFactor:
+    """One image's corners on (X, Z) [and K], the robot's pose fixed.
+
+    Parameters
+    ----------
+    noise : gtsam noise model of dimension 2m (pixels)
+    key_world_T_base, key_camera_T_hand : keys of the Pose3 variables X and Z
+    hand_T_base : (4, 4) the stop's robot pose B_i (dataset units)
+    world_t_corners : (m, 3) the board points, board frame; corners_px : (m, 2) pixels
+    calibration : fixed intrinsics (Cal3_S2 / Cal3DS2), or key_calibration : the key of
+        a Cal3_S2 or Cal3DS2 variable (with ``calibration_type``, or it is found on the
+        first evaluation)
+    k3 : OpenCV's k3, held fixed outside the gtsam calibration
+    cheirality : "penalize" or "raise" for points behind the camera (module docstring)
+    """
+    return _image_factor(noise, key_world_T_base, key_camera_T_hand,
+                         np.asarray(hand_T_base, float), world_t_corners, corners_px,
+                         calibration, key_calibration, k3, calibration_type, cheirality)
+
+
+def make_joint_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, key_hand_T_base,
+                                   world_t_corners, corners_px, calibration=None,
+                                   key_calibration=None, k3: float = 0.0, calibration_type=None,
+                                   cheirality: str = "penalize") -> gtsam.CustomFactor:
+    """One image's corners on (X, Z, B_i) [and K]: the stop's robot pose is a variable.
+
+    As :func:`make_reprojection_factor`, with ``key_hand_T_base`` the key of the stop's
+    Pose3 (hand_T_base) instead of a fixed pose; tie it to the robot's measurement with
+    a prior (the joint method's robot noise).
+    """
+    return _image_factor(noise, key_world_T_base, key_camera_T_hand, int(key_hand_T_base),
+                         world_t_corners, corners_px, calibration, key_calibration, k3,
+                         calibration_type, cheirality)
+
+
+__all__ = ["make_reprojection_factor", "make_joint_reprojection_factor", "reprojection_residual",
+           "project_with_jacobians", "intrinsics_vector", "CheiralityError"]

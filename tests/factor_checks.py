@@ -32,3 +32,40 @@ def check_factor_matches_residual(factor, values, residual):
     assert A.shape[0] == b.shape[0] == len(residual) == factor.dim()
     np.testing.assert_allclose(b, -factor.whitenedError(values), atol=1e-9)
     np.testing.assert_allclose(0.5 * b @ b, factor.error(values), rtol=1e-9)
+
+
+def _dim_of(values, key):
+    for read in (values.atPose3, values.atRot3, values.atCal3DS2, values.atCal3_S2):
+        try:
+            return read(key).dim() if hasattr(read(key), "dim") else 6
+        except RuntimeError:
+            continue
+    raise TypeError(key)
+
+
+def check_factor_jacobians(factor, values, delta=1e-6, rtol=1e-6):
+    """Every block of the factor's linearisation equals central differences of its
+    unwhitened error under ``values.retract`` of that key alone (any factor, any keys)."""
+    keys = list(factor.keys())
+    A, _ = factor.linearize(values).jacobian()
+    sqrt_info = factor.noiseModel().R() if hasattr(factor.noiseModel(), "R") else None
+    column = 0
+    for key in keys:
+        dim = _dim_of(values, key)
+        numeric = np.empty((factor.dim(), dim))
+        for j in range(dim):
+            plus, minus = gtsam.VectorValues(), gtsam.VectorValues()
+            for other in keys:
+                d = np.zeros(_dim_of(values, other))
+                if other == key:
+                    d[j] = delta
+                plus.insert(other, d)
+                minus.insert(other, -d)
+            numeric[:, j] = (factor.unwhitenedError(values.retract(plus))
+                             - factor.unwhitenedError(values.retract(minus))) / (2 * delta)
+        analytic = A[:, column:column + dim]
+        if sqrt_info is not None:
+            numeric = sqrt_info @ numeric
+        scale = max(1.0, np.abs(numeric).max())
+        np.testing.assert_allclose(analytic, numeric, atol=rtol * scale, err_msg=f"key {key}")
+        column += dim

@@ -113,3 +113,78 @@ def test_rotation_factor_jacobians(rng, kind):
                                       b.matrix())
         np.testing.assert_allclose(factor.linearize(values).jacobian()[0], np.hstack([d_x, d_z]),
                                    atol=1e-9)
+
+
+@pytest.mark.parametrize("variable", [False, True])
+def test_joint_factor_jacobians_against_numerical(rng, variable):
+    """The stop's robot pose as a variable: every block (X, Z, B_i[, K]) against central
+    differences of the factor's own error."""
+    from factor_checks import check_factor_jacobians
+
+    from factors.reprojection import make_joint_reprojection_factor
+
+    for _ in range(3):
+        corners, x, z, b, _ = _scene(rng)
+        cal = CALIBRATIONS["Cal3DS2"]()
+        observed = rng.normal(size=(48, 2)) + 300
+        values = gtsam.Values()
+        for key, value in ((1, x), (2, z), (3, b)):
+            values.insert(key, value)
+        noise = gtsam.noiseModel.Isotropic.Sigma(96, 0.5)
+        if variable:
+            values.insert(4, cal)
+            factor = make_joint_reprojection_factor(noise, 1, 2, 3, corners, observed,
+                                                    key_calibration=4,
+                                                    calibration_type=gtsam.Cal3DS2, k3=0.01)
+        else:
+            factor = make_joint_reprojection_factor(noise, 1, 2, 3, corners, observed,
+                                                    calibration=cal, k3=0.01)
+        check_factor_jacobians(factor, values, delta=1e-6, rtol=1e-5)
+        # With B held at the same value, the joint factor is the fixed-robot factor.
+        fixed = make_reprojection_factor(noise, 1, 2, b.matrix(), corners, observed,
+                                         k3=0.01, **({"key_calibration": 4} if variable
+                                                     else {"calibration": cal}))
+        np.testing.assert_allclose(factor.unwhitenedError(values),
+                                   fixed.unwhitenedError(values), atol=1e-12)
+
+
+def test_reprojection_factor_jacobians_against_numerical(rng):
+    from factor_checks import check_factor_jacobians
+
+    corners, x, z, b, _ = _scene(rng)
+    values = gtsam.Values()
+    values.insert(1, x)
+    values.insert(2, z)
+    values.insert(3, CALIBRATIONS["Cal3DS2"]())
+    factor = make_reprojection_factor(gtsam.noiseModel.Isotropic.Sigma(96, 2.0), 1, 2,
+                                      b.matrix(), corners, rng.normal(size=(48, 2)) + 300,
+                                      key_calibration=3)
+    check_factor_jacobians(factor, values, delta=1e-6, rtol=1e-5)
+
+
+def test_board_behind_the_camera_is_not_mirrored(rng):
+    """Flip the board behind the camera: no finite mirrored residual that LM could fit;
+    each point behind costs 2 fx (zero Jacobian), or raises when asked."""
+    from factors.reprojection import CheiralityError
+
+    corners, x, z, b, camera_T_world = _scene(rng)
+    cal = CALIBRATIONS["Cal3DS2"]()
+    points = corners @ camera_T_world.rotation().matrix().T + camera_T_world.translation()
+    observed, _, _ = project_with_jacobians(intrinsics_vector(cal), points)
+    # Move the camera 1000 mm forward along its axis: the board (about 500 mm) is behind.
+    behind_z = gtsam.Pose3(gtsam.Rot3(), np.array([0.0, 0.0, -1000.0])) * z
+    values = gtsam.Values()
+    values.insert(1, x)
+    values.insert(2, behind_z)
+    noise = gtsam.noiseModel.Isotropic.Sigma(96, 1.0)
+    factor = make_reprojection_factor(noise, 1, 2, b.matrix(), corners, observed, calibration=cal)
+    np.testing.assert_allclose(factor.unwhitenedError(values), 2 * cal.fx())
+    A, _ = factor.linearize(values).jacobian()
+    np.testing.assert_allclose(A, 0.0)
+    strict = make_reprojection_factor(noise, 1, 2, b.matrix(), corners, observed,
+                                      calibration=cal, cheirality="raise")
+    with pytest.raises(CheiralityError):
+        reprojection_residual(x.matrix(), behind_z.matrix(), intrinsics_vector(cal),
+                              b.matrix(), corners, observed, cheirality="raise")
+    with pytest.raises(Exception, match="behind the camera"):
+        strict.unwhitenedError(values)
