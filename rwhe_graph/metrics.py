@@ -13,7 +13,7 @@ rae are of the size of the corner errors, not of their squares); pass
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import cv2
 import numpy as np
@@ -56,6 +56,16 @@ def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=Fals
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
     d = np.linalg.norm(left[:, :3, 3] - right[:, :3, 3], axis=1)
     return float(np.mean(d ** 2 if squared else d))
+
+
+def loop_errors(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
+    """Per loop, (rotation deg, translation in dataset units) of (A_i X)^-1 Z B_i."""
+    left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
+    out = []
+    for lhs, rhs in zip(left, right):
+        error = invert(lhs) @ rhs
+        out.append((rotation_angle_deg(error[:3, :3]), float(np.linalg.norm(error[:3, 3]))))
+    return out
 
 
 def e_c(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
@@ -221,7 +231,8 @@ class Metrics:
 
     rrmse_px : per camera, None without corners; rrmse_per_stop_px : per camera
     {stop: px}; e_R1, e_R2_deg, e_t, e_C : loop errors over every loop; rae : None
-    without corners; ground_truth : when the dataset has one.
+    without corners; ground_truth : when the dataset has one; loop_error_per_stop : per
+    camera {stop: (rotation deg, translation in dataset units)} of (A_i X)^-1 Z B_i.
     """
 
     rrmse_px: list
@@ -232,11 +243,15 @@ class Metrics:
     e_C: float
     rae: float | None
     ground_truth: GroundTruthErrors | None = None
+    loop_error_per_stop: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         out = {"rrmse_px": self.rrmse_px, "rrmse_per_stop_px": self.rrmse_per_stop_px,
                "e_R1": self.e_R1, "e_R2_deg": self.e_R2_deg, "e_t": self.e_t, "e_C": self.e_C,
-               "rae": self.rae}
+               "rae": self.rae,
+               "loop_error_per_stop": [{i: {"rotation_deg": r, "translation": t}
+                                        for i, (r, t) in per.items()}
+                                       for per in self.loop_error_per_stop]}
         if self.ground_truth is not None:
             out["ground_truth"] = self.ground_truth.to_dict()
         return out
@@ -253,13 +268,17 @@ def evaluate(problem, X, Zs):
     """
     robot = [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
     a_all, b_all, z_all = [], [], []
-    rrmse_px, per_stop = [], []
+    rrmse_px, per_stop, loop_per_stop = [], [], []
     points = problem.board.points
     for d, cam in enumerate(problem.cameras):
-        for i in problem.pose_stops(cam.name):
+        idx = problem.pose_stops(cam.name)
+        for i in idx:
             a_all.append(problem.stops[i].observations[cam.name].camera_T_world)
             b_all.append(robot[i])
             z_all.append(Zs[d])
+        loop_per_stop.append(dict(zip(idx, loop_errors(
+            [problem.stops[i].observations[cam.name].camera_T_world for i in idx],
+            [robot[i] for i in idx], X, Zs[d]))))
         idx = problem.corner_stops(cam.name)
         if idx and cam.K is not None:
             seen = [problem.stops[i].observations[cam.name] for i in idx]
@@ -284,4 +303,4 @@ def evaluate(problem, X, Zs):
     gt = None if truth is None else GroundTruthErrors(
         pose_error(X, truth[0]), [pose_error(z, t) for z, t in zip(Zs, truth[1])])
     return Metrics(rrmse_px, per_stop, e_r1(*loops), e_r2_deg(*loops), e_t(*loops),
-                   e_c(*loops), rae_value, gt), triangulated
+                   e_c(*loops), rae_value, gt, loop_per_stop), triangulated

@@ -19,6 +19,7 @@ board under ``base/hand``):
     world/optimizer/<method>/base       X per LM iteration ("iteration" timeline)
     world/methods/<method>/...          every method's frames (rwhe compare --rerun)
     plots/rmse_per_stop/<cam>           Scalars per stop
+    plots/loop_error/{rotation_deg,translation}/<cam>   Scalars per stop: (A_i X)^-1 Z B_i
     plots/optimizer/<method>/error      Scalars per LM iteration
 """
 
@@ -98,6 +99,7 @@ def blueprint(camera_names, mount="eye-in-hand"):
         rrb.Spatial3DView(origin=paths.root, name="scene"),
         rrb.Vertical(*images, name="images"),
         rrb.Vertical(rrb.TimeSeriesView(origin="plots/rmse_per_stop", name="RMSE per stop (px)"),
+                     rrb.TimeSeriesView(origin="plots/loop_error", name="loop error per stop"),
                      rrb.TimeSeriesView(origin="plots/optimizer", name="LM error")),
         column_shares=[3, 2, 2]))
 
@@ -191,6 +193,15 @@ def log_truth(rec, rr, result, paths: Paths):
         B = p.mount.robot_pose(np.asarray(hand_T_base, dtype=float))
         rec.log(_truth_path(paths, paths.hand),
                 _transform(rr, p.mount.link_pose(hand_link, None, None, B)))
+
+
+def log_loop_errors(rec, rr, result):
+    """Each stop's loop error (A_i X)^-1 Z B_i, per camera, on the stop timeline."""
+    for cam, per_stop in zip(result.problem.camera_names, result.metrics.loop_error_per_stop):
+        for i, (rotation_deg, translation) in sorted(per_stop.items()):
+            rec.set_time(STOP_TIMELINE, sequence=int(i))
+            rec.log(f"plots/loop_error/rotation_deg/{cam}", rr.Scalars(rotation_deg))
+            rec.log(f"plots/loop_error/translation/{cam}", rr.Scalars(translation))
 
 
 def log_history(rec, rr, result, paths: Paths, method: str | None = None):
@@ -308,6 +319,7 @@ def log_calibration(result, target, images: bool = True):
         _log_main(rec, rr, result, paths, images)
         log_history(rec, rr, result, paths)
         log_rae(rec, rr, result)
+        log_loop_errors(rec, rr, result)
 
     _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
 

@@ -79,6 +79,9 @@ def test_entities_archetypes_and_stop_counts(recording):
         assert _rows(chunks, f"{image}/reprojected", "Points2D:positions") == seen
         assert _rows(chunks, f"{image}/residuals", "LineStrips2D:strips") == seen
         assert _rows(chunks, f"/plots/rmse_per_stop/{cam}", "Scalars:scalars") == seen
+        posed = len(result.problem.pose_stops(cam))
+        for part in ("rotation_deg", "translation"):
+            assert _rows(chunks, f"/plots/loop_error/{part}/{cam}", "Scalars:scalars") == posed
     # camera1 misses the board at a stop: its overlays are cleared there.
     assert any(_rows(chunks, f"/world/base/hand/{c}/image/detected", "Clear:is_recursive")
                for c in result.problem.camera_names)
