@@ -29,8 +29,12 @@ class CheiralityError(ValueError):
 
 def intrinsics_vector(calibration) -> np.ndarray:
     """gtsam calibration -> [fx, fy, s, u0, v0, k1, k2, p1, p2] (zeros for Cal3_S2)."""
-    v = np.asarray(calibration.vector(), dtype=float)
-    return np.r_[v, np.zeros(9 - v.size)]
+    v = calibration.vector()
+    if v.size == 9:
+        return v
+    out = np.zeros(9)
+    out[:v.size] = v
+    return out
 
 
 def project_with_jacobians(k: np.ndarray, camera_t_points: np.ndarray, k3: float = 0.0,

@@ -14,7 +14,7 @@ import gtsam
 import numpy as np
 
 from factors.loop import make_loop_factor
-from factors.reprojection import make_reprojection_factor
+from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
 from factors.rotation import make_rotation_factor
 
 from .errors import CalibrationError
@@ -50,12 +50,14 @@ class ImageCorners:
     B : (4, 4) array - the robot's pose at the image's stop (eye-in-hand hand_T_base)
     corners : (k, 2) array - detected points, pixels
     points : (k, 3) array - the same points in the board frame, dataset units
+    stop : int - the stop's index (its robot pose's key in the joint graph)
     """
 
     camera: int
     B: np.ndarray
     corners: np.ndarray
     points: np.ndarray
+    stop: int = 0
 
 
 def camera_weights(stops_per_camera: list[int], enabled: bool = True) -> list[float]:
@@ -157,6 +159,62 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
                                            im.points, im.corners, k3=k3, **kwargs))
 
 
+def robust(noise: gtsam.noiseModel.Base, kernel: str | None, threshold: float):
+    """``noise`` wrapped in a robust kernel ("huber", "cauchy"; None / "none": as is).
+
+    ``threshold`` is in sigmas of the factor's whitened error norm.
+    """
+    if kernel in (None, "none"):
+        return noise
+    estimators = {"huber": gtsam.noiseModel.mEstimator.Huber,
+                  "cauchy": gtsam.noiseModel.mEstimator.Cauchy}
+    if kernel not in estimators:
+        raise CalibrationError(f"unknown robust kernel {kernel!r}; use huber, cauchy or none")
+    return gtsam.noiseModel.Robust.Create(estimators[kernel].Create(threshold), noise)
+
+
+def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
+                                   images: list[ImageCorners],
+                                   calibrations: list[tuple[gtsam.Cal3DS2, float]],
+                                   pixel_sigmas: list[float], refine_intrinsics: bool = False,
+                                   keys: Keys = KEYS, kernel: str | None = None,
+                                   threshold: float = 3.0) -> None:
+    """One reprojection factor per image on (X, Z_d, B_i) [and K_d]: the joint method's.
+
+    As :func:`add_reprojection_factors`, with each image's robot pose the Pose3 variable
+    ``keys.b(image.stop)``; ``kernel`` / ``threshold`` make each factor robust.
+    """
+    noises = {}
+    for im in images:
+        cal, k3 = calibrations[im.camera]
+        kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        size = (im.camera, len(im.corners))
+        if size not in noises:
+            noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
+                                                                   pixel_sigmas[im.camera]),
+                                  kernel, threshold)
+        graph.add(make_joint_reprojection_factor(noises[size], keys.x, keys.z(im.camera),
+                                                 keys.b(im.stop), im.points, im.corners, k3=k3,
+                                                 **kwargs))
+
+
+def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray],
+                     rotation_sigma: float, translation_sigma: float, mount,
+                     keys: Keys = KEYS, kernel: str | None = None,
+                     threshold: float = 3.0) -> None:
+    """A prior per stop tying the variable ``keys.b(i)`` to the robot's measured B_i.
+
+    ``rotation_sigma`` (rad per axis) and ``translation_sigma`` (dataset units per axis)
+    describe the robot's error in the hand frame (``mount.robot_noise_whitening``).
+    """
+    for i, B in Bs.items():
+        noise = gtsam.noiseModel.Gaussian.SqrtInformation(
+            mount.robot_noise_whitening(B, rotation_sigma, translation_sigma), False)
+        graph.add(gtsam.PriorFactorPose3(keys.b(i), gtsam.Pose3(B),
+                                         robust(noise, kernel, threshold)))
+
+
 def add_intrinsics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
                    calibrations: list[tuple[gtsam.Cal3DS2, float]], keys: Keys = KEYS) -> list[int]:
     """Each camera's Cal3DS2 as a variable, skew pinned at 0 as in OpenCV's model.
@@ -171,13 +229,18 @@ def add_intrinsics(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
     -------
     list of int - the calibration keys, camera order
     """
-    added = []
     for d, (cal, _) in enumerate(calibrations):
         values.insert(keys.k(d), cal)
+    add_skew_priors(graph, calibrations, keys)
+    return [keys.k(d) for d in range(len(calibrations))]
+
+
+def add_skew_priors(graph: gtsam.NonlinearFactorGraph,
+                    calibrations: list[tuple[gtsam.Cal3DS2, float]], keys: Keys = KEYS) -> None:
+    """Pin each camera's skew where it is (OpenCV's model has none); nothing else."""
+    for d, (cal, _) in enumerate(calibrations):
         graph.add(gtsam.PriorFactorCal3DS2(keys.k(d), cal, gtsam.noiseModel.Diagonal.Precisions(
             np.r_[0.0, 0.0, 1e12, [0.0] * 6])))
-        added.append(keys.k(d))
-    return added
 
 
 def pose_values(X: np.ndarray, Zs: list[np.ndarray], keys: Keys = KEYS) -> gtsam.Values:

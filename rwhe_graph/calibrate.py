@@ -16,6 +16,7 @@ from .measurements import loops_of, require_stops
 from .methods import METHODS, MethodInput
 from .metrics import evaluate
 from .observability import check_motions, weak_directions
+from .outliers import screen
 from .problem import Camera, Problem
 from .readers import load_dataset
 from .result import Covariance, OptimizerReport, Result, Timing
@@ -83,9 +84,12 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             Camera(c.name, c.image_size, cal.K(),
-                   np.r_[cal.k(), c.dist[4:] if c.dist is not None else []])
+                   np.r_[cal.k(), c.dist[4:] if c.dist is not None else []], "refined")
             for c, cal in zip(problem.cameras, solution.calibrations)])
     metrics, triangulated = evaluate(problem, solution.X, solution.Zs)
+    outliers = solution.outliers if solution.outliers is not None else screen(problem, metrics)
+    if outliers.get("warning"):
+        warnings.append(outliers["warning"])
     cov = None
     if solution.covariance is not None:
         names = ["X"] + [f"Z{d}" for d in range(len(solution.Zs))]
@@ -99,7 +103,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     return Result(method, problem, solution.X, solution.Zs, metrics, cov, timing,
                   OptimizerReport(solution.iterations, solution.initial_error,
                                   solution.final_error, solution.history),
-                  report, start, triangulated, warnings)
+                  report, start, triangulated, warnings, solution.noise, outliers)
 
 
 __all__ = ["COMMON_OPTIONS", "STARTS", "calibrate", "method_options"]

@@ -329,10 +329,16 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
             if option.name in seen:
                 continue
             seen.add(option.name)
-            default = " ".join(str(v) for v in option.default) if option.nargs else option.default
+            if option.type is bool:
+                cal.add_argument(option.flag, dest=option.name, default=None,
+                                 action=argparse.BooleanOptionalAction, help=option.help)
+                continue
+            default = option.default
+            if option.nargs and default is not None:
+                default = " ".join(str(v) for v in default)
+            shown = "" if default is None else f" (default {default})"
             cal.add_argument(option.flag, dest=option.name, type=option.type, nargs=option.nargs,
-                             metavar=option.metavar, default=None,
-                             help=f"{option.help} (default {default})")
+                             metavar=option.metavar, default=None, help=option.help + shown)
     cal.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_recording(cal, recording_flags_for == "calibrate", "the calibration")
     cal.set_defaults(func=cmd_calibrate)

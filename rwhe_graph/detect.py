@@ -189,7 +189,9 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
             raise CalibrationError(
                 f"{problem.source}: camera {cam.name}: only {usable} usable stops (board not"
                 f" found in {len(report.missing)} images); at least {MIN_STOPS} are needed")
-        cameras.append(Camera(cam.name, image_size, K, dist))
+        cameras.append(Camera(cam.name, image_size, K, dist,
+                              "calibrateCamera" if report.intrinsics_from == "calibrateCamera"
+                              else cam.intrinsics_from))
         reports.append(report)
     stops = [Stop(s.hand_T_base, seen) for s, seen in zip(problem.stops, observations)]
     return problem.replace(cameras=cameras, stops=stops), DetectionReport(reports, t_detect,

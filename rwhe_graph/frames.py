@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 from .errors import CalibrationError
@@ -94,6 +95,21 @@ class Mount:
     def hand_T_base(self, B: np.ndarray) -> np.ndarray:
         """A stop's ``hand_T_base`` from the paper's B_i."""
         return reframe(B, self.B, ("hand", "base"))
+
+    def robot_noise_whitening(self, B: np.ndarray, rotation_sigma: float,
+                              translation_sigma: float) -> np.ndarray:
+        """(6, 6) W such that ``W @ Log(B_measured^-1 B)`` is the whitened robot error.
+
+        The robot's error is taken in the hand (tool) frame, the same for both mounts:
+        ``base_T_hand_measured = base_T_hand_true @ Exp(xi)``, ``xi`` with
+        ``rotation_sigma`` (rad) on each rotation axis and ``translation_sigma``
+        (dataset units) on each translation axis.  When B is hand_T_base that error is
+        a left perturbation of B, so it reaches gtsam's right tangent through Ad(B^-1).
+        """
+        scale = np.diag(1.0 / np.r_[[rotation_sigma] * 3, [translation_sigma] * 3])
+        if self.B[0] == "hand":
+            return scale @ gtsam.Pose3(B).AdjointMap()
+        return scale
 
     def named_x(self, X: np.ndarray) -> np.ndarray:
         """X as the result names it (``x_name``)."""

@@ -25,7 +25,7 @@ def corner_images(problem: Problem) -> list[ImageCorners]:
     """One entry per image with detected points: its camera, B_i, pixels and board points."""
     robot = robot_poses(problem)
     points = problem.board.points
-    return [ImageCorners(d, robot[i], obs.corners, points[obs.point_ids])
+    return [ImageCorners(d, robot[i], obs.corners, points[obs.point_ids], i)
             for d, name in enumerate(problem.camera_names) for i in problem.corner_stops(name)
             for obs in [problem.stops[i].observations[name]]]
 

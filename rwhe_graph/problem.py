@@ -37,12 +37,16 @@ class Camera:
     image_size : (width, height) pixels, optional
     K : (3, 3) array, optional - intrinsic matrix, pixels
     dist : (5,) array, optional - OpenCV distortion k1 k2 p1 p2 [k3]
+    intrinsics_from : "dataset" (given, taken as exact), "calibrateCamera" (estimated from
+        this problem's images, with an uncertainty of their own) or "refined" (solved with
+        the hand-eye unknowns)
     """
 
     name: str
     image_size: tuple[int, int] | None = None
     K: np.ndarray | None = None
     dist: np.ndarray | None = None
+    intrinsics_from: str = "dataset"
 
     def __post_init__(self):
         if self.K is not None:

@@ -99,6 +99,8 @@ class Result:
     start : "closed-form", "identity" or None (closed-form methods)
     triangulated : (n, 3) array or None - target points triangulated for rae
     warnings : what makes this calibration less trustworthy, each with what to do
+    noise : the noise levels the solution was weighted with (joint), or None
+    outliers : {"stops", "images", "dropped", "evidence"} - what did not fit
     """
 
     method: str
@@ -113,6 +115,8 @@ class Result:
     start: str | None = "closed-form"
     triangulated: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
+    noise: dict | None = None
+    outliers: dict = field(default_factory=lambda: {"stops": [], "images": [], "evidence": []})
 
     # -- named frames ----------------------------------------------------------------
 
@@ -176,6 +180,9 @@ class Result:
         if self.covariance is not None:
             doc["covariance"] = self.covariance.to_dict()
         doc["warnings"] = list(self.warnings)
+        doc["outliers"] = self.outliers
+        if self.noise is not None:
+            doc["noise"] = self.noise
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:
@@ -239,6 +246,21 @@ def summary(doc: dict) -> str:
         for rejected in det.get("rejected", []):
             lines.append(f"{name}: detection in {Path(rejected['image']).name} (stop"
                          f" {rejected['stop']}) rejected: {rejected['reason']}")
+    noise = doc.get("noise")
+    if noise:
+        lines.append("noise (estimated): " if noise.get("robot_estimated") else "noise: ")
+        lines[-1] += (", ".join(f"{p:.3f} px" for p in noise["pixel_px"])
+                      + f"; robot {noise['robot_rotation_deg']:.4f} deg,"
+                      f" {noise['robot_translation']:.4f} {units} per axis")
+    out = doc.get("outliers") or {}
+    if out.get("stops") or out.get("images"):
+        verb = "dropped" if out.get("dropped") else "flagged"
+        lines.append(f"outliers {verb}: stops {out['stops']}, images "
+                     + ", ".join(f"{c}@{i}" for i, c in out["images"]))
+        for e in out.get("evidence", [])[:10]:
+            where = f"stop {e['stop']}" + (f" {e['camera']}" if e.get("camera") else "")
+            lines.append(f"  {where}: {e['test']}: {e['statistic']:.3g} > {e['bound']:.3g}"
+                         f" ({e['meaning']})")
     for warning in doc.get("warnings", []):
         lines.append(f"warning: {warning}")
     t = doc["timing_s"]

@@ -249,16 +249,19 @@ def rendered(cfg: RenderConfig):
             continue
         if miss and seen[-1] is not None:
             continue
-        true_hand_T_bases.append(mount.hand_T_base(B))
-        observed_B = B
+        hand_T_base = mount.hand_T_base(B)
+        true_hand_T_bases.append(hand_T_base)
+        observed = hand_T_base
         if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
+            # The robot's error in the hand frame, whatever the mount: base_T_hand measured
+            # = base_T_hand true @ noise^-1 (see frames.Mount.robot_noise_whitening).
             axis = rng.normal(size=3)
             axis *= np.radians(rng.normal(scale=cfg.robot_rotation_noise_deg)) \
                 / np.linalg.norm(axis)
             noise_R, _ = cv2.Rodrigues(axis)
-            observed_B = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm,
-                                                       size=3)) @ B
-        stops.append(Stop(hand_T_base=mount.hand_T_base(observed_B), observations={}))
+            observed = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm,
+                                                     size=3)) @ hand_T_base
+        stops.append(Stop(hand_T_base=observed, observations={}))
         for d, cam in enumerate(cams):
             if cfg.render_images:
                 images[d].append(_render(rays[d], As[d], board, rng, cfg))

@@ -23,9 +23,9 @@ def test_compare_sample_writes_table_csv_json(tmp_path):
     rows = list(csv.DictReader((tmp_path / "compare.csv").open()))
     # Two cameras: the paper's own methods only (it runs the baselines on one camera).
     assert [r["method"] for r in rows] == ["c1", "c2", "geodesic", "c1-separable",
-                                           "c2-separable", "rp1", "rp2"]
+                                           "c2-separable", "rp1", "rp2", "joint"]
     doc = json.loads((tmp_path / "compare.json").read_text())
-    assert len(doc["results"]) == 7 and doc["results"][5]["method"] == "rp1"
+    assert len(doc["results"]) == 8 and doc["results"][5]["method"] == "rp1"
 
 
 def test_compare_single_camera_pose_only_runs_baselines():

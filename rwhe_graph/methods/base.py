@@ -135,6 +135,8 @@ class Solution:
     covariance : ``{"variance_scale", "blocks": [(6, 6) of X, of each Z_d]}`` or None
     history : [(iteration, X, [Z_d], error)] of the last stage, when recorded
     calibrations : refined gtsam calibrations per camera (rp2), or None
+    noise : the noise levels the solution was weighted with (joint), as a document
+    outliers : the stops and images that did not fit, with the evidence (joint)
     """
 
     X: np.ndarray
@@ -147,6 +149,8 @@ class Solution:
     history: list = field(default_factory=list)
     calibrations: list | None = None
     values: gtsam.Values | None = None
+    noise: dict | None = None
+    outliers: dict | None = None
 
     @property
     def solve_s(self) -> float:

@@ -1,0 +1,432 @@
+"""The joint method: every stop's robot pose is a variable, tied to what the robot said.
+
+Graph: X, every Z_d, one Pose3 B_i per stop (and, refined, each camera's Cal3DS2);
+a prior per stop between B_i and the robot's measurement with the robot's noise
+(hand frame, :meth:`rwhe_graph.frames.Mount.robot_noise_whitening`), and one
+reprojection factor per image through Z_d B_i X^-1
+(:func:`factors.make_joint_reprojection_factor`).  It is the maximum-likelihood
+estimate when both the corners and the robot are noisy; with the robot noise set to
+zero it is rp1 (rp2 with refined intrinsics).
+
+Noise levels (pixels per camera; robot rotation and translation) are estimated by
+variance components (Foerstner): at the optimum with sigmas s_k, each group's
+whitened residuals e_k and redundancy r_k = n_k - tr(Sigma A_k^T A_k) give
+s_k^2 <- s_k^2 e_k^T e_k / r_k; solve again until they settle.  The robot's two
+groups use the median of the per-stop ratios, so that a few wrong stops cannot
+inflate them.
+
+Outliers: a Cauchy kernel (default) on every robot prior while solving; then each
+stop's standardised prior residual T_i = e_i^T (I - A_i Sigma A_i^T)^-1 e_i
+(Baarda's test: chi-square(6) for a good stop) and each image's standardised
+reprojection residual flag what does not fit; a flagged stop loses its prior (its
+images stay: with a free pose they still inform the cameras), a flagged image its
+factor, and the graph is solved once more without a kernel.
+
+Covariance: the marginal of X and each Z_d at the optimum with the estimated noise;
+with intrinsics held fixed at calibrateCamera's, their own uncertainty is carried in
+to first order (intrinsics given by the dataset are taken as exact).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_skew_priors,
+                        calibration_of, pose_values)
+from ..covariance import intrinsics_covariance
+from ..errors import CalibrationError
+from ..information import covariances, linearise, redundancy
+from ..keys import KEYS
+from ..measurements import require_stops
+from ..solvers import levenberg_marquardt
+from ..stats import chi2_isf, chi2_quantile
+from .base import Method, MethodInput, Option, Solution
+from .loops import history_recorder, solve_loops
+from .reprojection import solve_reprojection
+
+#: Tail probability of the chi-square tests that flag a stop's prior or an image.
+OUTLIER_ALPHA = 1e-3
+VCE_MAX_ROUNDS = 20
+VCE_TOLERANCE = 0.02
+#: Variance components have also settled when a round moves X and every Z_d by less than
+#: this share of their sigma and changes those sigmas by less than VCE_TOLERANCE: along
+#: the weakly identified robot rotation / translation ridge the levels can creep for many
+#: rounds without effect on the answer.
+VCE_SETTLED_SIGMA = 0.05
+#: A group whose redundancy is below this share of its rows cannot resolve a smaller
+#: sigma (the data do not see that noise): it is held where it is.
+MIN_REDUNDANCY_SHARE = 0.05
+#: Every Cal3DS2 parameter but the skew (OpenCV's model has none).
+FREE_INTRINSICS = [0, 1, 3, 4, 5, 6, 7, 8]
+
+
+@dataclass
+class NoiseLevels:
+    """The noise the joint graph is weighted with.
+
+    pixel : per camera, px per coordinate; rotation : the robot's, rad per axis;
+    translation : the robot's, dataset units per axis (both in the hand frame);
+    estimated : by variance components (False: the robot's were given).
+    """
+
+    pixel: list[float]
+    rotation: float
+    translation: float
+    estimated: bool = True
+
+    def to_dict(self) -> dict:
+        return {"pixel_px": [float(p) for p in self.pixel],
+                "robot_rotation_deg": float(np.degrees(self.rotation)),
+                "robot_translation": float(self.translation),
+                "robot_estimated": self.estimated,
+                "meaning": "1-sigma per image coordinate (pixels), and per axis of the robot's"
+                           " pose error in the hand frame (rotation deg, translation in"
+                           " dataset units)"}
+
+
+@dataclass
+class Flags:
+    """What did not fit: stops (robot pose vs images), images (stop, camera index)."""
+
+    stops: set = field(default_factory=set)
+    images: set = field(default_factory=set)
+    evidence: list = field(default_factory=list)
+    warning: str | None = None
+
+
+class JointGraph:
+    """One joint problem: its measurements, and graphs built for given noise levels."""
+
+    def __init__(self, inp: MethodInput, refine: bool):
+        self.inp = inp
+        self.refine = refine
+        self.images = inp.images
+        self.n = inp.n_cameras
+        self.stops = sorted({im.stop for im in self.images})
+        mount = inp.problem.mount
+        self.Bs = {i: mount.robot_pose(inp.problem.stops[i].hand_T_base) for i in self.stops}
+        self.calibrations = [calibration_of(c.K, c.dist) for c in inp.problem.cameras]
+        self.weights = inp.image_weights()
+        self.pose_keys = [KEYS.x] + [KEYS.z(d) for d in range(self.n)]
+        self.k_keys = [KEYS.k(d) for d in range(self.n)]
+        self.dims = dict.fromkeys(self.pose_keys, 6) | {KEYS.b(i): 6 for i in self.stops} \
+            | dict.fromkeys(self.k_keys, 9)
+
+    def build(self, noise: NoiseLevels, kernel=None, threshold=3.0, flags: Flags | None = None,
+              refine: bool | None = None):
+        """(graph, variance groups per factor, images kept, stops with a prior)."""
+        refine = self.refine if refine is None else refine
+        flags = flags or Flags()
+        graph, groups = gtsam.NonlinearFactorGraph(), []
+        kept = [im for im in self.images if (im.stop, im.camera) not in flags.images]
+        sigmas = [p / np.sqrt(w) if w > 0 else np.inf for p, w in zip(noise.pixel, self.weights)]
+        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine)
+        groups += [[(("pixel", im.camera), slice(None))] for im in kept]
+        priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
+        add_robot_priors(graph, priors, noise.rotation, noise.translation, self.inp.problem.mount,
+                         kernel=kernel, threshold=threshold)
+        groups += [[(("rotation", i), slice(0, 3)), (("translation", i), slice(3, 6))]
+                   for i in priors]
+        if refine:
+            add_skew_priors(graph, self.calibrations)
+            groups += [[] for _ in range(self.n)]
+        return graph, groups, kept, list(priors)
+
+    def values(self, X, Zs, Bs) -> gtsam.Values:
+        values = pose_values(X, Zs)
+        for i in self.stops:
+            values.insert(KEYS.b(i), gtsam.Pose3(Bs[i]))
+        if self.refine:
+            for key, (cal, _) in zip(self.k_keys, self.calibrations):
+                values.insert(key, cal)
+        return values
+
+    def system(self, graph, values, refine: bool | None = None):
+        """(linearised factors, covariances) with the stops' poses eliminated."""
+        refine = self.refine if refine is None else refine
+        rows = linearise(graph, values, self.dims)
+        return rows, covariances(rows, self.pose_keys + (self.k_keys if refine else []),
+                                 self.dims, {KEYS.b(i) for i in self.stops})
+
+    def chain_starts(self, X, Zs) -> dict[int, np.ndarray]:
+        """B_i from the images (Z_d^-1 A_i X, the first camera that saw stop i): a stop
+        whose robot pose is wrong starts where its images put it."""
+        starts = dict(self.Bs)
+        for i in self.stops:
+            for d, name in enumerate(self.inp.problem.camera_names):
+                obs = self.inp.problem.stops[i].observations.get(name)
+                if obs is not None and obs.camera_T_world is not None:
+                    starts[i] = np.linalg.inv(Zs[d]) @ obs.camera_T_world @ X
+                    break
+        return starts
+
+
+def update_noise(noise: NoiseLevels, stats: dict, floors) -> tuple[NoiseLevels, float]:
+    """One variance-component step; returns the new levels and the largest relative change.
+
+    ``stats``: :func:`~rwhe_graph.information.redundancy` of groups ("pixel", d) and
+    ("rotation", i) / ("translation", i) per stop.
+    """
+    pixel, change = [], 0.0
+    for d, old in enumerate(noise.pixel):
+        s = stats.get(("pixel", d))
+        if s is None or s["redundancy"] <= 0:
+            pixel.append(old)
+            continue
+        factor = np.sqrt(s["ee"] / s["redundancy"])
+        pixel.append(old * factor)
+        change = max(change, abs(factor - 1))
+    robot = {"rotation": noise.rotation, "translation": noise.translation}
+    if noise.estimated:
+        for part, floor in zip(("rotation", "translation"), floors):
+            per_stop = [s for key, s in stats.items() if key[0] == part and s["redundancy"] > 0]
+            if not per_stop:
+                continue
+            share = sum(s["redundancy"] for s in per_stop) / sum(s["n"] for s in per_stop)
+            # The median of the per-stop ratios, scaled so that chi-square(3)-distributed
+            # ratios give 1: robust to the few stops a kernel has not yet put aside.
+            factor = float(np.median([s["ee"] / s["redundancy"] for s in per_stop])) \
+                * 3.0 / chi2_quantile(0.5, 3)
+            if factor < 1 and share < MIN_REDUNDANCY_SHARE:
+                continue
+            new = max(robot[part] * np.sqrt(factor), floor)
+            change = max(change, abs(new / robot[part] - 1))
+            robot[part] = new
+    return NoiseLevels(pixel, robot["rotation"], robot["translation"], noise.estimated), change
+
+
+#: A residual is tested only where the data can see it: its factor's redundancy
+#: (tr Q / rows) must reach this; below, the factor is all but determined by itself.
+MIN_TESTABLE_REDUNDANCY = 0.1
+#: Flags on more than this share of the stops (or images) mean the noise model does not
+#: fit the data, not that they are outliers: nothing is dropped, and the result warns.
+MAX_FLAGGED_SHARE = 0.3
+
+
+def standardised(rows, cov, index: int) -> float | None:
+    """e^T (I - A Sigma A^T)^-1 e of one factor (Baarda's test statistic), or None when
+    the factor's redundancy is too low to test it."""
+    f = rows[index]
+    A = np.hstack(f.blocks)
+    Q = np.eye(len(f.b)) - A @ cov.joint(f.keys) @ A.T
+    if np.trace(Q) / len(f.b) < MIN_TESTABLE_REDUNDANCY:
+        return None
+    try:
+        return float(f.b @ np.linalg.solve(Q, f.b))
+    except np.linalg.LinAlgError:
+        return None
+
+
+def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
+    """Stops and images that do not fit: standardised residuals of the plain Gaussian
+    model at the robust optimum, against chi-square bounds."""
+    graph, _, kept, priors = joint.build(noise, flags=flags)
+    rows, cov = joint.system(graph, values)
+    names = joint.inp.problem.camera_names
+    out = Flags(set(flags.stops), set(flags.images), list(flags.evidence))
+    bound = chi2_isf(OUTLIER_ALPHA, 6)
+    for k, i in enumerate(priors):
+        T = standardised(rows, cov, len(kept) + k)
+        if T is not None and T > bound:
+            out.stops.add(i)
+            out.evidence.append({"stop": i, "test": "the robot's pose against the images",
+                                 "statistic": T, "bound": bound,
+                                 "meaning": "standardised prior residual, chi-square(6) for a"
+                                            " good stop"})
+    for k, im in enumerate(kept):
+        dof = 2 * len(im.corners)
+        T, bound = standardised(rows, cov, k), chi2_isf(OUTLIER_ALPHA, dof)
+        if T is not None and T > bound and im.stop not in out.stops:
+            out.images.add((im.stop, im.camera))
+            out.evidence.append({"stop": im.stop, "camera": names[im.camera],
+                                 "test": "the image against the rest", "statistic": T,
+                                 "bound": bound,
+                                 "meaning": f"standardised reprojection residual,"
+                                            f" chi-square({dof}) for a good image"})
+    too_many = [what for what, flagged, total in (
+        ("stops", len(out.stops - flags.stops), len(priors)),
+        ("images", len(out.images - flags.images), len(kept)))
+        if flagged > MAX_FLAGGED_SHARE * max(total, 1)]
+    if too_many:
+        out.stops, out.images = set(flags.stops), set(flags.images)
+        out.warning = (f"{' and '.join(too_many)} fail the outlier tests in bulk: the noise model"
+                       " does not fit this data (nothing was dropped); check the robot pose"
+                       " direction, the board size and the intrinsics")
+    return out
+
+
+def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, flags: Flags):
+    """[(6, 6) of X, of each Z_d] with calibrateCamera's own intrinsics uncertainty.
+
+    With K held, the solution moves with K as G dK, G = -N_tt^-1 N_tK.  The system with
+    K free gives both from its covariance blocks C: N_tt^-1 = C_tt - G C_Kt and
+    G = C_tK C_KK^-1; then Sigma_t = N_tt^-1 + G Sigma_K G^T.  Skew is left out.
+    """
+    full = gtsam.Values(values)
+    for key, (cal, _) in zip(joint.k_keys, joint.calibrations):
+        full.insert(key, cal)
+    graph, _, _, _ = joint.build(noise, flags=flags, refine=True)
+    _, cov = joint.system(graph, full, refine=True)
+    k_index = np.concatenate([cov.column[key][0] + np.array(FREE_INTRINSICS)
+                              for key in joint.k_keys])
+    sigma_k = np.zeros((len(k_index), len(k_index)))
+    for d, cam in enumerate(joint.inp.problem.cameras):
+        if cam.intrinsics_from == "calibrateCamera":
+            sk = intrinsics_covariance(joint.inp.problem, cam.name, noise.pixel[d])
+            block = slice(8 * d, 8 * d + 8)
+            sigma_k[block, block] = sk[np.ix_(FREE_INTRINSICS, FREE_INTRINSICS)]
+    C_KK = cov.global_[np.ix_(k_index, k_index)]
+    out = []
+    for key in joint.pose_keys:
+        c, _ = cov.column[key]
+        C_tK = cov.global_[c:c + 6][:, k_index]
+        G = np.linalg.solve(C_KK, C_tK.T).T
+        out.append(cov.global_[c:c + 6, c:c + 6] - G @ C_tK.T + G @ sigma_k @ G.T)
+    return out
+
+
+def _state(joint: JointGraph, values, cov):
+    """X and each Z_d as one tangent vector, and their marginal sigmas."""
+    vector = np.concatenate([gtsam.Pose3.Logmap(values.atPose3(k)) for k in joint.pose_keys])
+    sigma = np.concatenate([np.sqrt(np.diag(cov.block(k))) for k in joint.pose_keys])
+    return vector, sigma
+
+
+def _settled(before, after) -> bool:
+    moved = np.max(np.abs(after[0] - before[0]) / after[1])
+    return moved < VCE_SETTLED_SIGMA and np.max(np.abs(after[1] / before[1] - 1)) < VCE_TOLERANCE
+
+
+def solve_joint(inp: MethodInput) -> Solution:
+    opts = inp.options
+    problem = inp.problem
+    inp.require_corners("joint")
+    require_stops(problem, corners=True)
+    refine = opts["refine_intrinsics"]
+    if refine is None:  # intrinsics calibrated from these very images are refined with them
+        refine = all(c.intrinsics_from == "calibrateCamera" for c in problem.cameras)
+    t0 = time.perf_counter()
+    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
+    if opts["robot_noise"] is not None and opts["robot_noise"][0] == 0:
+        # No robot noise: the B_i are exact and this is rp1 (rp2 with refined intrinsics).
+        sol = solve_reprojection(inp, (c2.X, c2.Zs), refine, inp.record_history,
+                                 inp.covariance)
+        sol.stages = {"c2": c2.solve_s, "joint": sol.solve_s}
+        return sol
+    joint = JointGraph(inp, refine)
+    scale = problem.board.scale
+    if opts["robot_noise"] is not None:
+        rot_deg, trans = opts["robot_noise"]
+        noise = NoiseLevels([0.5] * joint.n, np.radians(rot_deg), trans, estimated=False)
+    else:
+        noise = NoiseLevels([0.5] * joint.n, np.radians(0.05) / np.sqrt(3), 0.02 * scale)
+    floors = (1e-6, 1e-6 * scale)
+    kernel, threshold = opts["robust"], opts["robust_threshold"]
+    values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
+    flags = Flags()
+    history: list = []
+    iterations = 0
+    stages = ("robust", "clean") if kernel != "none" else ("clean",)
+    for stage in stages:
+        previous = None
+        for _ in range(VCE_MAX_ROUNDS):
+            graph, groups, _, _ = joint.build(noise, kernel if stage == "robust" else None,
+                                              threshold, flags)
+            history.clear()
+            report = levenberg_marquardt(
+                graph, values, on_iteration=history_recorder(history, joint.n)
+                if inp.record_history else None)
+            values, iterations = report.values, iterations + report.iterations
+            rows, cov = joint.system(graph, values)
+            noise, change = update_noise(noise, redundancy(rows, cov, groups), floors)
+            state = _state(joint, values, cov)
+            if change < VCE_TOLERANCE or (previous is not None and _settled(previous, state)):
+                break
+            previous = state
+        if stage == "robust":
+            found = flag_outliers(joint, noise, values, flags)
+            flags = found if opts["drop_outliers"] else Flags(evidence=found.evidence,
+                                                              stops=set(), images=set())
+            flagged = found
+    if kernel == "none":
+        flagged = flag_outliers(joint, noise, values, flags)
+    graph, _, _, _ = joint.build(noise, flags=flags)
+    rows, cov = joint.system(graph, values)
+    elapsed = time.perf_counter() - t0
+    covariance = None
+    if inp.covariance:
+        blocks = [cov.block(k) for k in joint.pose_keys]
+        if not refine and any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras):
+            blocks = with_intrinsics_uncertainty(joint, noise, values, flags)
+        covariance = {"variance_scale": 1.0, "blocks": blocks}
+    names = problem.camera_names
+    outliers = {"stops": sorted(flagged.stops),
+                "images": sorted([i, names[d]] for i, d in flagged.images),
+                "dropped": bool(opts["drop_outliers"]) and flagged.warning is None,
+                "evidence": flagged.evidence}
+    if flagged.warning:
+        outliers["warning"] = flagged.warning
+    return Solution(values.atPose3(KEYS.x).matrix(),
+                    [values.atPose3(KEYS.z(d)).matrix() for d in range(joint.n)],
+                    stages={"c2": c2.solve_s, "joint": elapsed - c2.solve_s},
+                    iterations=iterations, final_error=graph.error(values),
+                    covariance=covariance, history=list(history), values=values,
+                    calibrations=[values.atCal3DS2(k) for k in joint.k_keys] if refine else None,
+                    noise=noise.to_dict(), outliers=outliers)
+
+
+def _robot_noise(value):
+    if value is None:
+        return None
+    rot, trans = (float(v) for v in value)
+    if not (np.isfinite(rot) and np.isfinite(trans) and rot >= 0 and trans >= 0) \
+            or (rot == 0) != (trans == 0):
+        raise CalibrationError(
+            "robot noise must be two numbers, rotation (deg per axis) and translation (dataset"
+            f" units per axis), both zero (exact robot) or both positive; got {list(value)}")
+    return rot, trans
+
+
+def _kernel(value):
+    if value not in ("huber", "cauchy", "none"):
+        raise CalibrationError(f"robust kernel must be huber, cauchy or none, got {value!r}")
+    return value
+
+
+def _threshold(value):
+    value = float(value)
+    if not (np.isfinite(value) and value > 0):
+        raise CalibrationError(f"robust threshold must be a positive number of sigmas, got"
+                               f" {value}")
+    return value
+
+
+def _optional_bool(value):
+    if value is None or isinstance(value, bool):
+        return value
+    raise CalibrationError(f"expected true or false, got {value!r}")
+
+
+METHODS = [
+    Method("joint", "every stop's robot pose a variable with the robot's noise (estimated"
+           " from the data), every corner reprojected through Z B_i X^-1; robust, flags"
+           " outliers", "reprojection", "ours", solve_joint, needs_corners=True,
+           options=(Option("robot_noise", None, "joint: the robot's pose noise, rotation (deg"
+                           " per axis) and translation (dataset units per axis), hand frame;"
+                           " 0 0 makes it rp1; estimated from the data when not given",
+                           nargs=2, metavar=("ROT_DEG", "TRANS"), check=_robot_noise),
+                    Option("refine_intrinsics", None, "joint: refine each camera's"
+                           " intrinsics (default: when calibrateCamera estimated them from"
+                           " these images)", type=bool, check=_optional_bool),
+                    Option("robust", "cauchy", "joint: robust kernel on the robot priors"
+                           " (huber, cauchy, none)", type=str, check=_kernel),
+                    Option("robust_threshold", 3.0, "joint: the kernel's threshold, in"
+                           " sigmas", check=_threshold),
+                    Option("drop_outliers", True, "joint: solve again without the flagged"
+                           " stops' priors and images", type=bool,
+                           check=_optional_bool))),
+]
