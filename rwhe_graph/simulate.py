@@ -277,6 +277,25 @@ def rendered(cfg: RenderConfig):
     return problem, images
 
 
+def corner_problem(n_cameras: int = 1, seed: int = 0, n_stops: int = 20,
+                   pixel_noise: float = 0.3, robot_rotation_noise_deg: float = 0.0,
+                   robot_translation_noise_mm: float = 0.0, detected: bool = True,
+                   **config) -> Problem:
+    """A corner-level simulated problem (no images): corners projected through a distorted
+    lens plus ``pixel_noise`` px Gaussian noise, robot poses with noise (rotation: std of
+    the angle about a random axis, deg; translation: std per axis, mm); with ``detected``,
+    intrinsics by calibrateCamera and board poses by PnP.  ``config``: other
+    :class:`RenderConfig` fields."""
+    from .detect import detect
+
+    cfg = RenderConfig(n_stops=n_stops, n_cameras=n_cameras, render_images=False,
+                       corner_noise_px=pixel_noise,
+                       robot_rotation_noise_deg=robot_rotation_noise_deg,
+                       robot_translation_noise_mm=robot_translation_noise_mm, seed=seed, **config)
+    problem, _ = rendered(cfg)
+    return detect(problem)[0] if detected else problem
+
+
 def write_rendered(cfg: RenderConfig, folder) -> Problem:
     """Render and write in the paper's layout plus ``ground_truth.json``."""
     problem, images = rendered(cfg)

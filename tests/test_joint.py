@@ -1,0 +1,96 @@
+"""The joint method: robot poses as variables with the robot's noise, estimated."""
+
+import numpy as np
+import pytest
+
+from rwhe_graph import calibrate
+from rwhe_graph.faults import wrong_robot_poses
+from rwhe_graph.simulate import corner_problem
+
+
+def _errors(result):
+    gt = result.metrics.ground_truth
+    return [gt.X] + gt.Z
+
+
+def test_zero_robot_noise_is_rp1_and_rp2():
+    problem = corner_problem(1, seed=2, n_stops=12)
+    for refine, method in ((False, "rp1"), (True, "rp2")):
+        joint = calibrate(problem, "joint", robot_noise=(0, 0), refine_intrinsics=refine)
+        rp = calibrate(problem, method)
+        np.testing.assert_allclose(joint.X, rp.X, atol=1e-6)
+        np.testing.assert_allclose(joint.Z[0], rp.Z[0], atol=1e-6)
+
+
+def test_noise_levels_are_estimated():
+    """Variance components recover the pixel noise closely and the robot's roughly
+    (20 stops carry little information about it)."""
+    problem = corner_problem(1, seed=4, pixel_noise=0.5, robot_rotation_noise_deg=0.1,
+                             robot_translation_noise_mm=1.0)
+    noise = calibrate(problem, "joint").noise
+    assert abs(noise["pixel_px"][0] / 0.5 - 1) < 0.1, noise
+    # The simulator's rotation noise is an angle about a random axis: per axis / sqrt(3).
+    assert 0.4 < noise["robot_rotation_deg"] / (0.1 / np.sqrt(3)) < 2.5, noise
+    assert 0.4 < noise["robot_translation"] / 1.0 < 2.5, noise
+
+
+def test_joint_beats_the_paper_methods_under_robot_noise():
+    worst = {m: [] for m in ("joint", "rp1", "rp2", "c2")}
+    for seed in range(3):
+        problem = corner_problem(1, seed=10 + seed, robot_rotation_noise_deg=0.1,
+                                 robot_translation_noise_mm=1.0)
+        for m in worst:
+            worst[m].append(max(e.e_t for e in _errors(calibrate(problem, m))))
+    medians = {m: np.median(v) for m, v in worst.items()}
+    assert medians["joint"] < min(medians["rp1"], medians["rp2"], medians["c2"]), medians
+
+
+def test_wrong_robot_poses_are_flagged_and_left_out():
+    problem = corner_problem(1, seed=6, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5)
+    clean = calibrate(problem, "joint")
+    faulty, bad = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(3))
+    result = calibrate(faulty, "joint")
+    assert result.outliers["stops"] == bad and result.outliers["dropped"]
+    assert all(e["statistic"] > e["bound"] for e in result.outliers["evidence"])
+    for a, b in zip(_errors(result), _errors(clean)):
+        assert a.angle_deg < 2 * b.angle_deg + 0.05 and a.e_t < 2 * b.e_t + 0.5
+    doc = result.to_json()
+    assert doc["outliers"]["stops"] == bad and "noise" in doc
+
+
+@pytest.mark.parametrize("mount", ["eye-in-hand", "eye-to-hand"])
+def test_two_cameras_both_mounts(mount):
+    problem = corner_problem(2, seed=8, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5, mount=mount, miss_fraction=0.2)
+    result = calibrate(problem, "joint")
+    # As the other methods' tests: eye-to-hand cameras stand about a metre away.
+    for e in _errors(result):
+        assert e.angle_deg < 1.0 and e.e_t < 8.0
+    assert result.covariance is not None and set(result.covariance.blocks) == {"X", "Z0", "Z1"}
+    # No other method does better on the worst camera's translation.
+    worst = max(e.e_t for e in _errors(result)[1:])
+    for method in ("c2", "rp1", "shah"):
+        assert worst <= max(e.e_t for e in _errors(calibrate(problem, method))[1:])
+
+
+def test_partial_views():
+    """Views that show only part of the board (point ids) work as whole ones do."""
+    import dataclasses
+
+    from rwhe_graph.detect import detect
+    from rwhe_graph.problem import Stop
+
+    raw = corner_problem(1, seed=9, detected=False, robot_rotation_noise_deg=0.05,
+                         robot_translation_noise_mm=0.5)
+    rng = np.random.default_rng(0)
+    stops = []
+    for s in raw.stops:
+        obs = s.observations["camera0"]
+        keep = np.sort(rng.choice(48, size=30, replace=False))
+        stops.append(Stop(s.hand_T_base, {"camera0": dataclasses.replace(
+            obs, corners=obs.corners[keep], point_ids=keep)}))
+    problem = detect(raw.replace(stops=stops))[0]
+    result = calibrate(problem, "joint")
+    for e in _errors(result):
+        assert e.angle_deg < 0.5 and e.e_t < 3.0
