@@ -15,12 +15,16 @@ s_k^2 <- s_k^2 e_k^T e_k / r_k; solve again until they settle.  The robot's two
 groups use the median of the per-stop ratios, so that a few wrong stops cannot
 inflate them.
 
-Outliers: a Cauchy kernel (default) on every robot prior while solving; then each
-stop's standardised prior residual T_i = e_i^T (I - A_i Sigma A_i^T)^-1 e_i
-(Baarda's test: chi-square(6) for a good stop) and each image's standardised
-reprojection residual flag what does not fit; a flagged stop loses its prior (its
-images stay: with a free pose they still inform the cameras), a flagged image its
-factor, and the graph is solved once more without a kernel.
+Outliers: a few rounds with a Cauchy kernel (default) on every robot prior and a
+median variance-component step for the robot; then each stop's standardised prior
+residual T_i = e_i^T (I - A_i Sigma A_i^T)^-1 e_i of the plain model (Baarda's test:
+chi-square(6) for a good stop; for a prior already left out, its predicted residual
+with I + A Sigma A^T) and each image's likewise flag what does not fit.  A flagged
+stop loses its prior (its images stay: with a free pose they still inform the
+cameras), a flagged image its factor; the plain graph is solved again with
+variance components and tested again until the flags stop changing.  In the trust
+study T_i > 50 flagged 492 of 492 bad stops and none of 2,788 good ones (good stops'
+T: median 5.4, largest 32.7; the smallest of a bad stop 1,118).
 
 Covariance: the marginal of X and each Z_d at the optimum with the estimated noise;
 with intrinsics held fixed at calibrateCamera's, their own uncertainty is carried in
@@ -43,20 +47,25 @@ from ..information import covariances, linearise, redundancy
 from ..keys import KEYS
 from ..measurements import require_stops
 from ..solvers import levenberg_marquardt
-from ..stats import chi2_isf, chi2_quantile
+from ..stats import chi2_isf, chi2_quantile, chi2_sf
 from .base import Method, MethodInput, Option, Solution
 from .loops import history_recorder, solve_loops
 from .reprojection import solve_reprojection
 
-#: Tail probability of the chi-square tests that flag a stop's prior or an image.
-OUTLIER_ALPHA = 1e-3
+#: A stop's prior is flagged above this chi-square(6) statistic (see the module doc);
+#: an image above the quantile of its own dimension with the same tail probability.
+PRIOR_BOUND = 50.0
 VCE_MAX_ROUNDS = 20
 VCE_TOLERANCE = 0.02
 #: Variance components have also settled when a round moves X and every Z_d by less than
-#: this share of their sigma and changes those sigmas by less than VCE_TOLERANCE: along
-#: the weakly identified robot rotation / translation ridge the levels can creep for many
-#: rounds without effect on the answer.
-VCE_SETTLED_SIGMA = 0.05
+#: this share of their sigma and changes those sigmas by less than 1%: along the weakly
+#: identified robot rotation / translation ridge the levels can creep for many rounds
+#: without effect on the answer.
+VCE_SETTLED_SIGMA = 0.02
+VCE_SETTLED_CHANGE = 0.01
+#: Rounds of the robust stage, and of the test / solve-again loop after it.
+ROBUST_ROUNDS = 4
+RETEST_ROUNDS = 3
 #: A group whose redundancy is below this share of its rows cannot resolve a smaller
 #: sigma (the data do not see that noise): it is held where it is.
 MIN_REDUNDANCY_SHARE = 0.05
@@ -165,11 +174,14 @@ class JointGraph:
         return starts
 
 
-def update_noise(noise: NoiseLevels, stats: dict, floors) -> tuple[NoiseLevels, float]:
+def update_noise(noise: NoiseLevels, stats: dict, floors,
+                 robust: bool = False) -> tuple[NoiseLevels, float]:
     """One variance-component step; returns the new levels and the largest relative change.
 
     ``stats``: :func:`~rwhe_graph.information.redundancy` of groups ("pixel", d) and
-    ("rotation", i) / ("translation", i) per stop.
+    ("rotation", i) / ("translation", i) per stop.  ``robust``: the robot's levels from
+    the median of the per-stop ratios (a few bad stops cannot inflate them; the plain
+    Foerstner step, the sums, after the outliers are out).
     """
     pixel, change = [], 0.0
     for d, old in enumerate(noise.pixel):
@@ -186,11 +198,14 @@ def update_noise(noise: NoiseLevels, stats: dict, floors) -> tuple[NoiseLevels, 
             per_stop = [s for key, s in stats.items() if key[0] == part and s["redundancy"] > 0]
             if not per_stop:
                 continue
-            share = sum(s["redundancy"] for s in per_stop) / sum(s["n"] for s in per_stop)
-            # The median of the per-stop ratios, scaled so that chi-square(3)-distributed
-            # ratios give 1: robust to the few stops a kernel has not yet put aside.
-            factor = float(np.median([s["ee"] / s["redundancy"] for s in per_stop])) \
-                * 3.0 / chi2_quantile(0.5, 3)
+            red = sum(s["redundancy"] for s in per_stop)
+            share = red / sum(s["n"] for s in per_stop)
+            if robust:
+                # Scaled so that chi-square(3)-distributed ratios give 1.
+                factor = float(np.median([s["ee"] / s["redundancy"] for s in per_stop])) \
+                    * 3.0 / chi2_quantile(0.5, 3)
+            else:
+                factor = sum(s["ee"] for s in per_stop) / red
             if factor < 1 and share < MIN_REDUNDANCY_SHARE:
                 continue
             new = max(robot[part] * np.sqrt(factor), floor)
@@ -207,13 +222,14 @@ MIN_TESTABLE_REDUNDANCY = 0.1
 MAX_FLAGGED_SHARE = 0.3
 
 
-def standardised(rows, cov, index: int) -> float | None:
-    """e^T (I - A Sigma A^T)^-1 e of one factor (Baarda's test statistic), or None when
-    the factor's redundancy is too low to test it."""
-    f = rows[index]
+def standardised(f, cov, used: bool) -> float | None:
+    """Baarda's statistic of one linearised factor ``f``: e^T Q^-1 e with Q = I - A Sigma
+    A^T for a factor in the solution, I + A Sigma A^T for one left out (its predicted
+    residual); None when a factor in the solution has too little redundancy to test."""
     A = np.hstack(f.blocks)
-    Q = np.eye(len(f.b)) - A @ cov.joint(f.keys) @ A.T
-    if np.trace(Q) / len(f.b) < MIN_TESTABLE_REDUNDANCY:
+    spread = A @ cov.joint(f.keys) @ A.T
+    Q = np.eye(len(f.b)) + (-spread if used else spread)
+    if used and np.trace(Q) / len(f.b) < MIN_TESTABLE_REDUNDANCY:
         return None
     try:
         return float(f.b @ np.linalg.solve(Q, f.b))
@@ -222,24 +238,27 @@ def standardised(rows, cov, index: int) -> float | None:
 
 
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
-    """Stops and images that do not fit: standardised residuals of the plain Gaussian
-    model at the robust optimum, against chi-square bounds."""
-    graph, _, kept, priors = joint.build(noise, flags=flags)
-    rows, cov = joint.system(graph, values)
+    """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
+    covariance of the graph without ``flags``): the new flags, with the evidence."""
+    graph, _, _, _ = joint.build(noise, flags=flags)
+    _, cov = joint.system(graph, values)
+    everything, _, kept, priors = joint.build(noise)
+    rows = linearise(everything, values, joint.dims)
     names = joint.inp.problem.camera_names
-    out = Flags(set(flags.stops), set(flags.images), list(flags.evidence))
-    bound = chi2_isf(OUTLIER_ALPHA, 6)
+    out = Flags()
+    tail = chi2_sf(PRIOR_BOUND, 6)
     for k, i in enumerate(priors):
-        T = standardised(rows, cov, len(kept) + k)
-        if T is not None and T > bound:
+        T = standardised(rows[len(kept) + k], cov, used=i not in flags.stops)
+        if T is not None and T > PRIOR_BOUND:
             out.stops.add(i)
             out.evidence.append({"stop": i, "test": "the robot's pose against the images",
-                                 "statistic": T, "bound": bound,
+                                 "statistic": T, "bound": PRIOR_BOUND,
                                  "meaning": "standardised prior residual, chi-square(6) for a"
                                             " good stop"})
     for k, im in enumerate(kept):
         dof = 2 * len(im.corners)
-        T, bound = standardised(rows, cov, k), chi2_isf(OUTLIER_ALPHA, dof)
+        bound = chi2_isf(tail, dof)
+        T = standardised(rows[k], cov, used=(im.stop, im.camera) not in flags.images)
         if T is not None and T > bound and im.stop not in out.stops:
             out.images.add((im.stop, im.camera))
             out.evidence.append({"stop": im.stop, "camera": names[im.camera],
@@ -247,12 +266,11 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
                                  "bound": bound,
                                  "meaning": f"standardised reprojection residual,"
                                             f" chi-square({dof}) for a good image"})
-    too_many = [what for what, flagged, total in (
-        ("stops", len(out.stops - flags.stops), len(priors)),
-        ("images", len(out.images - flags.images), len(kept)))
-        if flagged > MAX_FLAGGED_SHARE * max(total, 1)]
+    too_many = [what for what, flagged, total in (("stops", len(out.stops), len(priors)),
+                                                  ("images", len(out.images), len(kept)))
+                if flagged > MAX_FLAGGED_SHARE * max(total, 1)]
     if too_many:
-        out.stops, out.images = set(flags.stops), set(flags.images)
+        out.stops, out.images = set(), set()
         out.warning = (f"{' and '.join(too_many)} fail the outlier tests in bulk: the noise model"
                        " does not fit this data (nothing was dropped); check the robot pose"
                        " direction, the board size and the intrinsics")
@@ -298,7 +316,8 @@ def _state(joint: JointGraph, values, cov):
 
 def _settled(before, after) -> bool:
     moved = np.max(np.abs(after[0] - before[0]) / after[1])
-    return moved < VCE_SETTLED_SIGMA and np.max(np.abs(after[1] / before[1] - 1)) < VCE_TOLERANCE
+    return moved < VCE_SETTLED_SIGMA and \
+        np.max(np.abs(after[1] / before[1] - 1)) < VCE_SETTLED_CHANGE
 
 
 def solve_joint(inp: MethodInput) -> Solution:
@@ -327,49 +346,57 @@ def solve_joint(inp: MethodInput) -> Solution:
     floors = (1e-6, 1e-6 * scale)
     kernel, threshold = opts["robust"], opts["robust_threshold"]
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
-    flags = Flags()
     history: list = []
     iterations = 0
-    stages = ("robust", "clean") if kernel != "none" else ("clean",)
-    for stage in stages:
+
+    def solve(flags, robust_stage, rounds):
+        """LM with variance components until the levels (or X and Z) settle."""
+        nonlocal values, noise, iterations
         previous = None
-        for _ in range(VCE_MAX_ROUNDS):
-            graph, groups, _, _ = joint.build(noise, kernel if stage == "robust" else None,
+        for _ in range(rounds):
+            graph, groups, _, _ = joint.build(noise, kernel if robust_stage else None,
                                               threshold, flags)
             history.clear()
-            report = levenberg_marquardt(
-                graph, values, on_iteration=history_recorder(history, joint.n)
-                if inp.record_history else None)
+            report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
+                history, joint.n) if inp.record_history else None)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(graph, values)
-            noise, change = update_noise(noise, redundancy(rows, cov, groups), floors)
+            noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,
+                                         robust=robust_stage)
             state = _state(joint, values, cov)
             if change < VCE_TOLERANCE or (previous is not None and _settled(previous, state)):
-                break
+                return
             previous = state
-        if stage == "robust":
-            found = flag_outliers(joint, noise, values, flags)
-            flags = found if opts["drop_outliers"] else Flags(evidence=found.evidence,
-                                                              stops=set(), images=set())
-            flagged = found
-    if kernel == "none":
-        flagged = flag_outliers(joint, noise, values, flags)
-    graph, _, _, _ = joint.build(noise, flags=flags)
-    rows, cov = joint.system(graph, values)
+
+    flags = Flags()
+    if kernel != "none":
+        solve(flags, True, ROBUST_ROUNDS)
+        flags = flag_outliers(joint, noise, values, flags)
+    for _ in range(RETEST_ROUNDS):
+        used = flags if opts["drop_outliers"] else Flags()
+        solve(used, False, VCE_MAX_ROUNDS)
+        again = flag_outliers(joint, noise, values, used)
+        if (again.stops, again.images) == (flags.stops, flags.images) \
+                or not opts["drop_outliers"]:
+            flags = again
+            break
+        flags = again
+    used = flags if opts["drop_outliers"] else Flags()
+    graph, _, _, _ = joint.build(noise, flags=used)
+    _, cov = joint.system(graph, values)
     elapsed = time.perf_counter() - t0
     covariance = None
     if inp.covariance:
         blocks = [cov.block(k) for k in joint.pose_keys]
         if not refine and any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras):
-            blocks = with_intrinsics_uncertainty(joint, noise, values, flags)
+            blocks = with_intrinsics_uncertainty(joint, noise, values, used)
         covariance = {"variance_scale": 1.0, "blocks": blocks}
     names = problem.camera_names
-    outliers = {"stops": sorted(flagged.stops),
-                "images": sorted([i, names[d]] for i, d in flagged.images),
-                "dropped": bool(opts["drop_outliers"]) and flagged.warning is None,
-                "evidence": flagged.evidence}
-    if flagged.warning:
-        outliers["warning"] = flagged.warning
+    outliers = {"stops": sorted(flags.stops),
+                "images": sorted([i, names[d]] for i, d in flags.images),
+                "dropped": bool(opts["drop_outliers"]), "evidence": flags.evidence}
+    if flags.warning:
+        outliers["warning"] = flags.warning
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(joint.n)],
                     stages={"c2": c2.solve_s, "joint": elapsed - c2.solve_s},
