@@ -16,8 +16,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from . import images
+from .checks import shown
 from .errors import CalibrationError
 from .geometry import make_pose
+from .limits import MAX_TRANSLATION
 from .problem import MIN_STOPS, Camera, Problem, Stop
 from .targets import Detection, Target
 
@@ -47,17 +50,26 @@ class DetectionReport:
 
 
 def read_gray(image_path: Path) -> np.ndarray:
-    """(H, W) uint8 grey image; CalibrationError when it cannot be read."""
-    gray = cv2.imread(str(image_path), cv2.IMREAD_GRAYSCALE)
-    if gray is None:
-        raise CalibrationError(f"{image_path}: cannot read the image (missing or not an image)")
-    return gray
+    """(H, W) uint8 grey image; CalibrationError when it cannot be read (decoded from
+    bytes: see :mod:`.images`)."""
+    return images.read_gray(image_path)
 
 
 def find_target(image_path: Path, target: Target) -> tuple[Detection | None, tuple[int, int]]:
     """The target's points found in one image (or None), and the image's (width, height)."""
     gray = read_gray(image_path)
-    return target.detect(gray), (gray.shape[1], gray.shape[0])
+    try:
+        found = target.detect(gray)
+    except cv2.error as exc:
+        raise CalibrationError(f"{shown(image_path)}: the {target.describe()} detector failed"
+                               f" on this image ({_cv_message(exc)})") from None
+    return found, (gray.shape[1], gray.shape[0])
+
+
+def _cv_message(exc: cv2.error) -> str:
+    """OpenCV's one-line reason, without its source file and line."""
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else "OpenCV error"
+    return text.split(") ", 1)[-1] if text.startswith("OpenCV(") else text
 
 
 def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:
@@ -65,11 +77,23 @@ def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:
     (IPPE, then LM refinement); dataset units."""
     obj = np.asarray(board_t_points, np.float64).reshape(-1, 1, 3)
     img = np.asarray(pixels, np.float64).reshape(-1, 1, 2)
-    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
-    if not ok:
-        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
-    return make_pose(cv2.Rodrigues(rvec)[0], tvec)
+    if len(obj) < 4:
+        raise CalibrationError(f"PnP needs at least 4 points, got {len(obj)}")
+    try:
+        ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
+        if not ok:
+            ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not ok:
+            raise CalibrationError("PnP found no pose")
+        rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
+    except cv2.error as exc:
+        raise CalibrationError(f"PnP failed ({_cv_message(exc)})") from None
+    if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        raise CalibrationError("PnP gave a pose with NaN or infinite entries")
+    camera_T_world = make_pose(cv2.Rodrigues(rvec)[0], tvec)
+    if np.abs(camera_T_world[:3, 3]).max() > MAX_TRANSLATION:
+        raise CalibrationError(f"PnP put the board {np.abs(tvec).max():.3g} units away")
+    return camera_T_world
 
 
 def calibrate_intrinsics(views, image_size, distortion="k1k2p1p2"):
@@ -77,8 +101,13 @@ def calibrate_intrinsics(views, image_size, distortion="k1k2p1p2"):
     pixels)]; returns (K (3, 3), dist (5,), rms_px)."""
     obj = [np.asarray(points, np.float32) for points, _ in views]
     img = [np.asarray(pixels, np.float32).reshape(-1, 1, 2) for _, pixels in views]
-    rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
-                                             flags=DISTORTION_MODELS[distortion])
+    try:
+        rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
+                                                 flags=DISTORTION_MODELS[distortion])
+    except cv2.error as exc:
+        raise CalibrationError(f"calibrateCamera failed ({_cv_message(exc)})") from None
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(dist)) and np.isfinite(rms)):
+        raise CalibrationError("calibrateCamera gave NaN or infinite intrinsics")
     return K, dist.ravel()[:5], float(rms)
 
 
@@ -106,7 +135,8 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
             obs = seen.get(cam.name)
             if obs is None or obs.image is None or obs.corners is not None or obs.searched:
                 continue
-            found, image_size = find_target(obs.image, target)
+            found, size = find_target(obs.image, target)
+            image_size = _same_size(cam.name, image_size, size, obs.image)
             if found is None:
                 seen[cam.name] = dataclasses.replace(obs, searched=True)
                 report.missing.append(str(obs.image))
@@ -118,7 +148,8 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
                 progress(cam.name, i)
         internal = []
         for path in problem.internal_images.get(cam.name, []):
-            found, image_size = find_target(path, target)
+            found, size = find_target(path, target)
+            image_size = _same_size(cam.name, image_size, size, path)
             if found is None:
                 report.missing.append(str(path))
             else:
@@ -142,15 +173,31 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
                 raise CalibrationError(
                     f"{problem.source}: camera {cam.name}: board found in only {len(views)}"
                     " images; calibrating intrinsics needs at least 3")
-            K, dist, report.calibration_rms_px = calibrate_intrinsics(views, image_size,
-                                                                      distortion)
+            if image_size is None:
+                raise CalibrationError(
+                    f"{problem.source}: camera {cam.name}: corners without K or images;"
+                    " give the camera's K (and dist), or its image_size to calibrate it")
+            try:
+                K, dist, report.calibration_rms_px = calibrate_intrinsics(views, image_size,
+                                                                          distortion)
+            except CalibrationError as exc:
+                raise CalibrationError(f"{problem.source}: camera {cam.name}: {exc}; check the"
+                                       " images and the board size") from None
             report.intrinsics_from = "calibrateCamera"
         if K is not None and dist is None:
             dist = np.zeros(5)
         for i in with_corners:
             obs = observations[i][cam.name]
-            observations[i][cam.name] = dataclasses.replace(
-                obs, camera_T_world=solve_pnp(*_view(obs, points), K, dist))
+            try:
+                camera_T_world = solve_pnp(*_view(obs, points), K, dist)
+            except CalibrationError as exc:
+                given = "calibrateCamera's" if report.intrinsics_from != "file" else \
+                    "the dataset's"
+                raise CalibrationError(
+                    f"{problem.source}: camera {cam.name}, stop {i}: {exc} with {given} K ="
+                    f" {np.round(K, 3).tolist()} and dist = {np.round(dist, 6).tolist()};"
+                    " check the camera's K and dist and the corners") from None
+            observations[i][cam.name] = dataclasses.replace(obs, camera_T_world=camera_T_world)
         t_intr += time.perf_counter() - t0
         usable = len(set(with_corners) | set(with_pose))
         if usable < MIN_STOPS:
@@ -164,6 +211,16 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
                                                                           t_intr)
 
 
+def _same_size(camera: str, known, size, path):
+    """The camera's image size; one camera's images must all have one size."""
+    if known is not None and tuple(known) != tuple(size):
+        raise CalibrationError(
+            f"{shown(path)}: {size[0]}x{size[1]} pixels, but camera {camera}'s other images"
+            f" (or its image_size) are {known[0]}x{known[1]}; one camera's images must have one"
+            " size")
+    return tuple(size)
+
+
 def _view(obs, points):
     """((k, 3) board points, (k, 2) pixels) of one observation."""
     return points[obs.point_ids], obs.corners
@@ -171,7 +228,8 @@ def _view(obs, points):
 
 def needs_detection(problem: Problem) -> bool:
     """Whether some image is still unsearched, or a camera with corners lacks intrinsics."""
-    return any(o.image is not None and not o.searched and
-               (o.corners is None or o.camera_T_world is None)
+    return any((o.image is not None and not o.searched and
+                (o.corners is None or o.camera_T_world is None)) or
+               (o.corners is not None and o.camera_T_world is None)
                for s in problem.stops for o in s.observations.values()) or \
         any(c.K is None for c in problem.cameras if problem.corner_stops(c.name))

@@ -19,6 +19,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from . import checks, limits
+from .checks import shown
 from .errors import CalibrationError
 from .frames import EYE_IN_HAND, Mount, mount as mount_named
 from .geometry import orthonormalize, rotation_problem
@@ -45,18 +47,19 @@ class Camera:
     dist: np.ndarray | None = None
 
     def __post_init__(self):
+        where = f"camera {shown(self.name)}"
+        checks.text(self.name, f"{where}: name", name_like=True)
+        if self.image_size is not None:
+            object.__setattr__(self, "image_size",
+                               checks.image_size(_listed(self.image_size), f"{where}: image_size"))
         if self.K is not None:
-            K = np.asarray(self.K, dtype=float)
-            if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
-                raise CalibrationError(
-                    f"camera {self.name}: K must be a finite 3x3 matrix with positive focal"
-                    f" lengths, got {np.asarray(self.K).tolist()}")
-            object.__setattr__(self, "K", K)
+            object.__setattr__(self, "K", checks.intrinsic_matrix(self.K, f"{where}: K"))
         if self.dist is not None:
-            dist = np.asarray(self.dist, dtype=float).ravel()
-            if not np.all(np.isfinite(dist)):
-                raise CalibrationError(f"camera {self.name}: distortion has NaN or inf: {dist}")
-            object.__setattr__(self, "dist", dist)
+            object.__setattr__(self, "dist", checks.distortion(self.dist, f"{where}: dist"))
+
+
+def _listed(value):
+    return value.tolist() if isinstance(value, np.ndarray) else value
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,13 @@ class Problem:
                                    f" {type(self.board).__name__}")
         if not self.cameras:
             raise CalibrationError(f"{where}: no cameras")
+        if len(self.cameras) > limits.MAX_CAMERAS:
+            raise CalibrationError(f"{where}: {len(self.cameras)} cameras; at most"
+                                   f" {limits.MAX_CAMERAS} are accepted")
+        for c in self.cameras:
+            if not isinstance(c, Camera):
+                raise CalibrationError(f"{where}: cameras must be Camera objects, got"
+                                       f" {type(c).__name__}")
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise CalibrationError(f"{where}: camera names repeat: {names}")
@@ -137,12 +147,50 @@ class Problem:
             raise CalibrationError(
                 f"{where}: {len(self.stops)} robot stops; at least {MIN_STOPS} are needed"
                 " (more, with varied rotations, for a good calibration)")
+        if len(self.stops) > limits.MAX_STOPS:
+            raise CalibrationError(f"{where}: {len(self.stops)} robot stops; at most"
+                                   f" {limits.MAX_STOPS} are accepted")
         object.__setattr__(self, "cameras", list(self.cameras))
         object.__setattr__(self, "stops", [self._checked_stop(i, s, names)
                                            for i, s in enumerate(self.stops)])
+        self._check_ground_truth()
+
+    def _check_ground_truth(self) -> None:
+        """Counts of ``ground_truth`` against the cameras and stops (the reader checked the
+        file's shapes); an entry that cannot be used is an error now, not after the solve."""
+        gt = self.ground_truth
+        if gt is None:
+            return
+        where = f"{self.source}: ground truth"
+        if not isinstance(gt, dict):
+            raise CalibrationError(f"{where}: expected an object, got {checks.kind(gt)}")
+        n_cameras = len(self.cameras)
+        for key in ("world_T_base", "hand_T_board"):
+            if key in gt:
+                _checked_pose(gt[key], f"{where}: {key}")
+        for key, count, what in (("camera_T_hand", n_cameras, "cameras"),
+                                 ("camera_T_base", n_cameras, "cameras"),
+                                 ("intrinsics", n_cameras, "cameras"),
+                                 ("hand_T_base", len(self.stops), "robot stops")):
+            if key not in gt:
+                continue
+            entries = gt[key]
+            if not isinstance(entries, (list, tuple)) or len(entries) != count:
+                got = len(entries) if isinstance(entries, (list, tuple)) else checks.kind(entries)
+                raise CalibrationError(f"{where}: {key} has {got} entries but the dataset has"
+                                       f" {count} {what}; give one per {what[:-1]}")
+            if key != "intrinsics":
+                for k, pose in enumerate(entries):
+                    _checked_pose(pose, f"{where}: {key}[{k}]")
 
     def _checked_stop(self, i: int, stop: Stop, names: list[str]) -> Stop:
         where = f"{self.source}: stop {i}"
+        if not isinstance(stop, Stop):
+            raise CalibrationError(f"{where}: expected a Stop, got {type(stop).__name__}")
+        for cam, obs in stop.observations.items():
+            if not isinstance(obs, Observation):
+                raise CalibrationError(f"{where}, camera {cam}: expected an Observation, got"
+                                       f" {type(obs).__name__}")
         for cam in stop.observations:
             if cam not in names:
                 raise CalibrationError(f"{where} has an observation for unknown camera {cam!r}"
@@ -157,7 +205,11 @@ class Problem:
         if pose is not None:
             pose = _checked_pose(pose, f"{where}: camera_T_world")
         if corners is not None:
-            corners = np.asarray(corners, dtype=float).reshape(-1, 2)
+            if isinstance(corners, np.ndarray) and corners.dtype.kind in "iuf" \
+                    and corners.size % 2 == 0:
+                corners = corners.astype(float).reshape(-1, 2)
+            corners = checks.array(corners, f"{where}: corners", (None, 2),
+                                   "a list of [x, y] pixel positions", bound=limits.MAX_PIXEL)
             n = self.board.n_points
             if ids is None:
                 if corners.shape[0] != n:
@@ -202,13 +254,14 @@ class Problem:
 
 
 def _checked_pose(matrix, what: str) -> np.ndarray:
-    try:
-        matrix = np.asarray(matrix, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"{what}: not a numeric 4x4 matrix ({exc})") from None
+    if isinstance(matrix, np.ndarray) and matrix.dtype.kind in "iuf":
+        matrix = matrix.astype(float, copy=False)
+    else:
+        matrix = checks.array(matrix, what, (4, 4), "a numeric 4x4 matrix")
     problem = rotation_problem(matrix)
     if problem:
         raise CalibrationError(f"{what}: {problem}; fix the pose in the file")
+    checks.check_translation(matrix, what)
     if not matrix.flags.writeable and rotation_problem(matrix, 1e-12) is None:
         return matrix  # snapped before (see below)
     # Snapped once and made read-only, so that validating again (replace, new stops

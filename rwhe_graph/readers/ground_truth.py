@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
-import json
+import os
 from pathlib import Path
 
-from ..errors import CalibrationError
 from ..writers import write_json_atomic
+from . import validate
 
 FILE = "ground_truth.json"
 
 
 def read(folder: Path) -> dict | None:
+    """The checked document (see :func:`.validate.ground_truth_document`), or None."""
     path = Path(folder) / FILE
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"{path}: invalid JSON ({exc})") from None
+    return validate.ground_truth_document(validate.load_json(path), path)
 
 
 def write(ground_truth: dict | None, folder: Path) -> None:

@@ -7,88 +7,87 @@ the full list of board points in order, or any subset with ``point_ids`` beside 
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibrationError
-from ..geometry import invert, rotation_problem
+from .. import checks, limits
+from ..checks import Where
+from ..geometry import invert
 from ..problem import Camera, Observation, Problem, Stop
 from ..targets import target_from_dict
 from ..writers import write_json_atomic
-from . import ground_truth
+from . import ground_truth, validate
 
 NAME = "native"
 FILE = "dataset.json"
+#: What this layout reads in a dataset folder besides the files it names.
+FILES = (FILE,)
 
 
 def recognises(folder: Path) -> bool:
-    return (folder / FILE).exists()
+    return os.path.lexists(folder / FILE)
 
 
-def _matrix(value, what: str) -> np.ndarray:
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CalibrationError(f"{what}: not a numeric matrix") from None
-
-
-def _hand_T_base(stop: dict, where: str) -> np.ndarray:
+def _hand_T_base(stop: dict, where) -> np.ndarray:
     if "hand_T_base" in stop:
-        return _matrix(stop["hand_T_base"], f"{where}: hand_T_base")
+        return checks.rigid(stop["hand_T_base"], where / "hand_T_base")
     if "base_T_hand" in stop:
-        base_T_hand = _matrix(stop["base_T_hand"], f"{where}: base_T_hand")
-        problem = rotation_problem(base_T_hand)
-        if problem:
-            raise CalibrationError(f"{where}: base_T_hand: {problem}")
-        return invert(base_T_hand)
-    raise CalibrationError(f"{where} has neither hand_T_base nor base_T_hand")
+        return invert(checks.rigid(stop["base_T_hand"], where / "base_T_hand"))
+    checks.fail(where, "has neither hand_T_base nor base_T_hand; give the robot pose")
 
 
-def _observations(stop: dict, folder: Path, where: str) -> dict[str, Observation]:
+def _observations(stop: dict, folder: Path, where, cameras: set[str],
+                  n_points) -> dict[str, Observation]:
     fields: dict[str, dict] = {}
-    for cam, rel in (stop.get("images") or {}).items():
-        if rel is not None:
-            fields.setdefault(cam, {})["image"] = folder / rel
-    for cam, pose in (stop.get("camera_T_world") or {}).items():
-        if pose is not None:
-            fields.setdefault(cam, {})["camera_T_world"] = _matrix(
-                pose, f"{where}, camera {cam}: camera_T_world")
-    for cam, corners in (stop.get("corners") or {}).items():
-        if corners is not None:
-            fields.setdefault(cam, {})["corners"] = _matrix(corners, f"{where}, camera {cam}:"
-                                                            " corners")
-    for cam, ids in (stop.get("point_ids") or {}).items():
-        if ids is not None:
-            fields.setdefault(cam, {})["point_ids"] = np.asarray(ids)
+    for key in ("images", "camera_T_world", "corners", "point_ids"):
+        if stop.get(key) is None:
+            continue
+        for cam, value in validate.per_camera(stop[key], where / key, cameras).items():
+            fields.setdefault(cam, {})["image" if key == "images" else key] = \
+                _field(key, value, folder, where / key / cam, n_points)
     return {cam: Observation(**f) for cam, f in fields.items()}
+
+
+def _field(key: str, value, folder: Path, where, n_points):
+    if key == "images":
+        return validate.relative_file(value, folder, where)
+    if key == "camera_T_world":
+        return checks.rigid(value, where)
+    if key == "corners":
+        return validate.corners(value, where, n_points())
+    return validate.point_ids(value, where, n_points())
 
 
 def read(folder: Path) -> Problem:
     folder = Path(folder)
     path = folder / FILE
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise CalibrationError(f"{path}: invalid JSON ({exc})") from None
-    where = str(path)
-    try:
-        board = target_from_dict(doc["board"], f"{where}: board")
-        cameras = [Camera(name=c["name"],
-                          image_size=tuple(c["image_size"]) if c.get("image_size") else None,
-                          K=c.get("K"), dist=c.get("dist")) for c in doc["cameras"]]
-        raw_stops = doc["stops"]
-    except KeyError as exc:
-        raise CalibrationError(f"{where}: missing key {exc}") from None
-    stops = [Stop(_hand_T_base(s, f"{where}: stop {i}"), _observations(s, folder,
-                                                                       f"{where}: stop {i}"))
-             for i, s in enumerate(raw_stops)]
-    internal = {cam: [folder / p for p in paths]
-                for cam, paths in (doc.get("internal_images") or {}).items()}
-    return Problem(board=board, cameras=cameras, stops=stops, mount=doc.get("mount", "eye-in-hand"),
-                   units=doc.get("units", "mm"), source=where, internal_images=internal,
+    doc = validate.load_json(path)
+    where = Where(path)
+    checks.obj(doc, where)
+    board = target_from_dict(checks.require(doc, "board", where), str(where / "board"))
+    cameras = validate.camera_entries(checks.require(doc, "cameras", where), where / "cameras")
+    names = {c["name"] for c in cameras}
+    raw_stops = checks.items(checks.require(doc, "stops", where), where / "stops",
+                             limits.MAX_STOPS, 0, "stops")
+    stops = []
+    for i, s in enumerate(raw_stops):
+        checks.obj(s, where / "stops" / i)
+        stops.append(Stop(_hand_T_base(s, where / "stops" / i),
+                          _observations(s, folder, where / "stops" / i, names,
+                                        lambda: board.n_points)))
+    internal = {}
+    if doc.get("internal_images") is not None:
+        here = where / "internal_images"
+        for cam, paths in validate.per_camera(doc["internal_images"], here, names).items():
+            internal[cam] = [validate.relative_file(p, folder, here / cam / k) for k, p in
+                             enumerate(checks.items(paths, here / cam, limits.MAX_IMAGES, 0,
+                                                    "image files"))]
+    mount = checks.text(doc.get("mount", "eye-in-hand"), where / "mount")
+    units = checks.text(doc.get("units", "mm"), where / "units", max_len=32)
+    return Problem(board=board, cameras=[Camera(**c) for c in cameras], stops=stops,
+                   mount=mount, units=units, source=str(where), internal_images=internal,
                    ground_truth=ground_truth.read(folder))
 
 

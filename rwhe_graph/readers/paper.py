@@ -19,111 +19,144 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks, inputs, limits
+from ..checks import shown
 from ..errors import CalibrationError
 from ..problem import Camera, Observation, Problem, Stop
 from ..targets import Chessboard
 from ..writers import write_text_atomic
-from . import ground_truth
+from . import ground_truth, validate
 
 NAME = "paper"
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
 BOARD_FILE = "calibration_object.txt"
 ROBOT_FILE = "robot_cali.txt"
+#: What this layout reads in a dataset folder (no output may be written there).
+FILES = (BOARD_FILE, ROBOT_FILE)
+DIRS = ("images", "internal_images")
 
 
 def recognises(folder: Path) -> bool:
-    return any((folder / name).exists() for name in (ROBOT_FILE, BOARD_FILE, "images"))
-
-
-def _read_numbers(path: Path) -> list[str]:
-    try:
-        return path.read_text().split()
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read ({exc.strerror})") from None
+    return any(os.path.lexists(folder / name) for name in (ROBOT_FILE, BOARD_FILE, "images"))
 
 
 def read_calibration_object(path: Path) -> Chessboard:
-    tokens = _read_numbers(path)
+    """The board: the first four numbers (square height, square width, chess_height,
+    chess_width); the labels between them are not read."""
     values = []
-    for tok in tokens:
+    for line, token in validate.numbers_by_line(inputs.read_text(path)):
         try:
-            values.append(float(tok))
+            float(token)
         except ValueError:
             continue  # the labels (chess_mm_height ...) are ignored, the order matters
+        values.append((validate.number_token(token, line, shown(path)), line))
     if len(values) < 4:
         raise CalibrationError(
-            f"{path}: expected four values (square height, square width, chess_height,"
+            f"{shown(path)}: expected four values (square height, square width, chess_height,"
             f" chess_width), found {len(values)}")
-    square_h, square_w, rows, cols = values[:4]
-    if rows != int(rows) or cols != int(cols):
-        raise CalibrationError(f"{path}: chess_height and chess_width must be whole numbers")
-    return Chessboard(rows=int(rows), cols=int(cols), square=square_w,
-                      square_height=None if square_h == square_w else square_h)
+    names = ("chess_mm_height", "chess_mm_width", "chess_height", "chess_width")
+    where = [f"{shown(path)}: line {line} ({name})" for (_, line), name in zip(values, names)]
+    square_h, square_w = (checks.real(v, w, 0.0, limits.MAX_SQUARE, open_lo=True,
+                                      what="a square size")
+                          for (v, _), w in zip(values[:2], where[:2]))
+    rows, cols = (checks.whole(v, w, limits.MIN_BOARD_SIDE, limits.MAX_BOARD_SIDE,
+                               "a whole number of inner corners")
+                  for (v, _), w in zip(values[2:4], where[2:4]))
+    try:
+        return Chessboard(rows=rows, cols=cols, square=square_w,
+                          square_height=None if square_h == square_w else square_h)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{shown(path)}: {exc}") from None
 
 
 def read_robot_cali(path: Path) -> list[np.ndarray]:
     """``robot_cali.txt`` -> list of hand_T_base (B_i)."""
-    if not path.exists():
+    if not os.path.lexists(path):
         raise CalibrationError(
-            f"{path}: missing; the paper's layout needs robot_cali.txt with the robot poses"
-            " (N, then N 4x4 hand_T_base matrices)")
-    tokens = _read_numbers(path)
-    try:
-        values = [float(t) for t in tokens]
-    except ValueError as exc:
-        raise CalibrationError(f"{path}: non-numeric entry ({exc})") from None
-    if not values or values[0] != int(values[0]) or values[0] < 0:
-        raise CalibrationError(f"{path}: must start with the number of robot poses")
-    n = int(values[0])
-    if len(values) - 1 != 16 * n:
+            f"{shown(path)}: missing; the paper's layout needs robot_cali.txt with the robot"
+            " poses (N, then N 4x4 hand_T_base matrices)")
+    tokens = validate.numbers_by_line(inputs.read_text(path))
+    where = shown(path)
+    if not tokens:
+        raise CalibrationError(f"{where}: empty; it must start with the number of robot poses")
+    line, first = tokens[0]
+    count = validate.number_token(first, line, where, "the number of robot poses")
+    n = checks.whole(count, f"{where}: line {line}", 0, limits.MAX_STOPS,
+                     "the number of robot poses")
+    if len(tokens) - 1 != 16 * n:
         raise CalibrationError(
-            f"{path}: header says {n} poses ({16 * n} numbers) but {len(values) - 1} numbers"
+            f"{where}: header says {n} poses ({16 * n} numbers) but {len(tokens) - 1} numbers"
             " follow")
-    return [np.array(values[1 + 16 * i: 17 + 16 * i]).reshape(4, 4) for i in range(n)]
+    values = np.array([validate.number_token(t, ln, where) for ln, t in tokens[1:]])
+    poses = []
+    for i in range(n):
+        lines = f"lines {tokens[1 + 16 * i][0]}-{tokens[16 + 16 * i][0]}"
+        poses.append(checks.rigid(values[16 * i: 16 * i + 16].reshape(4, 4),
+                                  f"{where}: stop {i} ({lines})", "hand_T_base"))
+    return poses
 
 
 def _camera_dirs(folder: Path) -> list[Path]:
     if not folder.is_dir():
         return []
-    dirs = [d for d in folder.iterdir() if d.is_dir() and d.name.startswith("camera")]
+    dirs = [d for d in folder.iterdir() if d.name.startswith("camera") and d.is_dir()]
+    if len(dirs) > limits.MAX_CAMERAS:
+        raise CalibrationError(f"{shown(folder)}: {len(dirs)} camera folders; at most"
+                               f" {limits.MAX_CAMERAS} are accepted")
 
     def key(d: Path):
         suffix = d.name[len("camera"):]
-        return (0, int(suffix), "") if suffix.isdigit() else (1, 0, d.name)
+        return (0, int(suffix), "") if suffix.isdigit() and suffix.isascii() else (1, 0, d.name)
 
     return sorted(dirs, key=key)
 
 
-def _images_in(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+def _images_in(folder: Path, root: Path) -> list[Path]:
+    """The image files of one camera folder, sorted by name, each a regular file inside
+    the dataset folder ``root`` (symlinks resolved)."""
+    images = []
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        if len(images) >= limits.MAX_IMAGES:
+            raise CalibrationError(f"{shown(folder)}: more than {limits.MAX_IMAGES} images")
+        inputs.inside(root, p.relative_to(root), shown(folder))
+        inputs.regular_file(p, what="image file")
+        images.append(p)
+    return images
 
 
 def read(folder: Path) -> Problem:
     folder = Path(folder)
     board_file = folder / BOARD_FILE
-    if not board_file.exists():
-        raise CalibrationError(f"{board_file}: missing; it describes the chessboard")
+    if not os.path.lexists(board_file):
+        raise CalibrationError(f"{shown(board_file)}: missing; it describes the chessboard")
     board = read_calibration_object(board_file)
     robot_file = folder / ROBOT_FILE
     hand_T_bases = read_robot_cali(robot_file)
     cam_dirs = _camera_dirs(folder / "images")
     if not cam_dirs:
-        raise CalibrationError(f"{folder / 'images'}: no camera folders (images/camera0/...)")
+        raise CalibrationError(f"{shown(folder / 'images')}: no camera folders"
+                               " (images/camera0/...)")
     cameras, observations = [], [{} for _ in hand_T_bases]
     for cam_dir in cam_dirs:
-        images = _images_in(cam_dir)
+        images = _images_in(cam_dir, folder)
         if len(images) != len(hand_T_bases):
             raise CalibrationError(
-                f"{cam_dir}: {len(images)} images but {robot_file.name} has"
+                f"{shown(cam_dir)}: {len(images)} images but {robot_file.name} has"
                 f" {len(hand_T_bases)} robot poses; each stop needs one image per camera")
-        cameras.append(Camera(name=cam_dir.name))
+        # A folder name that is not UTF-8 becomes a printable camera name; the files are
+        # still read by their own (bytes) names.
+        name = shown(cam_dir.name)
+        cameras.append(Camera(name=name))
         for seen, image in zip(observations, images):
-            seen[cam_dir.name] = Observation(image=image)
+            seen[name] = Observation(image=image)
     names = [c.name for c in cameras]
-    internal = {d.name: _images_in(d) for d in _camera_dirs(folder / "internal_images")}
+    internal = {shown(d.name): _images_in(d, folder)
+                for d in _camera_dirs(folder / "internal_images")}
     return Problem(board=board, cameras=cameras,
                    stops=[Stop(b, seen) for b, seen in zip(hand_T_bases, observations)],
-                   source=str(folder),
+                   source=shown(folder),
                    internal_images={k: v for k, v in internal.items() if k in names},
                    ground_truth=ground_truth.read(folder))
 

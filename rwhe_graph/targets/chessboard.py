@@ -13,6 +13,7 @@ from functools import cached_property
 import cv2
 import numpy as np
 
+from .. import checks, limits
 from ..errors import CalibrationError
 from .base import Detection, Target, read_only
 
@@ -45,19 +46,28 @@ class Chessboard(Target):
     corner_order: str = "paper"
 
     def __post_init__(self):
-        if self.corner_order not in CORNER_ORDERS:
+        rows = checks.whole(self.rows, "board rows", limits.MIN_BOARD_SIDE,
+                            limits.MAX_BOARD_SIDE, "a whole number of inner corners")
+        cols = checks.whole(self.cols, "board cols", limits.MIN_BOARD_SIDE,
+                            limits.MAX_BOARD_SIDE, "a whole number of inner corners")
+        if rows * cols > limits.MAX_BOARD_POINTS:
+            raise CalibrationError(f"board has {rows}x{cols} = {rows * cols} inner corners; at"
+                                   f" most {limits.MAX_BOARD_POINTS} are accepted")
+        square = checks.real(self.square, "board square", 0.0, limits.MAX_SQUARE, open_lo=True,
+                             what="a square size (dataset units)")
+        height = None if self.square_height is None else checks.real(
+            self.square_height, "board square_height", 0.0, limits.MAX_SQUARE, open_lo=True,
+            what="a square size (dataset units)")
+        for name, value in (("rows", rows), ("cols", cols), ("square", square),
+                            ("square_height", height)):
+            object.__setattr__(self, name, value)
+        if not isinstance(self.corner_order, str) or self.corner_order not in CORNER_ORDERS:
             raise CalibrationError(f"board corner_order must be 'paper' or 'black-corner',"
-                                   f" got {self.corner_order!r}")
+                                   f" got {checks.kind(self.corner_order)}")
         if self.corner_order == "black-corner" and (self.rows + self.cols) % 2 == 0:
             raise CalibrationError(
                 f"a {self.cols}x{self.rows} chessboard looks the same turned by 180 degrees, so"
                 " corner_order 'black-corner' cannot fix its origin; use 'paper'")
-        if self.rows < 2 or self.cols < 2:
-            raise CalibrationError(
-                f"board needs at least 2x2 inner corners, got rows={self.rows} cols={self.cols}")
-        if not (np.isfinite(self.square) and self.square > 0):
-            raise CalibrationError(
-                f"board square size must be a positive number, got {self.square}")
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -96,6 +106,10 @@ class Chessboard(Target):
         return f"{self.cols}x{self.rows} chessboard"
 
     def detect(self, gray: np.ndarray) -> Detection | None:
+        if min(self.rows, self.cols) < 3:
+            raise CalibrationError(
+                f"a {self.describe()} cannot be found in images: OpenCV's chessboard detector"
+                " needs at least 3x3 inner corners")
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, self.pattern_size, flags=flags)
         if not found:
@@ -149,8 +163,23 @@ class Chessboard(Target):
 
     @classmethod
     def from_dict(cls, entry: dict) -> Chessboard:
-        rows, cols = int(entry["rows"]), int(entry["cols"])
+        """``{"type": "chessboard", "rows", "cols", "square", "square_height"?,
+        "corner_order"?}``, every field checked (messages name the field)."""
+        def side(key):
+            return checks.whole(checks.require(entry, key, "board"), key, limits.MIN_BOARD_SIDE,
+                                limits.MAX_BOARD_SIDE, "a whole number of inner corners")
+
+        def length(key):
+            return checks.real(entry[key], key, 0.0, limits.MAX_SQUARE, open_lo=True,
+                               what="a square size (dataset units)")
+
+        rows, cols = side("rows"), side("cols")
+        checks.require(entry, "square", "board")
+        height = None if entry.get("square_height") is None else length("square_height")
         # Odd boards have a colour-fixed origin; that is the native layout's default.
         order = entry.get("corner_order", "black-corner" if (rows + cols) % 2 else "paper")
-        return cls(rows=rows, cols=cols, square=float(entry["square"]),
-                   square_height=entry.get("square_height"), corner_order=order)
+        if not isinstance(order, str) or order not in CORNER_ORDERS:
+            checks.fail("corner_order", f"expected one of {list(CORNER_ORDERS)}, got"
+                        f" {checks.kind(order)}")
+        return cls(rows=rows, cols=cols, square=length("square"), square_height=height,
+                   corner_order=order)

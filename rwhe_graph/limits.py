@@ -1,0 +1,53 @@
+"""Bounds on every input, in one place: what the readers, the data model and the image
+decoder accept.  Generous for real data, small enough that no input can ask for an
+allocation of more than a few hundred MiB or a number that overflows in the math.
+
+README "Errors" lists them; a value outside a bound is a :class:`~.CalibrationError`
+that names the file, the key or line, and the bound.
+"""
+
+from __future__ import annotations
+
+#: Robot stops in one dataset (the baselines' memory is linear in them).
+MAX_STOPS = 100_000
+#: Cameras in one dataset.
+MAX_CAMERAS = 64
+#: Length of a camera name (it becomes a folder, a key and an entity path).
+MAX_NAME_LENGTH = 128
+#: Inner corners along one side of a chessboard, and points of any target.
+MIN_BOARD_SIDE = 2
+MAX_BOARD_SIDE = 1_000
+MAX_BOARD_POINTS = 100_000
+#: A board square (and any length on a target), dataset units: (0, 1e6].
+MAX_SQUARE = 1e6
+#: Any translation in a pose, dataset units (1e9 mm is 1000 km).
+MAX_TRANSLATION = 1e9
+#: Pixel coordinates of a corner, focal lengths and principal points, pixels.
+MAX_PIXEL = 1e6
+#: Focal lengths, pixels: [1, MAX_PIXEL].
+MIN_FOCAL = 1.0
+#: OpenCV's distortion vector lengths, and the size of any coefficient.
+DIST_LENGTHS = (4, 5, 8, 12, 14)
+MAX_DIST_COEFFICIENT = 1e4
+
+#: Files: a JSON document, a text file (robot_cali.txt ...), an image.
+MAX_JSON_BYTES = 256 * 2**20
+MAX_TEXT_BYTES = 64 * 2**20
+MAX_IMAGE_BYTES = 256 * 2**20
+#: Nesting of a JSON document (dataset.json needs 6).
+MAX_JSON_DEPTH = 32
+#: Image sides and area, pixels.  OpenCV's chessboard detector needs 15 px a side.
+MIN_IMAGE_SIDE = 16
+MAX_IMAGE_SIDE = 65_535
+MAX_IMAGE_PIXELS = 100_000_000
+#: Images in one camera folder of the paper's layout (stops + internal images).
+MAX_IMAGES = MAX_STOPS
+
+#: Geodesic sigmas: rotation degrees in [1e-6, 180], translation in [1e-9, 1e9].
+ROTATION_SIGMA_DEG = (1e-6, 180.0)
+TRANSLATION_SIGMA = (1e-9, 1e9)
+
+
+def describe() -> dict[str, object]:
+    """The bounds by name (for the README and the tests)."""
+    return {k: v for k, v in globals().items() if k.isupper()}
