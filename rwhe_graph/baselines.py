@@ -47,7 +47,33 @@ def quat_conj(q):
 
 
 def _null_vector(M: np.ndarray) -> np.ndarray:
-    return np.linalg.svd(M)[2][-1]
+    """The right singular vector of the least singular value (a thin SVD: memory linear in
+    the rows)."""
+    return np.linalg.svd(M, full_matrices=False)[2][-1]
+
+
+def _quat_mul_many(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Row-wise products p_k * q_k of (m, 4) quaternions."""
+    pw, px, py, pz = p.T
+    qw, qx, qy, qz = q.T
+    return np.column_stack([pw * qw - px * qx - py * qy - pz * qz,
+                            pw * qx + px * qw + py * qz - pz * qy,
+                            pw * qy - px * qz + py * qw + pz * qx,
+                            pw * qz + px * qy - py * qx + pz * qw])
+
+
+def _quat_left_many(p: np.ndarray) -> np.ndarray:
+    """(m, 4, 4) L(p_k) of (m, 4) quaternions."""
+    w, x, y, z = p.T
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, -z, y], -1),
+                     np.stack([y, z, w, -x], -1), np.stack([z, -y, x, w], -1)], 1)
+
+
+def _quat_right_many(q: np.ndarray) -> np.ndarray:
+    """(m, 4, 4) R(q_k) of (m, 4) quaternions."""
+    w, x, y, z = q.T
+    return np.stack([np.stack([w, -x, -y, -z], -1), np.stack([x, w, z, -y], -1),
+                     np.stack([y, -z, w, x], -1), np.stack([z, y, -x, w], -1)], 1)
 
 
 def _check(camera_T_worlds, hand_T_bases):
@@ -58,16 +84,25 @@ def _check(camera_T_worlds, hand_T_bases):
 
 def consistent_quaternions(camera_T_worlds, hand_T_bases, with_x=False):
     """Quaternions a_i, b_i of R_A, R_B with signs such that a_i x = z b_i can hold
-    (and, ``with_x``, the relative-motion estimate x of R_X)."""
+    (and, ``with_x``, the relative-motion estimate x of R_X).
+
+    Every pair of stops gives ``(L(c_ij) - R(d_ij)) x = 0``; the pairs are summed into
+    one 4x4 normal matrix, one stop at a time, so memory stays linear in the stops (the
+    stacked system of all pairs grows with their square: 240 GiB for a full SVD at 300
+    stops).  x is its eigenvector of the least eigenvalue.
+    """
     a = np.array([rotation_to_quaternion(m[:3, :3]) for m in camera_T_worlds])
     b = np.array([rotation_to_quaternion(m[:3, :3]) for m in hand_T_bases])
-    rows = []
-    for i in range(len(a)):
-        for j in range(i + 1, len(a)):
-            c = rotation_to_quaternion(camera_T_worlds[j][:3, :3].T @ camera_T_worlds[i][:3, :3])
-            d = rotation_to_quaternion(hand_T_bases[j][:3, :3].T @ hand_T_bases[i][:3, :3])
-            rows.append(quat_left(c) - quat_right(d))
-    x = _null_vector(np.vstack(rows))
+    normal = np.zeros((4, 4))
+    for i in range(len(a) - 1):
+        # Quaternions of A_j^-1 A_i and B_j^-1 B_i for every j > i, w >= 0.
+        c = _quat_mul_many(quat_conj(a[i + 1:]), np.broadcast_to(a[i], a[i + 1:].shape))
+        d = _quat_mul_many(quat_conj(b[i + 1:]), np.broadcast_to(b[i], b[i + 1:].shape))
+        c *= np.where(c[:, :1] < 0, -1.0, 1.0)
+        d *= np.where(d[:, :1] < 0, -1.0, 1.0)
+        rows = _quat_left_many(c) - _quat_right_many(d)
+        normal += np.einsum("pki,pkj->ij", rows, rows)
+    x = np.linalg.eigh(normal)[1][:, 0]
     z = quat_mul(quat_mul(a[0], x), quat_conj(b[0]))
     for i in range(len(b)):
         if np.dot(quat_mul(a[i], x), quat_mul(z, b[i])) < 0:
@@ -240,7 +275,7 @@ def li_dual_quaternion(camera_T_worlds, hand_T_bases):
         zero = np.zeros((4, 4))
         # unknowns [x, x', z, z']: real a x - z b = 0; dual a x' + a' x - z b' - z' b = 0
         rows.append(np.block([[la, zero, -rb, zero], [lad, la, -rbd, -rb]]))
-    vt = np.linalg.svd(np.vstack(rows))[2]
+    vt = np.linalg.svd(np.vstack(rows), full_matrices=False)[2]
     v1, v2 = vt[-1], vt[-2]
     # The null space is two-dimensional: (0, x, 0, z) with a x = z b solves the system
     # too. Orthogonality of real and dual parts, sum over X and Z, is a quadratic in

@@ -106,47 +106,103 @@ def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
                                       corner_sets, world_t_corners))
 
 
+#: A point whose triangulation is worse conditioned than this is left out (and counted).
+MAX_TRIANGULATION_CONDITION = 1e12
+
+
 def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     """Least-squares 3-D points (n, 3) from ``views`` = [(K, dist, camera_T_world, (k, 2)
     pixels[, (k,) point ids])]; without ids every view sees the same n points in order.
 
     Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
     minimiser of the paper's Eq. 30 for each point; vectorised over the points, one
-    OpenCV call per view and iteration.  A view adds nothing to a point it did not see
-    (its rows are zero), so a point seen by fewer than two views comes out NaN.
+    OpenCV call per view and iteration.  A view adds nothing to a point it did not see,
+    so a point seen by fewer than two views comes out NaN.
+
+    Never raises on bad geometry: the world is centred and scaled on the cameras first
+    (Hartley's normalisation, so that mm translations next to unit rays stay well
+    conditioned), each point's DLT is a 4x4 normal matrix (memory linear in the points)
+    solved by an eigen-decomposition, and a point whose DLT or Gauss-Newton system is
+    singular or conditioned worse than MAX_TRIANGULATION_CONDITION (parallel rays, one
+    bad pose, a wrong image size) comes out NaN as well; :func:`left_out` counts them.
     """
     views = [v if len(v) == 5 else (*v, np.arange(len(v[3]))) for v in views]
-    n = n_points if n_points is not None else max(int(v[4].max()) + 1 for v in views)
-    seen = np.zeros((n, len(views)), bool)
-    rows = np.zeros((n, 2 * len(views), 4))
-    for k, (K, dist, camera_T_world, px, ids) in enumerate(views):
-        rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
-                                   np.zeros(5) if dist is None else dist).reshape(-1, 2)
-        P = camera_T_world[:3]
-        rows[ids, 2 * k] = rays[:, :1] * P[2] - P[0]
-        rows[ids, 2 * k + 1] = rays[:, 1:] * P[2] - P[1]
-        seen[ids, k] = True
-    enough = seen.sum(axis=1) >= 2
+    if n_points is None:
+        n_points = max((int(v[4].max()) + 1 for v in views if len(v[4])), default=0)
+    n = n_points
     points = np.full((n, 3), np.nan)
-    vt = np.linalg.svd(rows[enough])[2]  # (m, 2 views, 4) -> one DLT per point
-    points[enough] = vt[:, -1, :3] / vt[:, -1, 3:]
+    usable = [v for v in views if len(v[4]) and np.all(np.isfinite(v[2]))]
+    if n == 0 or len(usable) < 2:
+        return points
+    centres = np.array([-v[2][:3, :3].T @ v[2][:3, 3] for v in usable])
+    centre = centres.mean(axis=0)
+    spread = float(np.sqrt(np.mean(np.sum((centres - centre) ** 2, axis=1))))
+    scale = spread if spread > 0 else max(1.0, float(np.linalg.norm(centre)))
+    # world = centre + scale * normalised: P_n = P [[scale I, centre], [0, 1]]
+    to_world = np.eye(4)
+    to_world[:3, :3] *= scale
+    to_world[:3, 3] = centre
+    normal = np.zeros((n, 4, 4))
+    seen = np.zeros(n, int)
+    for K, dist, camera_T_world, px, ids in usable:
+        try:
+            rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
+                                       np.zeros(5) if dist is None else dist).reshape(-1, 2)
+        except cv2.error:
+            continue
+        P = (camera_T_world @ to_world)[:3]
+        for raw in (rays[:, :1] * P[2] - P[0], rays[:, 1:] * P[2] - P[1]):
+            norms = np.linalg.norm(raw, axis=1)
+            good = np.isfinite(norms) & (norms > 0)
+            rows = raw[good] / norms[good, None]
+            normal[ids[good]] += np.einsum("mi,mj->mij", rows, rows)
+        seen[ids[np.all(np.isfinite(rays), axis=1)]] += 1
+    enough = np.flatnonzero(seen >= 2)
+    if not enough.size:
+        return points
+    eigvals, eigvecs = np.linalg.eigh(normal[enough])
+    homogeneous = eigvecs[:, :, 0]
+    # A unique point needs the other three directions well determined, and a finite w.
+    unique = eigvals[:, 1] > eigvals[:, 3] / MAX_TRIANGULATION_CONDITION
+    finite_w = np.abs(homogeneous[:, 3]) > 1e-12 * np.linalg.norm(homogeneous, axis=1)
+    keep = unique & finite_w
+    enough = enough[keep]
+    normalised = homogeneous[keep, :3] / homogeneous[keep, 3:]
+    points[enough] = centre + scale * normalised
     for _ in range(5):
         JtJ, Jtr = np.zeros((n, 3, 3)), np.zeros((n, 3))
-        for K, dist, camera_T_world, px, ids in views:
+        for K, dist, camera_T_world, px, ids in usable:
+            good = np.isfinite(points[ids, 0])
+            if not good.any():
+                continue
             rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-            proj, d = cv2.projectPoints(points[ids].reshape(-1, 1, 3), rvec,
+            proj, d = cv2.projectPoints(points[ids[good]].reshape(-1, 1, 3), rvec,
                                         camera_T_world[:3, 3], K,
                                         np.zeros(5) if dist is None else dist)
             # d(pixel)/d(point): the tvec columns times R, for a point in the world frame.
             J = d[:, 3:6].reshape(-1, 2, 3) @ camera_T_world[:3, :3]
-            r = proj.reshape(-1, 2) - px
-            JtJ[ids] += np.einsum("mki,mkj->mij", J, J)
-            Jtr[ids] += np.einsum("mki,mk->mi", J, r)
-        step = np.linalg.solve(JtJ[enough], -Jtr[enough][..., None])[..., 0]
-        points[enough] = points[enough] + step
+            r = proj.reshape(-1, 2) - np.asarray(px, float)[good]
+            fine = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(r), axis=1)
+            JtJ[ids[good][fine]] += np.einsum("mki,mkj->mij", J[fine], J[fine])
+            Jtr[ids[good][fine]] += np.einsum("mki,mk->mi", J[fine], r[fine])
+        active = np.flatnonzero(np.isfinite(points[:, 0]))
+        if not active.size:
+            break
+        lam = np.linalg.eigvalsh(JtJ[active])
+        solvable = (lam[:, 0] > lam[:, 2] / MAX_TRIANGULATION_CONDITION) & \
+            np.all(np.isfinite(lam), axis=1)
+        points[active[~solvable]] = np.nan
+        active = active[solvable]
+        step = np.linalg.solve(JtJ[active], -Jtr[active][..., None])[..., 0]
+        points[active] = points[active] + step
         if not step.size or np.abs(step).max() < 1e-10:
             break
     return points
+
+
+def left_out(views_per_point: np.ndarray, points: np.ndarray) -> int:
+    """How many points seen by two views or more could not be triangulated."""
+    return int(np.sum((views_per_point >= 2) & ~np.all(np.isfinite(points), axis=1)))
 
 
 def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
@@ -221,7 +277,9 @@ class Metrics:
 
     rrmse_px : per camera, None without corners; rrmse_per_stop_px : per camera
     {stop: px}; e_R1, e_R2_deg, e_t, e_C : loop errors over every loop; rae : None
-    without corners; ground_truth : when the dataset has one.
+    without corners (or when no point could be triangulated); ground_truth : when the
+    dataset has one; rae_left_out : points seen twice or more that could not be
+    triangulated (singular or ill-conditioned), not in rae.
     """
 
     rrmse_px: list
@@ -232,11 +290,13 @@ class Metrics:
     e_C: float
     rae: float | None
     ground_truth: GroundTruthErrors | None = None
+    #: target points seen by two views or more that rae left out (ill-conditioned)
+    rae_left_out: int = 0
 
     def to_dict(self) -> dict:
         out = {"rrmse_px": self.rrmse_px, "rrmse_per_stop_px": self.rrmse_per_stop_px,
                "e_R1": self.e_R1, "e_R2_deg": self.e_R2_deg, "e_t": self.e_t, "e_C": self.e_C,
-               "rae": self.rae}
+               "rae": self.rae, "rae_left_out": self.rae_left_out}
         if self.ground_truth is not None:
             out["ground_truth"] = self.ground_truth.to_dict()
         return out
@@ -254,7 +314,8 @@ def evaluate(problem, X, Zs):
     robot = [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
     a_all, b_all, z_all = [], [], []
     rrmse_px, per_stop = [], []
-    points = problem.board.points
+    has_corners = any(problem.corner_stops(c.name) for c in problem.cameras)
+    points = problem.board.points if has_corners else None  # pose-only data: never built
     for d, cam in enumerate(problem.cameras):
         for i in problem.pose_stops(cam.name):
             a_all.append(problem.stops[i].observations[cam.name].camera_T_world)
@@ -273,15 +334,22 @@ def evaluate(problem, X, Zs):
             per_stop.append({})
     # Per-loop Z (n, 4, 4): each loop with its own camera's Z (Eq. 22's sum over d).
     loops = (np.array(a_all), np.array(b_all), X, np.array(z_all))
-    triangulated, rae_value = None, None
-    if any(problem.corner_stops(c.name) for c in problem.cameras) and \
-            all(c.K is not None for c in problem.cameras):
+    triangulated, rae_value, missed = None, None, 0
+    if has_corners and all(c.K is not None for c in problem.cameras):
         chain_stops = [type(s)(B, s.observations) for B, s in zip(robot, problem.stops)]
         triangulated = triangulated_corners([(c.name, c.K, c.dist) for c in problem.cameras], X,
                                             Zs, chain_stops, problem.board.n_points)
         rae_value = rae_of_points(triangulated, points)
+        if not np.isfinite(rae_value):
+            rae_value = None
+        views = np.zeros(problem.board.n_points, int)
+        for s in problem.stops:
+            for o in s.observations.values():
+                if o.corners is not None:
+                    views[o.point_ids] += 1
+        missed = left_out(views, triangulated)
     truth = problem.mount.truth(problem.ground_truth)
     gt = None if truth is None else GroundTruthErrors(
         pose_error(X, truth[0]), [pose_error(z, t) for z, t in zip(Zs, truth[1])])
     return Metrics(rrmse_px, per_stop, e_r1(*loops), e_r2_deg(*loops), e_t(*loops),
-                   e_c(*loops), rae_value, gt), triangulated
+                   e_c(*loops), rae_value, gt, missed), triangulated

@@ -11,6 +11,7 @@ from ..builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pos
 from ..covariance import pose_covariances
 from ..errors import CalibrationError
 from ..keys import KEYS
+from ..limits import ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
 from ..solvers import levenberg_marquardt
 from .base import Method, MethodInput, Option, Solution
 
@@ -51,10 +52,15 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
 
 
 def _geodesic_sigmas(value):
-    rot_deg, trans = (float(v) for v in value)
-    if not (np.isfinite(rot_deg) and np.isfinite(trans) and rot_deg > 0 and trans > 0):
-        raise CalibrationError(f"geodesic sigmas must be two positive numbers (rotation deg,"
-                               f" translation in dataset units), got {list(value)}")
+    (lo_r, hi_r), (lo_t, hi_t) = ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
+    try:
+        rot_deg, trans = (float(v) for v in value)
+    except (TypeError, ValueError):
+        rot_deg = trans = float("nan")
+    if not (lo_r <= rot_deg <= hi_r and lo_t <= trans <= hi_t):
+        raise CalibrationError(f"geodesic sigmas must be two positive numbers, rotation in"
+                               f" [{lo_r:g}, {hi_r:g}] deg and translation in [{lo_t:g},"
+                               f" {hi_t:g}] dataset units, got {value!r}")
     return rot_deg, trans
 
 
