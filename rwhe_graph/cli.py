@@ -10,8 +10,10 @@ recordings go where rerun's own flags (``--save``, ``--connect``, ``--serve``,
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 from .errors import CalibrationError
@@ -20,10 +22,26 @@ from .errors import CalibrationError
 RECORDING_COMMANDS = ("calibrate", "compare", "experiment")
 
 
-def _require_folder(flag: str, path) -> None:
-    """Fail before any work when an output would land in a folder that is not there."""
-    if path and not Path(path).resolve().parent.is_dir():
-        raise CalibrationError(f"{flag} {path}: folder does not exist")
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error of every other failure (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"rwhe: error: {message} (see {self.prog} --help)\n")
+
+
+def _bounded(kind, lo, hi, what: str):
+    """An argparse type: a finite ``kind`` (int or float) in [lo, hi]."""
+    def convert(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not (lo <= value <= hi):  # NaN fails both comparisons
+            raise argparse.ArgumentTypeError(f"expected {what} in [{lo:g}, {hi:g}], got {text}")
+        return value
+
+    convert.__name__ = what
+    return convert
 
 
 def _viewer() -> str:
@@ -49,9 +67,7 @@ def _sink(args):
         if len(files) > 1:
             raise CalibrationError(f"--rerun and --save name different files: {sorted(files)};"
                                    " give one")
-        path = files.pop()
-        _require_folder("--rerun", path)
-        wanted.append(Sink("file", Path(path)))
+        wanted.append(Sink("file", Path(files.pop())))
     if args.rerun_spawn:
         _viewer()
         wanted.append(Sink("spawn"))
@@ -91,6 +107,35 @@ def _wrote(args, sink) -> None:
         _say(args, sink, f"wrote {sink.path} (open it with: rwhe view {sink.path})")
 
 
+# -- outputs -------------------------------------------------------------------------
+
+def _plan(args):
+    """The run's output plan, refusing the dataset's own files and image folders."""
+    from .outputs import OutputPlan
+    from .readers import input_paths
+
+    dataset = getattr(args, "dataset", None)
+    return OutputPlan(*input_paths(dataset)) if dataset else OutputPlan()
+
+
+def _planned_sink(plan, sink):
+    """A file sink writes into a temporary of the plan, published with the other outputs."""
+    import dataclasses
+
+    if sink is None or sink.kind != "file":
+        return sink
+    return dataclasses.replace(sink, output=plan.file("--rerun", sink.path))
+
+
+def _loaded(args, plan):
+    """The dataset, checked; its files join the plan's inputs before any work."""
+    from .readers import input_paths
+
+    problem = _load(args)
+    plan.add_inputs(*input_paths(args.dataset, problem))
+    return problem
+
+
 # -- commands ------------------------------------------------------------------------
 
 def _method_options(args) -> dict:
@@ -111,30 +156,34 @@ def _method_options(args) -> dict:
 def _load(args):
     from .readers import load_dataset
 
-    problem = load_dataset(args.dataset)
+    problem = load_dataset(args.dataset, allow_outside=getattr(args, "allow_outside", False))
     return problem.replace(mount=args.mount) if args.mount else problem
 
 
 def cmd_calibrate(args) -> int:
     from .calibrate import calibrate
-    from .writers import write_json_atomic
+    from .writers import json_text
 
-    _require_folder("--output", args.output)
     sink = _sink(args)
     own = _method_options(args)
-    problem = _load(args)
-    preload = _preload_rerun() if sink else None
-    result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
-                       distortion=args.distortion, record_history=sink is not None, **own)
+    with _plan(args) as plan:
+        result_file = plan.file("--output", args.output) if args.output else None
+        sink = _planned_sink(plan, sink)
+        problem = _loaded(args, plan)
+        preload = _preload_rerun() if sink else None
+        result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
+                           distortion=args.distortion, record_history=sink is not None, **own)
+        if result_file is not None:
+            result_file.write_text(json_text(result.to_json()))
+        if sink:
+            from .viz import log_calibration
+            preload.join()
+            log_calibration(result, sink)
+        plan.publish()
     _say(args, sink, result.summary())
     if args.output:
-        write_json_atomic(args.output, result.to_json())
         _say(args, sink, f"wrote {args.output}")
-    if sink:
-        from .viz import log_calibration
-        preload.join()
-        log_calibration(result, sink)
-        _wrote(args, sink)
+    _wrote(args, sink)
     return 0
 
 
@@ -147,11 +196,26 @@ def cmd_view(args) -> int:
 
 
 def cmd_simulate(args) -> int:
+    out = Path(args.out_dir)
+    if os.path.lexists(out) and not out.is_dir():
+        raise CalibrationError(f"{out}: exists and is not a folder; choose a new folder")
+    if out.is_dir() and any(out.iterdir()):
+        if not args.force:
+            raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
+        _simulate(args, out)  # into the folder as asked; each file is written atomically
+    else:
+        from .outputs import OutputPlan
+
+        with OutputPlan() as plan:
+            _simulate(args, plan.new_folder("OUT", out).temporary)
+            plan.publish()
+    print(f"wrote {args.kind} dataset to {out}")
+    return 0
+
+
+def _simulate(args, out: Path) -> None:
     from .readers import native
 
-    out = Path(args.out_dir)
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
     if args.kind == "shah":
         from .simulate import shah_protocol
         problem = shah_protocol(n_stops=args.stops, eta=args.eta,
@@ -165,50 +229,81 @@ def cmd_simulate(args) -> int:
                            robot_translation_noise_mm=args.robot_translation_noise,
                            miss_fraction=args.miss_fraction, mount=args.mount, seed=args.seed)
         write_rendered(cfg, out)
-    print(f"wrote {args.kind} dataset to {out}")
-    return 0
 
 
 def cmd_compare(args) -> int:
     from .compare import CSV_FIELDS_LAST, columns, compare, format_table, methods_for
-    from .writers import write_csv_atomic, write_json_atomic
+    from .writers import csv_text, json_text
 
-    out = Path(args.output_dir) if args.output_dir else None
-    if out is not None and not out.is_dir():
-        raise CalibrationError(f"--output-dir {out}: folder does not exist")
     sink = _sink(args)
-    problem = _load(args)
-    methods = args.methods or methods_for(problem, True if args.all else None)
-    preload = _preload_rerun() if sink else None
-    rows, results = compare(problem, methods, start=args.start, record_history=sink is not None,
-                            progress=None if args.quiet else
-                            lambda m: print(f"  running {m} ...", file=sys.stderr))
+    with _plan(args) as plan:
+        out = plan.folder("--output-dir", args.output_dir) if args.output_dir else None
+        files = [plan.file("--output-dir", out / name) for name in
+                 ("compare.csv", "compare.json")] if out is not None else []
+        sink = _planned_sink(plan, sink)
+        problem = _loaded(args, plan)
+        methods = args.methods or methods_for(problem, True if args.all else None)
+        preload = _preload_rerun() if sink else None
+        rows, results = compare(problem, methods, start=args.start,
+                                record_history=sink is not None,
+                                progress=None if args.quiet else
+                                lambda m: print(f"  running {m} ...", file=sys.stderr))
+        if files:
+            files[0].write_text(csv_text(rows, columns(rows) + CSV_FIELDS_LAST))
+            files[1].write_text(json_text({"dataset": str(args.dataset), "rows": rows,
+                                           "results": [r.to_json() for r in results]}))
+        if sink and results:
+            from .viz import log_comparison
+            preload.join()
+            log_comparison(results, sink)
+        elif sink is not None and sink.output is not None:
+            plan.drop(sink.output)  # no method succeeded: nothing to record
+        plan.publish()
     print(format_table(rows), file=sys.stderr if sink and sink.kind == "stdout" else sys.stdout)
-    if out is not None:
-        write_csv_atomic(out / "compare.csv", rows, columns(rows) + CSV_FIELDS_LAST)
-        write_json_atomic(out / "compare.json", {"dataset": str(args.dataset), "rows": rows,
-                                                 "results": [r.to_json() for r in results]})
-        _say(args, sink, f"wrote {out / 'compare.csv'} and {out / 'compare.json'}")
-    if sink and results:
-        from .viz import log_comparison
-        preload.join()
-        log_comparison(results, sink)
+    if files:
+        _say(args, sink, f"wrote {files[0].path} and {files[1].path}")
+    if results:
         _wrote(args, sink)
     return 0
 
 
 def cmd_experiment(args) -> int:
+    from .experiment import PLOT_KEYS, plot_name
+    from .outputs import OutputPlan
+
+    if args.plots and args.output_dir is None:
+        raise CalibrationError("--plots writes PNG figures: give --output-dir DIR")
+    if args.plots:
+        try:
+            import matplotlib  # noqa: F401 (before minutes of trials, not after)
+        except ImportError:
+            raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'"
+                                   ) from None
+    sink = _sink(args)  # before minutes of trials, not after
+    with OutputPlan() as plan:
+        out = plan.folder("--output-dir", args.output_dir, create=True) \
+            if args.output_dir else None
+        trials = plan.file("--output-dir", out / "shah_trials.csv") if out else None
+        figures = {plot_name(d, k): None for d in args.datasets
+                   for k in PLOT_KEYS} if args.plots else {}
+        for name in figures:
+            figures[name] = plan.file("--plots", out / name)
+        sink = _planned_sink(plan, sink)
+        _experiment(args, sink, trials, figures)
+        plan.publish()
+    if trials is not None:
+        _say(args, sink, f"wrote {trials.path}")
+    if figures:
+        _say(args, sink, "wrote " + ", ".join(figures))
+    _wrote(args, sink)
+    return 0
+
+
+def _experiment(args, sink, trials, figures) -> None:
     import numpy as np
 
     from . import experiment
-    from .writers import write_csv_atomic
-
-    out = Path(args.output_dir) if args.output_dir else None
-    if args.plots and out is None:
-        raise CalibrationError("--plots writes PNG figures: give --output-dir DIR")
-    sink = _sink(args)  # before minutes of trials, not after
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    from .writers import csv_text
 
     def progress(done, total):
         if not args.quiet and (done == total or done % max(1, total // 20) == 0):
@@ -216,9 +311,8 @@ def cmd_experiment(args) -> int:
 
     rows = experiment.run(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials,
                           n_stops=args.stops, workers=args.workers, progress=progress)
-    if out is not None:
-        write_csv_atomic(out / "shah_trials.csv", rows, list(experiment.FIELDS))
-        _say(args, sink, f"wrote {out / 'shah_trials.csv'} ({len(rows)} rows)")
+    if trials is not None:
+        trials.write_text(csv_text(rows, list(experiment.FIELDS)))
     stats = experiment.summary(rows)
     lines = []
     for d in args.datasets:
@@ -229,18 +323,11 @@ def cmd_experiment(args) -> int:
                 lines.append(f"  {m:26s} " + " ".join(f"{np.mean(st[k]):10.4g}"
                                                       for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")))
     print("\n".join(lines), file=sys.stderr if sink and sink.kind == "stdout" else sys.stdout)
-    if args.plots:
-        try:
-            files = experiment.plot(rows, out)
-        except ImportError:
-            raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'"
-                                   ) from None
-        _say(args, sink, "wrote " + ", ".join(Path(f).name for f in files))
+    if figures:
+        experiment.plot(rows, None, path_for=lambda name: figures[name].temporary)
     if sink:
         from .viz import log_experiment
         log_experiment(rows, sink)
-        _wrote(args, sink)
-    return 0
 
 
 # -- the parser ----------------------------------------------------------------------
@@ -293,15 +380,23 @@ def _add_common_solve(parser) -> None:
                         " or eye-to-hand (cameras fixed, board on the hand)")
 
 
+def _add_allow_outside(parser) -> None:
+    parser.add_argument("--allow-outside", action="store_true",
+                        help="read images and other files the dataset names outside its folder"
+                        " (absolute paths, ../, symlinks); refused by default")
+
+
 def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentParser:
     """The ``rwhe`` parser; rerun's own flags are added to ``recording_flags_for`` only,
     so that other commands need not import rerun."""
     from . import __version__
     from .detect import DISTORTION_MODELS
     from .frames import MOUNTS
+    from .limits import MAX_CAMERAS
     from .methods import METHODS
+    from .problem import MIN_STOPS
 
-    parser = argparse.ArgumentParser(prog="rwhe", description="Robot-world hand-eye(s) calibration"
+    parser = _Parser(prog="rwhe", description="Robot-world hand-eye(s) calibration"
                                      " on a gtsam factor graph (Tabb & Ahmad Yousef 2017).")
     parser.add_argument("--version", action="version", version=f"rwhe {__version__}")
     parser.add_argument("--debug", action="store_true",
@@ -319,6 +414,7 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     cal.add_argument("-o", "--output", metavar="FILE",
                      help="write the result JSON here (atomically)")
     _add_common_solve(cal)
+    _add_allow_outside(cal)
     cal.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
     cal.add_argument("--no-weights", action="store_true",
@@ -355,6 +451,7 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     cmp_.add_argument("--all", action="store_true",
                       help="run the comparison methods on multi-camera datasets too (per camera)")
     _add_common_solve(cmp_)
+    _add_allow_outside(cmp_)
     cmp_.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     _add_recording(cmp_, recording_flags_for == "compare", "every method's result")
     cmp_.set_defaults(func=cmd_compare)
@@ -369,10 +466,14 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                      help="write shah_trials.csv (and --plots' PNGs) here; made if missing")
     exp.add_argument("--datasets", nargs="+", choices=("I", "II"), default=["I", "II"],
                      help="Simulated Dataset I (translations in (0, 1)), II (in (0, 1000))")
-    exp.add_argument("--n-eta", type=int, default=19, help="noise levels in (0, 0.25]")
-    exp.add_argument("--trials", type=int, default=10, help="trials per noise level")
-    exp.add_argument("--stops", type=int, default=25, help="robot stops per trial")
-    exp.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    exp.add_argument("--n-eta", type=_bounded(int, 1, 1000, "a whole number"), default=19,
+                     help="noise levels in (0, 0.25]")
+    exp.add_argument("--trials", type=_bounded(int, 1, 10_000, "a whole number"), default=10,
+                     help="trials per noise level")
+    exp.add_argument("--stops", type=_bounded(int, MIN_STOPS, 10_000, "a whole number"),
+                     default=25, help="robot stops per trial")
+    exp.add_argument("--workers", type=_bounded(int, 1, 256, "a whole number"), default=None,
+                     help="processes (default: all cores)")
     exp.add_argument("--plots", action="store_true", help="draw PNG figures (needs matplotlib)")
     exp.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     _add_recording(exp, recording_flags_for == "experiment", "the error curves")
@@ -383,24 +484,34 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                          " rendered: chessboard images in the paper's layout + ground_truth.json.")
     sim.add_argument("kind", choices=("shah", "rendered"), help="which simulator")
     sim.add_argument("out_dir", help="the dataset folder to write (new or empty)")
-    sim.add_argument("--stops", type=int, default=None, help="robot stops (shah 25, rendered 20)")
-    sim.add_argument("--seed", type=int, default=0, help="random seed")
+    sim.add_argument("--stops", type=_bounded(int, MIN_STOPS, 10_000, "a whole number"),
+                     default=None, help="robot stops (shah 25, rendered 20)")
+    sim.add_argument("--seed", type=_bounded(int, 0, 2**63 - 1, "a whole number"), default=0,
+                     help="random seed")
     sim.add_argument("--force", action="store_true", help="write into a non-empty folder")
-    sim.add_argument("--eta", type=float, default=0.0,
+    sim.add_argument("--eta", type=_bounded(float, 0.0, 10.0, "a number"), default=0.0,
                      help="shah: quaternion noise on B (the paper's eta)")
-    sim.add_argument("--translation-scale", type=float, default=1.0,
+    sim.add_argument("--translation-scale", type=_bounded(float, 1e-6, 1e6, "a number"),
+                     default=1.0,
                      help="shah: translations U(0, scale); 1 = Dataset I, 1000 = Dataset II")
-    sim.add_argument("--cameras", type=int, default=1, help="rendered: cameras")
-    sim.add_argument("--image-size", type=int, nargs=2, default=(640, 480), metavar=("W", "H"),
+    sim.add_argument("--cameras", type=_bounded(int, 1, MAX_CAMERAS, "a whole number"),
+                     default=1, help="rendered: cameras")
+    sim.add_argument("--image-size", type=_bounded(int, 64, 8192, "a whole number of pixels"),
+                     nargs=2, default=(640, 480), metavar=("W", "H"),
                      help="rendered: image width and height, pixels")
-    sim.add_argument("--pixel-noise", type=float, default=2.0,
+    sim.add_argument("--pixel-noise", type=_bounded(float, 0.0, 255.0, "a number"),
+                     default=2.0,
                      help="rendered: grey-level noise std")
-    sim.add_argument("--blur", type=float, default=0.7, help="rendered: blur sigma, px")
-    sim.add_argument("--robot-rotation-noise", type=float, default=0.0,
+    sim.add_argument("--blur", type=_bounded(float, 0.0, 50.0, "a number"), default=0.7,
+                     help="rendered: blur sigma, px")
+    sim.add_argument("--robot-rotation-noise", type=_bounded(float, 0.0, 180.0, "a number"),
+                     default=0.0,
                      help="rendered: robot pose noise, rotation std, deg")
-    sim.add_argument("--robot-translation-noise", type=float, default=0.0,
+    sim.add_argument("--robot-translation-noise", type=_bounded(float, 0.0, 1e6, "a number"),
+                     default=0.0,
                      help="rendered: robot pose noise, translation std per axis, mm")
-    sim.add_argument("--miss-fraction", type=float, default=0.0,
+    sim.add_argument("--miss-fraction", type=_bounded(float, 0.0, 1.0, "a number"),
+                     default=0.0,
                      help="rendered: share of stops where the last camera misses the board")
     sim.add_argument("--mount", choices=MOUNTS, default="eye-in-hand",
                      help="rendered: eye-in-hand (cameras on the hand) or eye-to-hand")
@@ -414,24 +525,56 @@ def _command_of(argv: list[str]) -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    for stream in (sys.stdout, sys.stderr):  # names the OS gave as bytes print as \xff
+        if hasattr(stream, "reconfigure"):
+            stream.reconfigure(errors="backslashreplace")
     command = _command_of(argv)
     args = build_parser(command if command in RECORDING_COMMANDS else None).parse_args(argv)
     if getattr(args, "stops", "unset") is None:
         args.stops = 25 if args.kind == "shah" else 20
+    from .outputs import Terminated
+
+    # Library warnings (numpy's RuntimeWarnings, OpenCV's log) must not come before the
+    # one error line: they are kept, and shown after it with --debug.
+    _quiet_opencv()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            return args.func(args)
+        except CalibrationError as exc:
+            _fail(str(exc))
+            return 2
+        except KeyboardInterrupt:
+            _fail("interrupted")
+            return 130
+        except Terminated as exc:
+            _fail(f"terminated by signal {exc.signum}")
+            return 128 + exc.signum
+        except Exception as exc:  # one line, not a traceback (unless asked)
+            if args.debug:
+                raise
+            _fail(f"internal error ({type(exc).__name__}: {exc}); run with --debug for the"
+                  " traceback and report it")
+            return 2
+        finally:
+            if args.debug:
+                for w in caught:
+                    print(f"rwhe: warning: {w.category.__name__}: {w.message} ({w.filename}:"
+                          f"{w.lineno})", file=sys.stderr)
+
+
+def _fail(message: str) -> None:
+    print("rwhe: error: " + " ".join(message.split()), file=sys.stderr)
+
+
+def _quiet_opencv() -> None:
+    """OpenCV's own warnings (on stderr, from C++) only for errors; ours say what failed."""
     try:
-        return args.func(args)
-    except CalibrationError as exc:
-        print(f"rwhe: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("rwhe: error: interrupted", file=sys.stderr)
-        return 130
-    except Exception as exc:  # one line, not a traceback (unless asked)
-        if args.debug:
-            raise
-        print(f"rwhe: error: internal error ({type(exc).__name__}: {exc}); run with --debug for"
-              " the traceback and report it", file=sys.stderr)
-        return 2
+        import cv2
+
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+    except (ImportError, AttributeError):
+        pass
 
 
 if __name__ == "__main__":

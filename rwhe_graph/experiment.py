@@ -85,10 +85,21 @@ def summary(rows: list[dict]) -> dict:
     return out
 
 
-def plot(rows: list[dict], folder) -> list[str]:
+#: The errors each dataset's figures show.
+PLOT_KEYS = ("e_RX", "e_RZ", "e_tX", "e_tZ")
+
+
+def plot_name(dataset: str, key: str) -> str:
+    """The file name of one figure."""
+    return f"dataset_{dataset}_{key}.png"
+
+
+def plot(rows: list[dict], folder, path_for=None) -> list[str]:
     """The paper's four figures per dataset (rotation / translation error vs eta, X and Z).
 
     Needs matplotlib (``pip install 'rwhe-graph[plots]'``); returns the files written.
+    ``path_for(name)``, when given, says where each figure goes instead of
+    ``folder/name`` (the CLI's planned temporaries); figures are PNG either way.
     """
     import matplotlib
 
@@ -113,8 +124,9 @@ def plot(rows: list[dict], folder) -> list[str]:
             ax.set_title(f"Simulated Dataset {dataset}: {label}")
             ax.legend(fontsize=7, ncol=2)
             fig.tight_layout()
-            path = os.path.join(str(folder), f"dataset_{dataset}_{key}.png")
-            fig.savefig(path, dpi=110)
+            name = plot_name(dataset, key)
+            path = path_for(name) if path_for else os.path.join(str(folder), name)
+            fig.savefig(path, dpi=110, format="png")
             plt.close(fig)
             written.append(path)
     return written

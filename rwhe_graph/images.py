@@ -178,8 +178,12 @@ def read_gray(path) -> np.ndarray:
     return decode_gray(read_bytes(path, limits.MAX_IMAGE_BYTES, "image file"), shown(path))
 
 
-def read_encoded(path) -> bytes:
-    """The bytes of an image file, for a recording (same checks as :func:`read_gray`)."""
+MEDIA_TYPES = {"PNG": "image/png", "JPEG": "image/jpeg"}
+
+
+def read_encoded(path) -> tuple[bytes, str | None]:
+    """(bytes, media type) of an image file for a recording, with the checks of
+    :func:`read_gray`; the media type is None for formats a viewer may not show."""
     data = read_bytes(path, limits.MAX_IMAGE_BYTES, "image file")
-    header_size(data, shown(path))
-    return data
+    fmt, _ = header_size(data, shown(path))
+    return data, MEDIA_TYPES.get(fmt)

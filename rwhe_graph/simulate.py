@@ -284,7 +284,9 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
         cam_dir.mkdir(parents=True, exist_ok=True)
         for i, img in enumerate(images[d]):
             path = cam_dir / f"{i:03d}.png"
-            cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            # Encoded here and written as bytes: OpenCV's imwrite cannot take every file name.
+            _, data = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            path.write_bytes(data.tobytes())
             seen[i][cam.name] = Observation(image=path)
     problem = problem.replace(stops=[Stop(s.hand_T_base, o) for s, o in zip(problem.stops, seen)])
     paper.write(problem, folder)

@@ -24,9 +24,7 @@ board under ``base/hand``):
 
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 from .frames import mount as mount_named
-from .writers import make_public
 
 STOP_TIMELINE = "stop"
 ITERATION_TIMELINE = "iteration"
@@ -139,6 +136,7 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
 
 
 def _log_stop_images(rec, rr, result, paths, i, B):
+    from .images import read_encoded
     from .metrics import chain_camera_T_world, project
 
     p = result.problem
@@ -147,8 +145,11 @@ def _log_stop_images(rec, rr, result, paths, i, B):
         base = paths.image(cam.name)
         obs = p.stops[i].observations.get(cam.name)
         image_path = Path(obs.image) if obs is not None and obs.image is not None else None
-        if image_path is not None and image_path.suffix.lower() in (".png", ".jpg", ".jpeg"):
-            rec.log(base, rr.EncodedImage(path=image_path))
+        # The checked bytes (a regular file, bounded), never the path: rerun would read
+        # whatever is there now.
+        data, media = read_encoded(image_path) if image_path is not None else (None, None)
+        if media is not None:
+            rec.log(base, rr.EncodedImage(contents=data, media_type=media))
         else:
             rec.log(base, rr.Clear(recursive=False))
         if obs is None or obs.corners is None or cam.K is None:
@@ -234,11 +235,15 @@ class Sink:
     kind : "file" (``path``, written atomically), "spawn" (a new viewer), "connect" (a
         running viewer at ``url``, rerun's default when None), "serve" (a web viewer
         served from this process until Ctrl-C) or "stdout" (an .rrd stream to pipe)
+    output : for "file", the :class:`~.outputs.Output` a command's plan reserved; the
+        recording goes to its temporary and the plan publishes it with the run's other
+        outputs (without one, the file is published alone when complete)
     """
 
     kind: str
     path: Path | None = None
     url: str | None = None
+    output: object | None = None
 
     @classmethod
     def of(cls, target) -> Sink:
@@ -246,27 +251,28 @@ class Sink:
         return target if isinstance(target, Sink) else cls("file", Path(target))
 
 
-def _write(rec, path, default_blueprint, log_fn):
-    """Log into a temporary file next to ``path`` and move it in place when complete."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+def _write(rec, output, default_blueprint, log_fn):
+    """Log into the temporary of a planned output (:class:`~.outputs.Output`); its plan
+    publishes it."""
     try:
-        rec.save(tmp, default_blueprint=default_blueprint)
+        rec.save(str(output.temporary), default_blueprint=default_blueprint)
         log_fn()
         rec.flush()
+    finally:
         rec.disconnect()
-        make_public(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _emit(rec, target, default_blueprint, log_fn):
     sink = Sink.of(target)
     if sink.kind == "file":
-        _write(rec, sink.path, default_blueprint, log_fn)
+        if sink.output is not None:
+            _write(rec, sink.output, default_blueprint, log_fn)
+            return
+        from .outputs import OutputPlan
+
+        with OutputPlan() as plan:
+            _write(rec, plan.file("recording", sink.path), default_blueprint, log_fn)
+            plan.publish()
         return
     if sink.kind == "spawn":
         rec.spawn(default_blueprint=default_blueprint)

@@ -9,34 +9,52 @@ import csv
 import io
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .errors import CalibrationError
+from .outputs import LIVE, sweep, temporary_path
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write through a temporary beside ``path`` (``.<name>.rwhe-tmp-<pid>``, see
+    :mod:`.outputs`, which also sweeps those a killed run left) and rename it in place."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    sweep(path.parent)
+    tmp = temporary_path(path)
+    LIVE.add(tmp)
     try:
-        with os.fdopen(fd, "w") as fh:
+        with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
         make_public(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    finally:
+        LIVE.discard(tmp)
 
 
-def write_csv_atomic(path: str | os.PathLike, rows: list[dict], fields: list[str]) -> None:
-    """Rows (dicts) as CSV with these columns, written atomically; other keys are left out."""
+def csv_text(rows: list[dict], fields: list[str]) -> str:
+    """Rows (dicts) as CSV with these columns; other keys are left out."""
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    write_text_atomic(Path(path), buf.getvalue())
+    return buf.getvalue()
+
+
+def json_text(data) -> str:
+    """The JSON text every writer uses (numpy arrays and paths as lists and strings)."""
+    return json.dumps(data, indent=1, default=_json_default) + "\n"
+
+
+def write_csv_atomic(path: str | os.PathLike, rows: list[dict], fields: list[str]) -> None:
+    """Rows (dicts) as CSV with these columns, written atomically; other keys are left out."""
+    write_text_atomic(Path(path), csv_text(rows, fields))
 
 
 def make_public(path) -> None:
@@ -51,7 +69,7 @@ def write_json_atomic(path: str | os.PathLike, data) -> None:
     path = Path(path)
     if not path.parent.exists():
         raise CalibrationError(f"{path}: folder {path.parent} does not exist")
-    write_text_atomic(path, json.dumps(data, indent=1, default=_json_default) + "\n")
+    write_text_atomic(path, json_text(data))
 
 
 def _json_default(obj):
