@@ -109,15 +109,16 @@ def items(value, where, max_len: int, min_len: int = 0, what: str = "entries") -
 
 
 def text(value, where, max_len: int = limits.MAX_NAME_LENGTH, name_like: bool = False) -> str:
-    """A non-empty printable string; ``name_like``: no path separators either."""
+    """A non-empty printable string; ``name_like``: no ``/`` either (a name becomes a
+    key, a column and a recording's entity path)."""
     if not isinstance(value, str):
         fail(where, f"expected a string, got {kind(value)}")
     if not value or len(value) > max_len:
         fail(where, f"expected 1..{max_len} characters, got {len(value)}")
     if not value.isprintable():
         fail(where, f"{shown(value)!r} has control or invalid characters; use printable text")
-    if name_like and any(c in value for c in "/\\"):
-        fail(where, f"{value!r} has a path separator; a name cannot contain / or \\")
+    if name_like and "/" in value:
+        fail(where, f"{value!r} has a /; a name cannot contain one")
     return value
 
 
@@ -190,6 +191,9 @@ def rigid(value, where, what: str = "a 4x4 pose") -> np.ndarray:
     from .geometry import rotation_problem
 
     matrix = array(value, where, (4, 4), what)
+    if np.abs(matrix[:3, :3]).max() > 1.0 + limits.ROTATION_TOLERANCE:
+        fail(where, f"rotation part has an entry of {np.abs(matrix[:3, :3]).max():.3g}; a"
+             " rotation's entries are at most 1 in size: fix the pose")
     problem = rotation_problem(matrix)
     if problem:
         fail(where, f"{problem}; fix the pose")

@@ -41,6 +41,11 @@ def compare(problem: Problem, methods: list[str] | None = None, start: str = "cl
         except CalibrationError as exc:
             rows.append({"method": method, "error": str(exc)})
             continue
+        except (ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
+            # A method's own failure (numpy, gtsam) must not hide the other methods' rows.
+            rows.append({"method": method, "error": f"internal error ({type(exc).__name__}:"
+                                                    f" {exc})"})
+            continue
         results.append(result)
         rows.append(row_of(result))
     for row in rows:

@@ -22,6 +22,8 @@ MAX_BOARD_POINTS = 100_000
 MAX_SQUARE = 1e6
 #: Any translation in a pose, dataset units (1e9 mm is 1000 km).
 MAX_TRANSLATION = 1e9
+#: Largest deviation of a rotation from orthonormal (= geometry.ROTATION_TOLERANCE).
+ROTATION_TOLERANCE = 1e-4
 #: Pixel coordinates of a corner, focal lengths and principal points, pixels.
 MAX_PIXEL = 1e6
 #: Focal lengths, pixels: [1, MAX_PIXEL].

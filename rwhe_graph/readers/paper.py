@@ -43,18 +43,19 @@ def recognises(folder: Path) -> bool:
 def read_calibration_object(path: Path) -> Chessboard:
     """The board: the first four numbers (square height, square width, chess_height,
     chess_width); the labels between them are not read."""
+    names = ("chess_mm_height", "chess_mm_width", "chess_height", "chess_width")
     values = []
     for line, token in validate.numbers_by_line(inputs.read_text(path)):
         try:
             float(token)
         except ValueError:
             continue  # the labels (chess_mm_height ...) are ignored, the order matters
-        values.append((validate.number_token(token, line, shown(path)), line))
+        name = names[len(values)] if len(values) < 4 else "after the four values"
+        values.append((validate.number_token(token, line, f"{shown(path)} ({name})"), line))
     if len(values) < 4:
         raise CalibrationError(
             f"{shown(path)}: expected four values (square height, square width, chess_height,"
             f" chess_width), found {len(values)}")
-    names = ("chess_mm_height", "chess_mm_width", "chess_height", "chess_width")
     where = [f"{shown(path)}: line {line} ({name})" for (_, line), name in zip(values, names)]
     square_h, square_w = (checks.real(v, w, 0.0, limits.MAX_SQUARE, open_lo=True,
                                       what="a square size")

@@ -1,0 +1,415 @@
+"""Seeded mutations of datasets, and the contract every run must keep (issue 11).
+
+Used by tests/test_fuzz.py (a few hundred mutations) and benchmarks/fuzz.py (thousands).
+A mutation changes one dataset file: its bytes, one of its tokens, one JSON value, or
+the file itself (gone, a folder, a FIFO, a symlink out of the dataset, a name that is
+not UTF-8, an image of another size...).  The contract: loading raises nothing but
+CalibrationError; the CLI exits 0, or 2 with exactly one ``rwhe: error:`` line that is
+not an "internal error", within a timeout, and writes its output only on success.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import random
+import re
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "datasets" / "sample"
+
+NASTY_TOKENS = ["nan", "NaN", "-nan", "inf", "-inf", "Infinity", "1e308", "-1e308", "1e-308",
+                "1e400", "-1", "0", "-0", "1", "2", "3.5", "100000", "1e12", "1e200", "abc", "",
+                "null", "true", "[]", "{}", '""', "9" * 400, "0x10", "1_000", "\u0661\u0662",
+                "\x00", "\ufeff1", "1e5", "-2147483649", "18446744073709551616"]
+NASTY_VALUES = [None, True, False, "abc", "", 0, -1, 1, 2, 1.5, 1e308, -1e308, 1e-308, 1e12,
+                1e200, float("nan"), float("inf"), [], {}, [1], [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+                [[0.0] * 4] * 4, {"a": 1}, "../outside.png", "/etc/hostname", "\udcff",
+                10 ** 30, [None] * 4, list(range(50))]
+
+
+# -- seed datasets -------------------------------------------------------------------
+
+def paper_subset(folder: Path, n_stops: int = 4, cameras=("camera0",)) -> Path:
+    """A paper-layout copy of the sample's first stops and cameras, with its truth."""
+    folder = Path(folder)
+    lines = (SAMPLE / "robot_cali.txt").read_text().split("\n")
+    for cam in cameras:
+        (folder / "images" / cam).mkdir(parents=True)
+        for i in range(n_stops):
+            shutil.copy(SAMPLE / "images" / cam / f"{i:03d}.png", folder / "images" / cam)
+    (folder / "robot_cali.txt").write_text("\n".join([str(n_stops)] + lines[1:1 + 4 * n_stops])
+                                           + "\n")
+    shutil.copy(SAMPLE / "calibration_object.txt", folder)
+    gt = json.loads((SAMPLE / "ground_truth.json").read_text())
+    index = [int(c[len("camera"):]) for c in cameras]
+    gt["camera_T_hand"] = [gt["camera_T_hand"][d] for d in index]
+    gt["intrinsics"] = [gt["intrinsics"][d] for d in index]
+    gt["hand_T_base"] = gt["hand_T_base"][:n_stops]
+    (folder / "ground_truth.json").write_text(json.dumps(gt))
+    return folder
+
+
+def pose_only(folder: Path, n_stops: int = 6, seed: int = 1) -> Path:
+    """A native pose-only set (rwhe simulate shah) with its ground truth."""
+    from rwhe_graph.readers import native
+    from rwhe_graph.simulate import shah_protocol
+
+    native.write(shah_protocol(n_stops=n_stops, eta=0.01, translation_scale=1000, seed=seed),
+                 folder)
+    return Path(folder)
+
+
+def seeds(base: Path) -> dict[str, Path]:
+    """The seed datasets under ``base``: {name: folder}."""
+    base = Path(base)
+    out = {"paper": paper_subset(base / "paper"), "poses": pose_only(base / "poses")}
+    (base / "outside.txt").write_text("a text file outside the dataset folder\n")
+    return out
+
+
+# -- mutations -----------------------------------------------------------------------
+
+def _files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+
+
+def _text_files(folder: Path) -> list[Path]:
+    return [p for p in _files(folder) if p.suffix in (".txt", ".json")]
+
+
+def mutate_bytes(folder: Path, rng: random.Random) -> str:
+    path = rng.choice(_files(folder))
+    data = bytearray(path.read_bytes())
+    how = rng.choice(["flip", "insert", "delete", "truncate", "append", "latin1", "nul", "bom",
+                      "empty"])
+    if how == "flip" and data:
+        for _ in range(rng.randint(1, 8)):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+    elif how == "insert":
+        pos = rng.randint(0, len(data))
+        data[pos:pos] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 16)))
+    elif how == "delete" and data:
+        pos = rng.randrange(len(data))
+        del data[pos:pos + rng.randint(1, 64)]
+    elif how == "truncate":
+        del data[rng.randint(0, len(data)):]
+    elif how == "append":
+        data += bytes(rng.randrange(256) for _ in range(rng.randint(1, 64)))
+    elif how == "latin1":
+        data += "\ncaf\xe9 \xff\n".encode("latin-1")
+    elif how == "nul":
+        data[rng.randint(0, len(data)):rng.randint(0, len(data))] = b"\x00"
+    elif how == "bom":
+        data[:0] = b"\xef\xbb\xbf"
+    else:
+        data = bytearray()
+    path.write_bytes(bytes(data))
+    return f"bytes:{how}:{path.name}"
+
+
+_TOKEN = re.compile(r'"(?:[^"\\]|\\.)*"|-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?|true|false|null|\S+')
+
+
+def mutate_token(folder: Path, rng: random.Random) -> str:
+    path = rng.choice(_text_files(folder))
+    text = path.read_text(encoding="utf-8", errors="surrogateescape")
+    tokens = list(_TOKEN.finditer(text))
+    if not tokens:
+        return "token:none"
+    m = rng.choice(tokens)
+    how = rng.choice(["replace", "replace", "replace", "delete", "duplicate", "scale", "scale"])
+    numbers = [t for t in tokens if _is_number(t.group(0))]
+    if how == "scale" and numbers:
+        # A plausible value changed: the run goes on to the solve and the metrics.
+        m = rng.choice(numbers)
+        factor = rng.choice([1.0001, 1.01, 1.1, -1.0, 0.0, 2.0, 10.0, 1e3, 1e6, 1e9, 1e-3])
+        new = repr(float(m.group(0)) * factor)
+    else:
+        new = {"replace": rng.choice(NASTY_TOKENS), "delete": "", "scale": "1",
+               "duplicate": m.group(0) + " " + m.group(0)}[how]
+    path.write_text(text[:m.start()] + new + text[m.end():], encoding="utf-8",
+                    errors="surrogateescape")
+    return f"token:{how}:{path.name}:{new[:20]!r}"
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _paths(doc, prefix=()):
+    yield prefix
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _paths(v, (*prefix, k))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _paths(v, (*prefix, i))
+
+
+def mutate_json(folder: Path, rng: random.Random) -> str:
+    candidates = [p for p in _files(folder) if p.suffix == ".json"]
+    if not candidates:
+        return mutate_token(folder, rng)
+    path = rng.choice(candidates)
+    doc = json.loads(path.read_text())
+    paths = list(_paths(doc))
+    where = rng.choice(paths)
+    how = rng.choice(["value", "value", "value", "delete", "wrap", "swap", "deep", "extra",
+                      "long"])
+    value = rng.choice(NASTY_VALUES)
+    if how == "deep":
+        value = json.loads("[" * 40 + "1" + "]" * 40)
+    elif how == "long":
+        value = [[1.0, 2.0]] * rng.choice([0, 3, 47, 49, 5000])
+    if not where:
+        doc = {"value": value, "delete": {}, "wrap": [doc], "swap": list(doc) if isinstance(
+            doc, dict) else {}, "deep": value, "extra": doc, "long": value}[how]
+    else:
+        parent = doc
+        for key in where[:-1]:
+            parent = parent[key]
+        key = where[-1]
+        if how == "delete":
+            del parent[key]
+        elif how == "wrap":
+            parent[key] = [parent[key]]
+        elif how == "swap":
+            old = parent[key]
+            parent[key] = list(old.values()) if isinstance(old, dict) else \
+                {str(i): v for i, v in enumerate(old)} if isinstance(old, list) else [old]
+        elif how == "extra" and isinstance(parent, dict):
+            parent["unexpected_key"] = value
+        else:
+            parent[key] = value
+    path.write_text(json.dumps(doc, allow_nan=True, ensure_ascii=True))
+    return f"json:{how}:{path.name}:{'/'.join(map(str, where))[:40]}"
+
+
+def _png(width: int, height: int, value: int = 128) -> bytes:
+    """A grey PNG; its header may claim any size (the data stays tiny)."""
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(
+            ">I", zlib.crc32(kind + data))
+    raw = b"".join(b"\x00" + bytes([value]) * width for _ in range(min(height, 64))) \
+        if width * height <= 1 << 22 else b"\x00"
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", width, height, 8, 0, 0,
+                                                            0, 0)) \
+        + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+
+
+def mutate_file(folder: Path, rng: random.Random) -> str:
+    files = _files(folder)
+    images = [p for p in files if p.suffix == ".png"]
+    path = rng.choice(files)
+    outside = folder.parent / "outside.txt"
+    how = rng.choice(["remove", "folder", "fifo", "symlink-out", "symlink-dangling",
+                      "symlink-loop", "devzero", "bad-name", "image-1x1", "image-size",
+                      "image-huge", "image-text", "image-jpeg-cut", "camera-bad-name",
+                      "unreadable", "extra-image"])
+    if how in ("image-1x1", "image-size", "image-huge", "image-text", "image-jpeg-cut",
+               "extra-image") and images:
+        path = rng.choice(images)
+        if how == "image-1x1":
+            path.write_bytes(_png(1, 1))
+        elif how == "image-size":
+            import cv2
+
+            gray = cv2.imdecode(np.frombuffer(path.read_bytes(), np.uint8), 0)
+            path.write_bytes(cv2.imencode(".png", cv2.resize(gray, (300, 200)))[1].tobytes())
+        elif how == "image-huge":
+            path.write_bytes(_png(100_000, 100_000))
+        elif how == "image-text":
+            path.write_text("not an image\n")
+        elif how == "image-jpeg-cut":
+            import cv2
+
+            gray = cv2.imdecode(np.frombuffer(path.read_bytes(), np.uint8), 0)
+            data = cv2.imencode(".jpg", gray)[1].tobytes()
+            path.write_bytes(data[:len(data) // 2])
+        else:
+            shutil.copy(path, path.with_name("zzz.png"))
+        return f"file:{how}:{path.name}"
+    if how == "remove":
+        path.unlink()
+    elif how == "folder":
+        path.unlink()
+        path.mkdir()
+    elif how == "fifo":
+        path.unlink()
+        os.mkfifo(path)
+    elif how == "symlink-out":
+        path.unlink()
+        path.symlink_to(outside)
+    elif how == "symlink-dangling":
+        path.unlink()
+        path.symlink_to(folder / "no-such-file")
+    elif how == "symlink-loop":
+        path.unlink()
+        path.symlink_to(path)
+    elif how == "devzero":
+        path.unlink()
+        path.symlink_to("/dev/zero")
+    elif how == "bad-name":
+        os.rename(path, os.path.join(os.fsencode(path.parent), b"\xff" + os.fsencode(path.name)))
+    elif how == "camera-bad-name" and (folder / "images" / "camera0").is_dir():
+        os.rename(folder / "images" / "camera0", os.fsencode(folder / "images") + b"/camera\xff0")
+    elif how == "unreadable":
+        path.chmod(0)
+    else:
+        path.write_bytes(b"")
+    return f"file:{how}:{path.name}"
+
+
+MUTATIONS = (mutate_bytes, mutate_token, mutate_json, mutate_file)
+
+
+def mutated_copy(seed_folder: Path, work: Path, rng: random.Random) -> tuple[Path, str]:
+    """A copy of ``seed_folder`` under ``work`` with one to three mutations."""
+    if work.exists():
+        _force_rmtree(work)
+    work.mkdir(parents=True)
+    folder = work / seed_folder.name
+    shutil.copytree(seed_folder, folder, symlinks=True)
+    (work / "outside.txt").write_text("a text file outside the dataset folder\n")
+    done = []
+    for _ in range(rng.choice([1, 1, 1, 2, 3])):
+        try:
+            done.append(rng.choice(MUTATIONS)(folder, rng))
+        except Exception as exc:  # a mutation that does not apply (an image already broken)
+            done.append(f"skipped:{type(exc).__name__}")
+    return folder, "+".join(done)
+
+
+def _force_rmtree(path: Path) -> None:
+    for p in path.rglob("*"):
+        with contextlib.suppress(OSError):
+            if not p.is_symlink():
+                p.chmod(0o755 if p.is_dir() else 0o644)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+# -- the contract --------------------------------------------------------------------
+
+class Hang(BaseException):
+    """A run took longer than its timeout."""
+
+
+@contextlib.contextmanager
+def time_limit(seconds: float):
+    def on_alarm(signum, frame):
+        raise Hang(f"no answer after {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def load_case(folder: Path, timeout: float = 20.0) -> str | None:
+    """Load a mutated dataset and decode its images; None when the contract held, else why."""
+    from rwhe_graph.errors import CalibrationError
+    from rwhe_graph.images import read_gray
+    from rwhe_graph.readers import load_dataset
+
+    try:
+        with time_limit(timeout):
+            problem = load_dataset(folder)
+            for s in problem.stops:
+                for o in s.observations.values():
+                    if o.image is not None:
+                        read_gray(o.image)
+    except CalibrationError as exc:
+        return None if str(exc).strip() and "\n" not in str(exc) else f"message {exc!r}"
+    except Hang as exc:
+        return f"hang: {exc}"
+    except Exception as exc:  # the contract: nothing but CalibrationError
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+METHODS = ("c2", "c1-separable", "rp1", "geodesic", "shah", "c2", "rp2")
+
+
+def cli_args(folder: Path, out: Path, rng: random.Random) -> list[str]:
+    method = rng.choice(METHODS)
+    if rng.random() < 0.1:
+        return ["compare", str(folder), "--output-dir", str(out.parent), "--methods", "c2",
+                "c1-separable", "shah", "-q"]
+    return ["calibrate", str(folder), "--method", method, "--output", str(out), "-q"]
+
+
+def _outputs(out: Path) -> list[Path]:
+    return [p for p in out.parent.iterdir() if p.name in (out.name, "compare.csv",
+                                                          "compare.json") or ".rwhe-tmp-" in p.name]
+
+
+def check_outcome(code, stderr: str, out: Path) -> str | None:
+    """None when the CLI kept the contract: exit 0 with its outputs, or exit 2 with one
+    error line (not an internal error) and no output, and no temporary left."""
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    left = _outputs(out)
+    if any(".rwhe-tmp-" in p.name for p in left):
+        return f"temporary left: {left}"
+    if code == 0:
+        return None if left else "exit 0 without output"
+    if code != 2:
+        return f"exit {code}: {stderr[-300:]!r}"
+    if len(lines) != 1 or not lines[0].startswith("rwhe: error:"):
+        return f"stderr not one error line: {stderr[-500:]!r}"
+    if "internal error" in lines[0]:
+        return lines[0]
+    if left:
+        return f"exit 2 but wrote {left}"
+    return None
+
+
+def cli_case(args: list[str], out: Path, timeout: float = 60.0) -> tuple[int | str, str | None]:
+    """Run ``rwhe ARGS`` in this process; (exit code, None or why the contract failed)."""
+    from rwhe_graph.cli import main
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    try:
+        with time_limit(timeout), contextlib.redirect_stdout(stdout), \
+                contextlib.redirect_stderr(stderr):
+            code = main(args)
+    except Hang as exc:
+        return "hang", str(exc)
+    except SystemExit as exc:
+        code = exc.code
+    except BaseException as exc:  # the contract: main returns
+        return "raised", f"{type(exc).__name__}: {exc}"
+    return code, check_outcome(code, stderr.getvalue(), out)
+
+
+def subprocess_case(args: list[str], out: Path, timeout: float = 120.0
+                    ) -> tuple[int | str, str | None]:
+    """Run ``python -m rwhe_graph.cli ARGS``: real stderr, signals and hangs show."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    try:
+        proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *args],
+                              capture_output=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return "hang", f"no answer after {timeout} s"
+    stderr = proc.stderr.decode("utf-8", "replace")
+    if proc.returncode < 0:
+        return proc.returncode, f"killed by signal {-proc.returncode}: {stderr[-300:]!r}"
+    return proc.returncode, check_outcome(proc.returncode, stderr, out)
