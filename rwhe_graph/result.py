@@ -213,8 +213,10 @@ def summary(doc: dict) -> str:
     for name, value in zip(doc["cameras"], met["rrmse_px"]):
         lines.append(f"reprojection RMSE {name}: "
                      + ("n/a (no corners)" if value is None else f"{value:.4f} px"))
+    left_out = met.get("rae_left_out") or 0
     lines.append(f"e_R2 {met['e_R2_deg']:.4f} deg   e_t {met['e_t']:.4f} {units}   rae "
                  + ("n/a" if met.get("rae") is None else f"{met['rae']:.4f} {units}")
+                 + (f" ({left_out} points could not be triangulated)" if left_out else "")
                  + "   (loop rotation / translation errors, triangulation error)")
     cov = doc.get("covariance")
     if cov:

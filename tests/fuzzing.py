@@ -71,10 +71,35 @@ def pose_only(folder: Path, n_stops: int = 6, seed: int = 1) -> Path:
     return Path(folder)
 
 
-def seeds(base: Path) -> dict[str, Path]:
+def native_images(folder: Path, paper: Path) -> Path:
+    """A native set of the paper subset's images with K, dist, and the corners and poses
+    of detection at every other stop (image paths relative to the folder)."""
+    from rwhe_graph.detect import detect
+    from rwhe_graph.problem import Observation, Stop
+    from rwhe_graph.readers import load_dataset, native
+
+    folder = Path(folder)
+    shutil.copytree(paper / "images", folder / "images")
+    detected, _ = detect(load_dataset(paper))
+    stops = []
+    for i, s in enumerate(detected.stops):
+        obs = {}
+        for cam, o in s.observations.items():
+            image = folder / o.image.relative_to(paper)
+            obs[cam] = Observation(image=image) if i % 2 else Observation(
+                image=image, corners=o.corners, point_ids=o.point_ids,
+                camera_T_world=o.camera_T_world)
+        stops.append(Stop(s.hand_T_base, obs))
+    native.write(detected.replace(stops=stops), folder)
+    return folder
+
+
+def seeds(base: Path, with_native_images: bool = False) -> dict[str, Path]:
     """The seed datasets under ``base``: {name: folder}."""
     base = Path(base)
     out = {"paper": paper_subset(base / "paper"), "poses": pose_only(base / "poses")}
+    if with_native_images:
+        out["native"] = native_images(base / "native", out["paper"])
     (base / "outside.txt").write_text("a text file outside the dataset folder\n")
     return out
 
@@ -349,17 +374,20 @@ def load_case(folder: Path, timeout: float = 20.0) -> str | None:
 METHODS = ("c2", "c1-separable", "rp1", "geodesic", "shah", "c2", "rp2")
 
 
-def cli_args(folder: Path, out: Path, rng: random.Random) -> list[str]:
+def cli_args(folder: Path, out: Path, rng: random.Random, recording: float = 0.0) -> list[str]:
+    """A command on a mutated dataset: mostly calibrate with one of METHODS, sometimes
+    compare; with probability ``recording`` also a rerun recording (a second output)."""
     method = rng.choice(METHODS)
+    record = ["--rerun", str(out.with_suffix(".rrd"))] if rng.random() < recording else []
     if rng.random() < 0.1:
         return ["compare", str(folder), "--output-dir", str(out.parent), "--methods", "c2",
-                "c1-separable", "shah", "-q"]
-    return ["calibrate", str(folder), "--method", method, "--output", str(out), "-q"]
+                "c1-separable", "shah", "-q", *record]
+    return ["calibrate", str(folder), "--method", method, "--output", str(out), "-q", *record]
 
 
 def _outputs(out: Path) -> list[Path]:
-    return [p for p in out.parent.iterdir() if p.name in (out.name, "compare.csv",
-                                                          "compare.json") or ".rwhe-tmp-" in p.name]
+    names = (out.name, out.with_suffix(".rrd").name, "compare.csv", "compare.json")
+    return [p for p in out.parent.iterdir() if p.name in names or p.name.startswith(".")]
 
 
 def check_outcome(code, stderr: str, out: Path) -> str | None:
@@ -367,7 +395,7 @@ def check_outcome(code, stderr: str, out: Path) -> str | None:
     error line (not an internal error) and no output, and no temporary left."""
     lines = [line for line in stderr.splitlines() if line.strip()]
     left = _outputs(out)
-    if any(".rwhe-tmp-" in p.name for p in left):
+    if any(p.name.startswith(".") for p in left):
         return f"temporary left: {left}"
     if code == 0:
         return None if left else "exit 0 without output"

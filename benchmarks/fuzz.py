@@ -1,0 +1,80 @@
+"""Seeded fuzzing of the readers and the CLI (issue 11); prints counts, not timings.
+
+Mutations (bytes, tokens, JSON values, the files themselves) of three seed datasets: a
+paper-layout copy of the sample's first stops, a pose-only native set and a native set
+with images, corners and K.  The contract: the loader raises nothing but
+CalibrationError; the CLI exits 0, or 2 with one error line that is not an internal
+error, within a timeout, writing its outputs only on success and leaving no temporary.
+
+    python benchmarks/fuzz.py [--loader 3000] [--cli 1000] [--subprocess 500] [--seed 0]
+
+--cli runs ``rwhe_graph.cli.main`` in this process (each with a timeout);
+--subprocess runs ``python -m rwhe_graph.cli`` (segfaults, C-level stderr, hangs show).
+"""
+
+import argparse
+import collections
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import fuzzing  # noqa: E402 (the engine the test suite uses)
+
+
+def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: float):
+    codes, failures = collections.Counter(), []
+    t0 = time.perf_counter()
+    for k in range(count):
+        rng = random.Random(seed0 + k)
+        name = sorted(seeds)[k % len(seeds)]
+        folder, what = fuzzing.mutated_copy(seeds[name], work, rng)
+        out = work / "out" / "result.json"
+        out.parent.mkdir()
+        if kind == "loader":
+            why = fuzzing.load_case(folder)
+            code = "CalibrationError or loaded" if why is None else "other exception"
+        else:
+            args = fuzzing.cli_args(folder, out, rng, recording)
+            case = fuzzing.cli_case if kind == "cli" else fuzzing.subprocess_case
+            code, why = case(args, out)
+        codes[code] += 1
+        if why:
+            failures.append((seed0 + k, name, what, why))
+            print(f"  FAIL seed {seed0 + k} {name} {what}: {why[:300]}", flush=True)
+    return codes, failures, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--loader", type=int, default=3000, help="loader mutations")
+    ap.add_argument("--cli", type=int, default=1000, help="CLI mutations in this process")
+    ap.add_argument("--subprocess", type=int, default=500, help="CLI mutations as processes")
+    ap.add_argument("--seed", type=int, default=0, help="first seed")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(prefix="rwhe-fuzz-") as name:
+        tmp = Path(name)
+        seeds = fuzzing.seeds(tmp / "seeds", with_native_images=True)
+        total_failures = 0
+        print(f"{'run':12s} {'mutations':>9s} {'failures':>8s} {'seconds':>8s}  outcomes")
+        for kind, count, offset, recording in (("loader", args.loader, 0, 0.0),
+                                               ("cli", args.cli, 1_000_000, 0.1),
+                                               ("subprocess", args.subprocess, 2_000_000, 0.1)):
+            if not count:
+                continue
+            codes, failures, seconds = run(kind, count, seeds, tmp / "work",
+                                           args.seed + offset, recording)
+            total_failures += len(failures)
+            outcomes = ", ".join(f"{'exit ' if isinstance(c, int) else ''}{c}: {n}"
+                                 for c, n in sorted(codes.items(), key=str))
+            print(f"{kind:12s} {count:9d} {len(failures):8d} {seconds:8.1f}  {outcomes}",
+                  flush=True)
+    sys.exit(1 if total_failures else 0)
+
+
+if __name__ == "__main__":
+    main()
