@@ -24,7 +24,6 @@ plan sweeps or publishes, so that concurrent runs publish one whole set after an
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import re
@@ -37,6 +36,11 @@ from pathlib import Path
 from .checks import shown
 from .errors import CalibrationError
 from .inputs import file_kind
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: publishing works, concurrent runs are not serialised
+    fcntl = None
 
 TMP_MARK = ".rwhe-tmp-"
 JOURNAL = "rwhe-journal"
@@ -79,7 +83,7 @@ def _locked(folders):
     """flock every folder (sorted, so that two plans cannot deadlock)."""
     fds = []
     try:
-        for folder in sorted({str(f) for f in folders}):
+        for folder in sorted({str(f) for f in folders}) if fcntl else ():
             try:
                 fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
             except OSError:

@@ -438,3 +438,55 @@ def test_kuka_compare_prints_its_table():
     code, out, err = cli("compare", SHARED_DATASETS / "rwhe_kuka_2", "--methods", "rp2", "-q")
     assert code == 0, err
     assert any(line.startswith("rp2 ") for line in out.splitlines()), out
+
+
+def test_quaternion_baselines_take_memory_linear_in_the_stops():
+    """The five quaternion baselines asked for 240 GiB at 300 stops (a full SVD over all
+    stop pairs in consistent_quaternions, which zhuang, both dornaika-horaud and hirsh
+    call, and in li-dual-quaternion)."""
+    import tracemalloc
+
+    from rwhe_graph.baselines import BASELINES, consistent_quaternions
+    from rwhe_graph.simulate import shah_protocol
+
+    problem = shah_protocol(n_stops=300, eta=0.01, translation_scale=1000, seed=2)
+    A = np.array([s.observations["camera0"].camera_T_world for s in problem.stops])
+    B = np.array([s.hand_T_base for s in problem.stops])
+    truth = np.asarray(problem.ground_truth["world_T_base"])
+    for name, solve in (("pairs", lambda: consistent_quaternions(A, B, with_x=True)),
+                        ("zhuang", lambda: BASELINES["zhuang"](A, B)),
+                        ("li-dual-quaternion", lambda: BASELINES["li-dual-quaternion"](A, B))):
+        tracemalloc.start()
+        try:
+            answer = solve()
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert peak < 64 * 2**20, (name, peak)
+        if name != "pairs":
+            assert np.abs(answer[0][:3, :3] - truth[:3, :3]).max() < 0.05, name
+    for name in ("dornaika-horaud", "hirsh"):
+        world_T_base, _ = BASELINES[name](A, B)
+        assert np.abs(world_T_base[:3, :3] - truth[:3, :3]).max() < 0.05, name
+
+
+def test_one_image_of_another_size_is_named(paper):
+    """One image of another size ended in LinAlgError in rae (intrinsics from mixed sizes)."""
+    import cv2
+
+    image = paper / "images" / "camera0" / "003.png"
+    gray = cv2.imdecode(np.frombuffer(image.read_bytes(), np.uint8), cv2.IMREAD_GRAYSCALE)
+    image.write_bytes(cv2.imencode(".png", cv2.resize(gray, (640, 480)))[1].tobytes())
+    error_line(*cli("calibrate", paper)[::2], "003.png", "640x480", "one size")
+
+
+@pytest.mark.parametrize("method", ["c2", "rp1", "rp2"])
+def test_one_bad_robot_pose_is_never_an_internal_error(paper, method):
+    """One bad robot pose (3 m off) made rae's triangulation raise after the solve."""
+    tokens = (paper / "robot_cali.txt").read_text().split()
+    tokens[1 + 16 * 2 + 3] = "3000"
+    (paper / "robot_cali.txt").write_text(" ".join(tokens))
+    code, _, err = cli("calibrate", paper, "--method", method, "-q")
+    if code != 0:
+        line = error_line(code, err)
+        assert "rotations about at least two" not in line
