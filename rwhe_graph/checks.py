@@ -213,7 +213,8 @@ def intrinsic_matrix(value, where) -> np.ndarray:
     """A camera matrix: focal lengths in [1, 1e6] px, principal point and skew within
     1e6 px, last row [0, 0, 1]."""
     K = array(value, where, (3, 3), "a 3x3 camera matrix K", bound=limits.MAX_PIXEL)
-    if not np.array_equal(K[2], [0.0, 0.0, 1.0]) or K[1, 0] != 0:
+    if not np.allclose(K[2], [0.0, 0.0, 1.0], rtol=0, atol=1e-9) or \
+            abs(K[1, 0]) > 1e-9 * abs(K[1, 1]):
         fail(where, f"K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {K.tolist()}")
     for name, f in (("fx", K[0, 0]), ("fy", K[1, 1])):
         if not limits.MIN_FOCAL <= f <= limits.MAX_PIXEL:

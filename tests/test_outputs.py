@@ -86,6 +86,8 @@ def test_output_onto_what_is_not_a_writable_regular_file(poses, tmp_path, kind):
         target.chmod(0o444)
     elif kind == "device":
         target = Path("/dev/null")
+        if not stat.S_ISCHR(os.stat(target).st_mode):  # never write onto a broken one
+            pytest.skip("/dev/null is not a character device on this machine")
     elif kind == "missing-folder":
         target = tmp_path / "no" / "such" / "out.json"
     else:
