@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import time
 
+from .conventions import preflight
 from .detect import DISTORTION_MODELS, detect, needs_detection
 from .errors import CalibrationError
 from .init import STARTS, starting_point
@@ -23,7 +24,8 @@ from .result import Covariance, OptimizerReport, Result, Timing
 import numpy as np
 
 #: Options every method takes (the method's own are in its registry entry).
-COMMON_OPTIONS = ("start", "weights", "distortion", "record_history", "covariance")
+COMMON_OPTIONS = ("start", "weights", "distortion", "record_history", "covariance", "checks",
+                  "jobs", "progress")
 
 
 def method_options(method: str, options: dict) -> dict:
@@ -40,7 +42,8 @@ def method_options(method: str, options: dict) -> dict:
 
 def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
               start: str = "closed-form", weights: bool = True, distortion: str = "k1k2p1p2",
-              record_history: bool = False, covariance: bool = True, **options) -> Result:
+              record_history: bool = False, covariance: bool = True, checks: bool = True,
+              jobs: int | None = None, progress=None, **options) -> Result:
     """Calibrate: detect the target where there are images, then solve with ``method``.
 
     Parameters
@@ -52,6 +55,9 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     distortion : lens model for calibrateCamera, "k1k2p1p2" (= Cal3DS2) or "k1k2p1p2k3"
     record_history : keep the optimiser's path (for the rerun viewer)
     covariance : compute covariances of X and every Z_d
+    checks : run the convention checks first (:func:`.conventions.preflight`): refuse
+        inverted poses, unit mix-ups, a mirrored board...; warn on likely ones
+    jobs : processes for detection (None: every core); progress : callable(done, total)
     **options : the method's own options (e.g. ``geodesic_sigmas=(rot_deg, trans)``)
 
     Returns
@@ -70,8 +76,10 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     problem = dataset if isinstance(dataset, Problem) else load_dataset(dataset)
     report = None
     if needs_detection(problem):
-        problem, report = detect(problem, distortion=distortion)
+        problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
     warnings = check_motions(problem)
+    if checks:
+        warnings += preflight(problem)
     require_stops(problem)
     loops = loops_of(problem)
     if entry.uses_start:

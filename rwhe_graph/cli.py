@@ -124,8 +124,10 @@ def cmd_calibrate(args) -> int:
     own = _method_options(args)
     problem = _load(args)
     preload = _preload_rerun() if sink else None
+    from .search import ProgressBar
     result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
-                       distortion=args.distortion, record_history=sink is not None, **own)
+                       distortion=args.distortion, record_history=sink is not None,
+                       jobs=args.jobs, progress=None if args.quiet else ProgressBar(), **own)
     _say(args, sink, result.summary())
     if args.output:
         write_json_atomic(args.output, result.to_json())
@@ -159,7 +161,10 @@ def cmd_simulate(args) -> int:
         native.write(problem, out)
     else:
         from .simulate import RenderConfig, write_rendered
-        cfg = RenderConfig(n_stops=args.stops, n_cameras=args.cameras,
+        from .cli_tools import board_argument
+        board = {"board": board_argument(args.board)} if args.board else {}
+        cfg = RenderConfig(n_stops=args.stops, n_cameras=args.cameras, **board,
+                           partial_views=args.partial_views,
                            image_size=tuple(args.image_size), pixel_noise=args.pixel_noise,
                            blur_px=args.blur, robot_rotation_noise_deg=args.robot_rotation_noise,
                            robot_translation_noise_mm=args.robot_translation_noise,
@@ -333,6 +338,8 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
             cal.add_argument(option.flag, dest=option.name, type=option.type, nargs=option.nargs,
                              metavar=option.metavar, default=None,
                              help=f"{option.help} (default {default})")
+    cal.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="processes that search the images (default: every core)")
     cal.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_recording(cal, recording_flags_for == "calibrate", "the calibration")
     cal.set_defaults(func=cmd_calibrate)
@@ -380,7 +387,8 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
 
     sim = sub.add_parser("simulate", help="write a simulated dataset",
                          description="shah: pose-only data (paper Sect. 4), native layout."
-                         " rendered: chessboard images in the paper's layout + ground_truth.json.")
+                         " rendered: images of any target (--board) + ground_truth.json, in"
+                         " the paper's layout for a chessboard, else the native one.")
     sim.add_argument("kind", choices=("shah", "rendered"), help="which simulator")
     sim.add_argument("out_dir", help="the dataset folder to write (new or empty)")
     sim.add_argument("--stops", type=int, default=None, help="robot stops (shah 25, rendered 20)")
@@ -404,7 +412,16 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                      help="rendered: share of stops where the last camera misses the board")
     sim.add_argument("--mount", choices=MOUNTS, default="eye-in-hand",
                      help="rendered: eye-in-hand (cameras on the hand) or eye-to-hand")
+    sim.add_argument("--board", metavar="JSON",
+                     help="rendered: the target, as dataset.json's board entry (JSON text or a"
+                     " .json file), e.g. '{\"type\": \"charuco\", \"squares_x\": 7,"
+                     " \"squares_y\": 5, \"square\": 30, \"marker\": 22}'")
+    sim.add_argument("--partial-views", type=float, default=0.0, metavar="SHARE",
+                     help="rendered: share of stops whose views cut the board (ChArUco, tags)")
     sim.set_defaults(func=cmd_simulate)
+
+    from .cli_tools import add_commands
+    add_commands(sub)
     return parser
 
 

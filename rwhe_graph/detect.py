@@ -19,6 +19,7 @@ import numpy as np
 from .errors import CalibrationError
 from .geometry import make_pose
 from .problem import MIN_STOPS, Camera, Problem, Stop
+from .search import common_image_size, search_all
 from .targets import Detection, Target
 
 DISTORTION_MODELS = {
@@ -106,13 +107,16 @@ def calibrate_intrinsics(views, image_size, distortion="k1k2p1p2"):
     return K, dist.ravel()[:5], float(rms), per_view
 
 
-def detect(problem: Problem, distortion: str = "k1k2p1p2",
-           progress=None) -> tuple[Problem, DetectionReport]:
+def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
+           jobs: int | None = None) -> tuple[Problem, DetectionReport]:
     """Fill corners, intrinsics and camera_T_world for every image of ``problem``.
 
     Returns a new problem (the given one is not changed) and what was found.
     Observations that already carry a pose and no image are kept as they are.
-    Raises CalibrationError when a camera ends with fewer than 3 usable stops.
+    ``jobs``: processes that search the images (None: every core; see
+    :mod:`.search`); ``progress(done, total)`` is called as images finish.
+    Raises CalibrationError when a camera ends with fewer than 3 usable stops, or
+    when one camera's images differ in size.
     """
     if distortion not in DISTORTION_MODELS:
         raise CalibrationError(f"unknown distortion model {distortion!r};"
@@ -120,35 +124,35 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2",
     target = problem.board
     points = target.points
     observations = [dict(s.observations) for s in problem.stops]
+    t0 = time.perf_counter()
+    searched = search_all(problem, observations, jobs, progress)
+    t_detect, t_intr = time.perf_counter() - t0, 0.0
     cameras, reports = [], []
-    t_detect = t_intr = 0.0
     for cam in problem.cameras:
         report = CameraReport(cam.name)
-        t0 = time.perf_counter()
-        image_size = cam.image_size
-        for i, seen in enumerate(observations):
-            obs = seen.get(cam.name)
-            if obs is None or obs.image is None or obs.corners is not None or obs.searched:
-                continue
-            found, image_size = find_target(obs.image, target)
-            if found is None:
-                seen[cam.name] = dataclasses.replace(obs, searched=True)
-                report.missing.append(str(obs.image))
+        image_size = common_image_size(problem, cam, searched.sizes(cam.name))
+        for i, path, found in searched.stops(cam.name):
+            obs = observations[i][cam.name]
+            if found.detection is None:
+                seen_obs = dataclasses.replace(obs, searched=True)
+                if found.rejected:
+                    report.rejected.append({"stop": i, "image": str(path), "rms_px": None,
+                                            "reason": found.rejected})
+                else:
+                    report.missing.append(str(path))
             else:
-                seen[cam.name] = dataclasses.replace(obs, searched=True, corners=found.pixels,
-                                                     point_ids=found.ids)
+                seen_obs = dataclasses.replace(obs, searched=True,
+                                               corners=found.detection.pixels,
+                                               point_ids=found.detection.ids)
                 report.found.append(i)
-            if progress:
-                progress(cam.name, i)
+            observations[i][cam.name] = seen_obs
         internal = []
-        for path in problem.internal_images.get(cam.name, []):
-            found, image_size = find_target(path, target)
-            if found is None:
+        for path, found in searched.internal(cam.name):
+            if found.detection is None:
                 report.missing.append(str(path))
             else:
-                internal.append((points[found.ids], found.pixels))
+                internal.append((points[found.detection.ids], found.detection.pixels))
         report.internal_found = len(internal)
-        t_detect += time.perf_counter() - t0
         with_corners = [i for i, seen in enumerate(observations)
                         if cam.name in seen and seen[cam.name].corners is not None]
         with_pose = [i for i, seen in enumerate(observations)

@@ -1,4 +1,4 @@
-"""Simulated datasets: Shah's pose-only protocol and rendered chessboard images.
+"""Simulated datasets: Shah's pose-only protocol and rendered images of any target.
 
 Both return a :class:`~rwhe_graph.problem.Problem` with ``ground_truth`` set; the
 CLI writes them with :mod:`rwhe_graph.io`.
@@ -7,6 +7,7 @@ CLI writes them with :mod:`rwhe_graph.io`.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import cv2
@@ -15,8 +16,10 @@ import numpy as np
 from .frames import EYE_IN_HAND, Mount, mount as mount_named, reframe
 from .geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
                        rotation_to_quaternion)
+from .errors import CalibrationError
 from .readers import load_dataset, native, paper
 from .metrics import project
+from .render import render as render_texture
 from .problem import Camera, Observation, Problem, Stop
 from .targets import Chessboard, Target
 
@@ -69,7 +72,9 @@ class RenderConfig:
     n_stops: int = 20
     n_cameras: int = 1
     image_size: tuple[int, int] = (640, 480)
-    board: Chessboard = field(default_factory=lambda: Chessboard(rows=6, cols=8, square=25.0))
+    #: Any target: a chessboard is drawn analytically (as always), others from their
+    #: texture (rwhe_graph.render).
+    board: Target = field(default_factory=lambda: Chessboard(rows=6, cols=8, square=25.0))
     distance_mm: tuple[float, float] = (330.0, 600.0)
     max_tilt_deg: float = 40.0
     max_roll_deg: float = 30.0
@@ -82,6 +87,8 @@ class RenderConfig:
     mount: str = "eye-in-hand"      # or "eye-to-hand": fixed cameras, board on the hand
     render_images: bool = True      # False: projected corners + corner_noise_px, no images
     corner_noise_px: float = 0.3
+    #: Share of stops whose views may cut the board (targets that allow partial views).
+    partial_views: float = 0.0
     seed: int = 0
 
 
@@ -172,23 +179,44 @@ def _render(rays, camera_T_world, board: Chessboard, rng, cfg: RenderConfig) -> 
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 
-def _sees_board(camera_T_world, K, dist, board, size, pad):
-    sq = board.square
-    outline = np.array([[-sq, -sq, 0], [board.cols * sq, -sq, 0],
-                        [board.cols * sq, board.rows * sq, 0], [-sq, board.rows * sq, 0]])
-    pts = np.vstack([board.world_t_corners(), outline])
+def _sees_board(camera_T_world, K, dist, board, size, pad, partial=False):
+    """(ids, pixels) of the points the camera sees: the whole board with its outline,
+    or with ``partial`` any part of it with enough points (not all); else None."""
+    pts = np.vstack([board.points, board.outline()])
     cam = (camera_T_world[:3, :3] @ pts.T).T + camera_T_world[:3, 3]
     if np.any(cam[:, 2] < 50):
         return None
     px = project(K, dist, camera_T_world, pts)
     w, h = size
     inside = (px[:, 0] > pad) & (px[:, 0] < w - pad) & (px[:, 1] > pad) & (px[:, 1] < h - pad)
-    return px[:board.n_corners] if inside.all() else None
+    n = board.n_points
+    if not partial:
+        return (np.arange(n), px[:n]) if inside.all() else None
+    ids = np.flatnonzero(inside[:n])
+    enough = max(board.min_points, int(0.25 * n))
+    if enough <= len(ids) < n:
+        return ids, px[ids]
+    return None
 
 
-def _ordering_is_unambiguous(corners_px, min_dv=15.0):
-    """The paper's rule puts corner 0 below the last corner; keep a clear margin."""
-    return corners_px[0, 1] - corners_px[-1, 1] > min_dv
+def _draw(rays, camera_T_world, board, rng, cfg):
+    """One camera image: the chessboard analytically (every rendered set so far was made
+    so), any other target from its texture."""
+    if isinstance(board, Chessboard):
+        return _render(rays, camera_T_world, board, rng, cfg)
+    return render_texture(rays, camera_T_world, _texture(board), cfg.image_size,
+                          cfg.supersample, rng, cfg.blur_px, cfg.pixel_noise)
+
+
+@lru_cache(maxsize=4)
+def _texture(board):
+    return board.texture()
+
+
+def _ordering_is_unambiguous(board, corners_px, min_dv=15.0):
+    """The paper's rule puts corner 0 below the last corner; keep a clear margin (only
+    targets whose origin rests on that rule need it)."""
+    return board.ambiguity is None or corners_px[0, 1] - corners_px[-1, 1] > min_dv
 
 
 def rendered(cfg: RenderConfig):
@@ -214,8 +242,13 @@ def rendered(cfg: RenderConfig):
     X = reframe(carrier_T_board, board_frames, mount.X)
     X_inv = reframe(carrier_T_board, board_frames, mount.X[::-1])
     Zs = [reframe(z, ("camera", mount.camera_on), mount.Z) for z in camera_T_carriers]
-    board_center = np.array([(board.cols - 1) * board.square / 2,
-                             (board.rows - 1) * board.square / 2, 0.0])
+    board_center = np.r_[board.points[:, :2].mean(axis=0), 0.0]
+    board_width = np.ptp(board.points[:, 0]) + board.scale
+    if cfg.partial_views > 0 and not board.partial_views:
+        raise CalibrationError(f"a {board.describe()} is found whole or not at all; partial"
+                               " views need a ChArUco board or a tag grid")
+    partial_plan = rng.uniform(size=cfg.n_stops) < cfg.partial_views \
+        if cfg.partial_views > 0 else np.zeros(cfg.n_stops, bool)
     rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) if cfg.render_images else None
             for c in cams]
     stops, images = [], [[] for _ in cams]
@@ -227,22 +260,25 @@ def rendered(cfg: RenderConfig):
         if attempts > 200 * cfg.n_stops:
             raise RuntimeError("could not sample enough stops that see the board")
         miss = cfg.n_cameras > 1 and bool(miss_plan[len(stops)])
+        partial = bool(partial_plan[len(stops)])
         # At a "miss" stop the last camera loses the board while camera 0 sees it.
         lead = 0 if miss else int(rng.integers(cfg.n_cameras))
         tilt = np.radians(rng.uniform(0, cfg.max_tilt_deg))
         azimuth = rng.uniform(0, 2 * np.pi)
-        distance = rng.uniform(*cfg.distance_mm)
+        distance = rng.uniform(*cfg.distance_mm) * (0.7 if partial else 1.0)
         view = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
                          -np.cos(tilt)])
-        target = board_center + np.r_[rng.normal(scale=0.12 * board.cols * board.square, size=2), 0]
+        spread = 0.35 if partial else 0.12  # a partial view looks off the board's centre
+        target = board_center + np.r_[rng.normal(scale=spread * board_width, size=2), 0]
         roll = np.radians(rng.uniform(-cfg.max_roll_deg, cfg.max_roll_deg))
         down = np.array([np.sin(roll), -np.cos(roll), 0.0])  # image down ~ world -y
         lead_A = _look_at(target + distance * view, target, down)  # lead camera_T_board
         B = invert(Zs[lead]) @ lead_A @ X
         As = [z @ B @ X_inv for z in Zs]
-        seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12)
+        seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12, partial)
                 for a, c in zip(As, cams)]
-        seen = [px if px is not None and _ordering_is_unambiguous(px) else None for px in seen]
+        seen = [v if v is not None and _ordering_is_unambiguous(board, v[1]) else None
+                for v in seen]
         if seen[lead] is None:
             continue
         if not miss and any(px is None for px in seen):
@@ -261,13 +297,16 @@ def rendered(cfg: RenderConfig):
         stops.append(Stop(hand_T_base=mount.hand_T_base(observed_B), observations={}))
         for d, cam in enumerate(cams):
             if cfg.render_images:
-                images[d].append(_render(rays[d], As[d], board, rng, cfg))
+                images[d].append(_draw(rays[d], As[d], board, rng, cfg))
             elif seen[d] is not None:
+                ids, px = seen[d]
                 stops[-1].observations[cam.name] = Observation(
-                    corners=seen[d] + rng.normal(scale=cfg.corner_noise_px, size=seen[d].shape))
+                    corners=px + rng.normal(scale=cfg.corner_noise_px, size=px.shape),
+                    point_ids=ids)
     gt = ground_truth_doc(mount, X, Zs, cams)
     gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
-    gt["render"] = {k: (v if not isinstance(v, Target) else None) for k, v in vars(cfg).items()}
+    gt["render"] = {k: (v if not isinstance(v, Target) else v.to_dict())
+                    for k, v in vars(cfg).items()}
     problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
                       stops=stops, mount=mount, source=f"rendered(seed={cfg.seed})",
                       ground_truth=gt)
@@ -275,7 +314,8 @@ def rendered(cfg: RenderConfig):
 
 
 def write_rendered(cfg: RenderConfig, folder) -> Problem:
-    """Render and write in the paper's layout plus ``ground_truth.json``."""
+    """Render and write in the paper's layout plus ``ground_truth.json`` (a target or a
+    mount the paper's layout cannot hold adds ``dataset.json``, the native layout)."""
     problem, images = rendered(cfg)
     folder = Path(folder)
     seen = [{} for _ in problem.stops]
@@ -287,7 +327,9 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
             cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             seen[i][cam.name] = Observation(image=path)
     problem = problem.replace(stops=[Stop(s.hand_T_base, o) for s, o in zip(problem.stops, seen)])
-    paper.write(problem, folder)
-    if not problem.mount.paper_layout:
-        native.write(problem, folder)  # the paper's layout cannot say the mount; dataset.json does
+    if isinstance(problem.board, Chessboard):
+        paper.write(problem, folder)
+    if not problem.mount.paper_layout or not isinstance(problem.board, Chessboard):
+        # The paper's layout says neither the mount nor another target; dataset.json does.
+        native.write(problem, folder)
     return load_dataset(folder)

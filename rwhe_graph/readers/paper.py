@@ -4,7 +4,7 @@
                              chess_height ROWS / chess_width COLS (order matters)
     robot_cali.txt           N, then N 4x4 matrices hand_T_base (B_i), row-major,
                              whitespace separated
-    images/cameraK/*         one image per stop, sorted by file name
+    images/cameraK/*         one image per stop, in natural order (1, 2, ..., 10)
     internal_images/cameraK/ optional extra images, for intrinsics only
     ground_truth.json        optional (our simulators write it)
 
@@ -24,6 +24,7 @@ from ..problem import Camera, Observation, Problem, Stop
 from ..targets import Chessboard
 from ..writers import write_text_atomic
 from . import ground_truth
+from .common import images_in
 
 NAME = "paper"
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
@@ -95,7 +96,9 @@ def _camera_dirs(folder: Path) -> list[Path]:
 
 
 def _images_in(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    # Natural order: 1.png ... 20.png in text order (1, 10, 11, ..., 2) would pair
+    # images with the wrong robot poses.
+    return images_in(folder)
 
 
 def read(folder: Path) -> Problem:

@@ -14,7 +14,8 @@ import cv2
 import numpy as np
 
 from ..errors import CalibrationError
-from .base import Detection, Target, read_only
+from .base import Detection, Target, Texture, grid_texture, read_only
+from .fields import Fields
 
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 CORNER_ORDERS = ("paper", "black-corner")
@@ -57,7 +58,13 @@ class Chessboard(Target):
                 f"board needs at least 2x2 inner corners, got rows={self.rows} cols={self.cols}")
         if not (np.isfinite(self.square) and self.square > 0):
             raise CalibrationError(
-                f"board square size must be a positive number, got {self.square}")
+                f"board square size must be a positive number, got {self.square}; a negative"
+                " size mirrors the board and turns X by 180 degrees")
+        if self.square_height is not None and not (np.isfinite(self.square_height)
+                                                   and self.square_height > 0):
+            raise CalibrationError(
+                f"board square height must be a positive number, got {self.square_height}; a"
+                " negative size mirrors the board and turns X by 180 degrees")
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -71,6 +78,18 @@ class Chessboard(Target):
     @property
     def scale(self) -> float:
         return self.square
+
+    @property
+    def min_points(self) -> int:
+        return self.n_corners  # OpenCV's detectors find the whole board or nothing
+
+    @property
+    def ambiguity(self) -> str | None:
+        if self.corner_order == "paper":
+            return (f"a {self.describe()} with corner_order 'paper': corner 0 is the one below"
+                    " the last in the image, right while the camera rolls less than 90"
+                    " degrees relative to the board")
+        return None
 
     @property
     def _height(self) -> float:
@@ -95,16 +114,31 @@ class Chessboard(Target):
     def describe(self) -> str:
         return f"{self.cols}x{self.rows} chessboard"
 
+    def texture(self) -> Texture:
+        sq, sh = self.square, self._height
+        # A white margin of one square around the outer squares, as printed boards have;
+        # 40 texels a square put every edge on a texel boundary.
+        extent = (-2 * sq, -2 * sh, (self.cols + 1) * sq, (self.rows + 1) * sh)
+        x, y = grid_texture(extent, sq / 40)
+        ix, iy = np.floor(x / sq), np.floor(y / sh)
+        on_squares = (x > -sq) & (x < self.cols * sq) & (y > -sh) & (y < self.rows * sh)
+        black = on_squares & ((ix + iy) % 2 == 0)
+        return Texture(np.where(black, 0.0, 1.0).astype(np.float32), extent)
+
     def detect(self, gray: np.ndarray) -> Detection | None:
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        # The standard detector with FAST_CHECK gives up in ~15 ms on an image without a
+        # board (~160 ms without it); the sector-based detector then finds most boards it
+        # misses.  Its EXHAUSTIVE flag is not used: it costs up to 1 s a blank image and
+        # found boards in empty images of a real set.
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE \
+            | cv2.CALIB_CB_FAST_CHECK
         found, corners = cv2.findChessboardCorners(gray, self.pattern_size, flags=flags)
-        if not found:
-            found, corners = cv2.findChessboardCornersSB(gray, self.pattern_size,
-                                                         flags=cv2.CALIB_CB_EXHAUSTIVE)
+        if found:
+            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
+        else:
+            found, corners = cv2.findChessboardCornersSB(gray, self.pattern_size)
             if not found:
                 return None
-        else:
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
         pixels = self.order_corners(corners.reshape(-1, 2).astype(float), gray)
         return Detection(np.arange(self.n_corners), pixels)
 
@@ -149,8 +183,13 @@ class Chessboard(Target):
 
     @classmethod
     def from_dict(cls, entry: dict) -> Chessboard:
-        rows, cols = int(entry["rows"]), int(entry["cols"])
+        f = Fields(entry, cls.kind)
+        rows = f.integer("rows", "inner corners along a column", minimum=2)
+        cols = f.integer("cols", "inner corners along a row", minimum=2)
         # Odd boards have a colour-fixed origin; that is the native layout's default.
-        order = entry.get("corner_order", "black-corner" if (rows + cols) % 2 else "paper")
-        return cls(rows=rows, cols=cols, square=float(entry["square"]),
-                   square_height=entry.get("square_height"), corner_order=order)
+        order = f.choice("corner_order", CORNER_ORDERS,
+                         "black-corner" if (rows + cols) % 2 else "paper")
+        height = f.number("square_height", "side of a square along a column", 0.0) \
+            if f.has("square_height") else None
+        return cls(rows=rows, cols=cols, square=f.number("square", "side of a square"),
+                   square_height=height, corner_order=order)

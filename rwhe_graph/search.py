@@ -1,0 +1,197 @@
+"""Finding the target in many images, over several processes, with a progress bar.
+
+Detection is OpenCV work on one image at a time (50-130 ms each on the bundled sets)
+and independent across images, so a process pool divides the wall time by about
+the number of cores (``benchmarks/detection.py``).  Each worker runs OpenCV with one
+thread: the pool, not OpenCV, uses the cores.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from .errors import CalibrationError
+from .targets import Detection, Target
+
+#: Below this many images a pool costs more than it saves.
+MIN_IMAGES_FOR_POOL = 4
+
+
+@dataclass(frozen=True)
+class Found:
+    """What one image holds.
+
+    Attributes
+    ----------
+    detection : Detection or None - the target's points, None when it is not there
+        (or when ``rejected`` says why they cannot be used)
+    size : (width, height) - pixels
+    rejected : str or None - why a detection cannot give a pose (Target.check)
+    """
+
+    detection: Detection | None
+    size: tuple[int, int]
+    rejected: str | None = None
+
+
+def default_jobs() -> int:
+    """Processes to use when none is asked for: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def find_in_image(target: Target, path: Path) -> Found:
+    """The target in one image file, checked by the target's own rules."""
+    from .detect import find_target
+
+    detection, size = find_target(path, target)
+    if detection is None:
+        return Found(None, size)
+    reason = target.check(detection)
+    return Found(None, size, reason) if reason else Found(detection, size)
+
+
+def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
+                   progress=None) -> list[Found]:
+    """:func:`find_in_image` for every path, in order, on ``jobs`` processes.
+
+    Parameters
+    ----------
+    jobs : processes (None: :func:`default_jobs`; 1: in this process)
+    progress : callable(done, total), optional - called as images finish
+    """
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    total = len(paths)
+    if jobs == 1 or total < MIN_IMAGES_FOR_POOL:
+        found = []
+        for k, path in enumerate(paths):
+            found.append(find_in_image(target, path))
+            if progress:
+                progress(k + 1, total)
+        return found
+    results: list[Found | None] = [None] * total
+    # OpenCV's thread pool does not survive a fork (a child that touches it waits for
+    # threads that are not there), so it is stopped before the workers fork, who then
+    # run OpenCV on one thread each, and restarted after.
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with ProcessPoolExecutor(min(jobs, total), mp_context=_context()) as pool:
+            futures = {pool.submit(find_in_image, target, path): k
+                       for k, path in enumerate(paths)}
+            for done, future in enumerate(as_completed(futures), 1):
+                results[futures[future]] = future.result()
+                if progress:
+                    progress(done, total)
+    finally:
+        cv2.setNumThreads(threads)
+    return results
+
+
+def _context():
+    """fork starts a worker in milliseconds; it is safe only while this process runs one
+    thread (a thread holding a lock at the fork leaves it held in the child), so with
+    other threads alive (the CLI imports rerun in one) the workers come from a fork
+    server instead."""
+    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("fork")
+    context = multiprocessing.get_context("forkserver" if "forkserver" in
+                                          multiprocessing.get_all_start_methods() else "spawn")
+    if context.get_start_method() == "forkserver":
+        context.set_forkserver_preload(["rwhe_graph.search"])
+    return context
+
+
+class ProgressBar:
+    """``progress(done, total)`` drawing one line on a terminal; silent elsewhere (a pipe,
+    a log file, a test), so output that is read by programs never holds it."""
+
+    def __init__(self, label: str = "detecting", stream=None, width: int = 30):
+        self.stream = sys.stderr if stream is None else stream
+        self.label, self.width = label, width
+        self.active = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.active or total == 0:
+            return
+        filled = round(self.width * done / total)
+        self.stream.write(f"\r{self.label} [{'#' * filled}{'.' * (self.width - filled)}]"
+                          f" {done}/{total}")
+        if done == total:
+            self.stream.write("\r" + " " * (len(self.label) + self.width + 16) + "\r")
+        self.stream.flush()
+
+
+@dataclass
+class Searched:
+    """Every image of a problem that was searched: (camera, stop or None, path) -> Found."""
+
+    keys: list[tuple[str, int | None, Path]]
+    found: list[Found]
+
+    def stops(self, camera: str):
+        """(stop, path, Found) of the camera's stop images, in stop order."""
+        return [(i, p, f) for (c, i, p), f in zip(self.keys, self.found)
+                if c == camera and i is not None]
+
+    def internal(self, camera: str):
+        """(path, Found) of the camera's images for intrinsics only."""
+        return [(p, f) for (c, i, p), f in zip(self.keys, self.found)
+                if c == camera and i is None]
+
+    def sizes(self, camera: str) -> dict[tuple[int, int], list[Path]]:
+        """{(width, height): [paths]} of the camera's searched images."""
+        out: dict[tuple[int, int], list[Path]] = {}
+        for (c, _, p), f in zip(self.keys, self.found):
+            if c == camera:
+                out.setdefault(f.size, []).append(p)
+        return out
+
+
+def search_all(problem, observations, jobs=None, progress=None) -> Searched:
+    """Search every image that still needs it (``observations``: per stop, {camera:
+    Observation}), and every camera's internal images, in one pool."""
+    keys = []
+    for cam in problem.cameras:
+        for i, seen in enumerate(observations):
+            obs = seen.get(cam.name)
+            if obs is not None and obs.image is not None and obs.corners is None \
+                    and not obs.searched:
+                keys.append((cam.name, i, Path(obs.image)))
+        keys += [(cam.name, None, Path(p)) for p in problem.internal_images.get(cam.name, [])]
+    return Searched(keys, find_in_images(problem.board, [p for *_, p in keys], jobs, progress))
+
+
+def common_image_size(problem, camera, sizes: dict) -> tuple[int, int] | None:
+    """The one size of a camera's images; CalibrationError naming the odd ones out when
+    they differ (intrinsics hold for one size: calibrating on mixed sizes would give the
+    size of the last image read and a wrong camera)."""
+    stated = camera.image_size
+    if stated is not None:
+        stated = tuple(int(v) for v in stated)
+    if not sizes:
+        return stated
+    common = max(sizes, key=lambda size: len(sizes[size]))
+    odd = {size: paths for size, paths in sizes.items() if size != common}
+    if stated is not None and stated != common:
+        odd, common = sizes, stated
+    if odd:
+        listed = "; ".join(f"{len(paths)} at {w}x{h} ({Path(paths[0]).name}"
+                           f"{', ...' if len(paths) > 1 else ''})"
+                           for (w, h), paths in sorted(odd.items(), key=lambda kv: -len(kv[1])))
+        raise CalibrationError(
+            f"{problem.source}: camera {camera.name}: images differ in size: the camera's"
+            f" size is {common[0]}x{common[1]} but {listed}; one camera's intrinsics hold for"
+            " one image size: remove or resize those images, or give them a camera of"
+            " their own")
+    return common
