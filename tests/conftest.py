@@ -19,7 +19,8 @@ os.environ["XDG_DATA_HOME"] = str(_CONFIG / "data")
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "datasets" / "sample"
-SHARED_DATASETS = ROOT.parent / "shared" / "datasets"
+# RWHE_SHARED_DATASETS points elsewhere (a git worktree has no ../shared beside it).
+SHARED_DATASETS = Path(os.environ.get("RWHE_SHARED_DATASETS", ROOT.parent / "shared" / "datasets"))
 
 
 @pytest.fixture

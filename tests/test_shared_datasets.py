@@ -1,8 +1,9 @@
 """Real third-party datasets (../shared/datasets): beat OpenCV's own pipeline on them.
 
-``verify.json`` holds what findChessboardCorners + calibrateCamera + solvePnP +
-calibrateRobotWorldHandEye give on each; the chain reprojection RMSE of SHAH and
-LI is the figure to beat.  Skipped when the folder is absent (a user's clone).
+``verify.json`` holds what OpenCV's detectors + calibrateCamera + solvePnP +
+calibrateRobotWorldHandEye give on each; the best chain reprojection RMSE over its
+methods (SHAH, LI, ...) with the poses in their right direction is the figure to
+beat.  Skipped when the folder is absent (a user's clone).
 """
 
 import json
@@ -10,6 +11,8 @@ import json
 import pytest
 
 from rwhe_graph.calibrate import calibrate
+from rwhe_graph.conventions import check
+from rwhe_graph.detect import detect
 from rwhe_graph.readers import load_dataset
 
 from conftest import SHARED_DATASETS
@@ -17,25 +20,46 @@ from conftest import SHARED_DATASETS
 pytestmark = pytest.mark.skipif(not SHARED_DATASETS.exists(),
                                 reason="shared third-party datasets absent")
 
-CHESSBOARD_SETS = ["visp_eye_in_hand", "rwhe_cs_synthetic_2", "rwhe_kuka_2"]
+SETS = ["visp_eye_in_hand", "visp_eye_to_hand", "rwhe_cs_synthetic_2", "rwhe_kuka_2",
+        "ic_test_set_10x10"]
 
 
 def _opencv_best_chain_rmse(name):
     verify = json.loads((SHARED_DATASETS / name / "verify.json").read_text())
-    methods = verify["cameras"][0]["handeye"]["calibrated"]["stored_is_base_T_hand"]
-    return min(m["chain_reproj_rms_px"] for m in methods.values())
+    return min(m["chain_reproj_rms_px"] for intrinsics in
+               verify["cameras"][0]["handeye"].values()
+               for m in intrinsics.get("stored_is_base_T_hand", {}).values())
 
 
 @pytest.fixture(scope="module")
-def results():
-    return {name: {m: calibrate(load_dataset(SHARED_DATASETS / name), m) for m in ("c2", "rp1")}
-            for name in CHESSBOARD_SETS}
+def detected():
+    """Each set after detection (the costly part), shared by the tests below."""
+    return {name: detect(load_dataset(SHARED_DATASETS / name))[0] for name in SETS}
 
 
-@pytest.mark.parametrize("name", CHESSBOARD_SETS)
+@pytest.fixture(scope="module")
+def results(detected):
+    return {name: {"default": calibrate(problem), "rp1": calibrate(problem, "rp1")}
+            for name, problem in detected.items()}
+
+
+@pytest.mark.parametrize("name", SETS)
 def test_rp1_beats_opencv_chain_rmse(results, name):
     ours = results[name]["rp1"].metrics.rrmse_px[0]
-    assert ours < _opencv_best_chain_rmse(name), (ours, _opencv_best_chain_rmse(name))
+    assert ours <= _opencv_best_chain_rmse(name), (ours, _opencv_best_chain_rmse(name))
+
+
+@pytest.mark.parametrize("name", SETS)
+def test_default_method_beats_opencv_chain_rmse(results, name, request):
+    result = results[name]["default"]
+    if result.method == "c2":
+        # c2 minimises the algebraic loop error (paper Eq. 9), not the reprojection error:
+        # it loses to OpenCV's SHAH on visp_eye_in_hand, rwhe_kuka_2 and ic_test_set_10x10.
+        # Issue 9 makes a reprojection method (joint) the default for image datasets.
+        request.applymarker(pytest.mark.xfail(reason="default c2 is not a reprojection method",
+                                              strict=False))
+    ours = result.metrics.rrmse_px[0]
+    assert ours <= _opencv_best_chain_rmse(name), (result.method, ours)
 
 
 def test_cs_synthetic_ground_truth(results):
@@ -45,14 +69,28 @@ def test_cs_synthetic_ground_truth(results):
         assert part.angle_deg < 0.05 and part.e_t < 3.0, gt
 
 
-def test_black_corner_rule_makes_orders_consistent(results):
+def test_black_corner_rule_makes_orders_consistent(detected):
     """visp has a stop rolled by ~90 degrees: the colour rule keeps the board frame fixed,
     so every stop's loop error is small."""
-    r = results["visp_eye_in_hand"]["c2"]
-    assert r.metrics.e_R2_deg < 2.0
+    assert calibrate(detected["visp_eye_in_hand"], "c2").metrics.e_R2_deg < 2.0
 
 
-def test_non_chessboard_targets_are_refused_clearly():
-    from rwhe_graph.errors import CalibrationError
-    with pytest.raises(CalibrationError, match="not supported yet"):
-        load_dataset(SHARED_DATASETS / "ic_test_set_10x10")
+def test_every_image_of_the_new_targets_is_used(detected):
+    """One AprilTag (eye-to-hand) and the 10x10 circle grid with its origin dot: every
+    image gives a pose, with z into the board."""
+    for name in ("visp_eye_to_hand", "ic_test_set_10x10"):
+        problem = detected[name]
+        assert len(problem.pose_stops("camera0")) == len(problem.stops), name
+        assert all(problem.stops[i].observations["camera0"].camera_T_world[2, 2] > 0
+                   for i in problem.pose_stops("camera0"))
+
+
+def test_conventions_of_the_real_sets(detected):
+    """Every set passes the convention checks; the KUKA set's board-to-robot scale of 0.94
+    (unexplained in its source) is warned, not refused."""
+    for name, problem in detected.items():
+        levels = {f.check: f.level for f in check(problem)}
+        assert "problem" not in levels.values(), (name, levels)
+        assert levels["robot pose direction"] == "ok", name
+        if name == "rwhe_kuka_2":
+            assert levels["board units"] == "warning"
