@@ -3,8 +3,11 @@
 Each reader module has ``NAME``, ``recognises(folder) -> bool``, ``read(folder) ->
 Problem`` and, where the layout can hold a problem, ``write(problem, folder)``; it
 converts its file's pose convention once, and its docstring says which direction
-its poses have.  To add a layout: write the module and add it to ``READERS``
-(first match wins, so a layout with a file of its own comes first).
+its poses have.  Readers of layouts that do not say everything (the board, the mount)
+set ``SETTINGS = True`` and take them as keywords or from ``rwhe.json`` beside the
+data (:mod:`.common`).  To add a layout: write the module and add it to ``READERS``
+(first match wins: each layout is recognised by a file of its own, and the paper's,
+which also takes a bare ``images/`` folder, comes last).
 """
 
 from __future__ import annotations
@@ -14,32 +17,47 @@ from pathlib import Path
 
 from ..errors import CalibrationError
 from ..problem import Problem
-from . import native, paper
+from . import csv_poses, easy_handeye, native, paper, rosbag, rwhe_calib, visp
 
-READERS = (native, paper)
+READERS = (native, rosbag, visp, rwhe_calib, easy_handeye, csv_poses, paper)
 
 
-def load_dataset(path: str | os.PathLike) -> Problem:
-    """Load a dataset folder in any known layout.
+def load_dataset(path: str | os.PathLike, **settings) -> Problem:
+    """Load a dataset folder (or a ROS 1 ``.bag`` file) in any known layout.
 
     Parameters
     ----------
-    path : folder of a dataset: ``dataset.json`` (native) or the paper's layout
-        (``calibration_object.txt``, ``robot_cali.txt``, ``images/cameraK/``)
+    path : folder of a dataset: ``dataset.json`` (native), the paper's layout
+        (``calibration_object.txt``, ``robot_cali.txt``, ``images/cameraK/``), ViSP's,
+        RWHE-Calib's, easy_handeye's samples, ``poses.csv``, or a ROS bag
+    **settings : what a foreign layout does not say (``board``: a board entry,
+        ``mount``, bag frames and topics); they override its ``rwhe.json``
 
     Returns
     -------
     Problem - validated; raises :class:`~rwhe_graph.CalibrationError` on bad input
     """
     folder = Path(path)
-    if not folder.is_dir():
+    if not folder.exists():
         raise CalibrationError(f"{folder}: no such dataset folder")
+    settings = {k: v for k, v in settings.items() if v is not None}
     for reader in READERS:
         if reader.recognises(folder):
-            return reader.read(folder)
+            if getattr(reader, "SETTINGS", False):
+                return reader.read(folder, **settings)
+            extra = sorted(set(settings) - {"mount"})
+            if extra:
+                raise CalibrationError(f"{folder}: the {reader.NAME} layout says its own"
+                                       f" {', '.join(extra)}; those settings are for layouts"
+                                       " that do not")
+            problem = reader.read(folder)
+            return problem.replace(mount=settings["mount"]) if "mount" in settings else problem
     raise CalibrationError(
-        f"{folder}: not a dataset: expected {native.FILE} (native layout) or robot_cali.txt,"
-        " calibration_object.txt and images/ (the paper's layout)")
+        f"{folder}: not a dataset: expected {native.FILE} (native layout), robot_cali.txt,"
+        " calibration_object.txt and images/ (the paper's layout), pose_rPe_N.yaml (ViSP),"
+        f" {rwhe_calib.FILE} (RWHE-Calib), *.samples (easy_handeye), {csv_poses.FILE} or a"
+        " ROS bag")
 
 
-__all__ = ["READERS", "load_dataset", "native", "paper"]
+__all__ = ["READERS", "load_dataset", "csv_poses", "easy_handeye", "native", "paper",
+           "rosbag", "rwhe_calib", "visp"]
