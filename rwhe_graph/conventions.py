@@ -210,7 +210,7 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
     if not np.isfinite(s) or s <= 0:
         return Finding("board units", WARNING, f"{evidence}: the translations do not fit a"
                        " positive scale", "check the board size and the robot's translations")
-    if s > SCALE_REFUSED or s < 1 / SCALE_REFUSED:
+    if (s > SCALE_REFUSED or s < 1 / SCALE_REFUSED) and abs(s - 1) > 5 * sigma:
         bigger = "robot's" if s > 1 else "board's"
         return Finding(
             "board units", PROBLEM,

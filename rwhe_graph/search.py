@@ -85,8 +85,12 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     # run OpenCV on one thread each, and restarted after.
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
+    context = _context()
+    # A fork server's children start from a process that never ran OpenCV's pool.
+    setup = {} if context.get_start_method() == "fork" else \
+        {"initializer": cv2.setNumThreads, "initargs": (1,)}
     try:
-        with ProcessPoolExecutor(min(jobs, total), mp_context=_context()) as pool:
+        with ProcessPoolExecutor(min(jobs, total), mp_context=context, **setup) as pool:
             futures = {pool.submit(find_in_image, target, path): k
                        for k, path in enumerate(paths)}
             for done, future in enumerate(as_completed(futures), 1):

@@ -138,7 +138,7 @@ def _ros_messages(typestore, problem, ros1: bool, frames_per_stop: int, moving: 
     T = typestore.types
 
     def header(t, frame):
-        stamp = Time(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+        stamp = Time(sec=int(t), nanosec=round((t % 1) * 1e9))
         if ros1:
             return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
         return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)

@@ -159,3 +159,16 @@ def test_aprilgrid_frame_is_kalibrs_turned_about_x():
     assert np.allclose(grid.points[4 * 4, :2], [pitch, -pitch])  # tag 4: column 1, row 1
     # every tag's OpenCV corners land on its own four points
     assert sorted(np.concatenate(list(grid.tag_points.values()))) == list(range(24))
+
+
+def test_charuco_legacy_pattern_must_match_the_print(rays):
+    """Boards from OpenCV < 4.6 with an even squares_y start their markers one square
+    later: found with legacy_pattern, not without (no wrong ids either way)."""
+    legacy = Charuco(5, 6, 24.0, 17.0, legacy_pattern=True)
+    rng = np.random.default_rng(5)
+    centre = np.r_[legacy.points[:, :2].mean(axis=0), 0.0]
+    image = render(rays, _look_at(rng, centre, 330.0, 10.0), legacy.texture(), SIZE, 2, rng)
+    found = legacy.detect(image)
+    assert found is not None and len(found.ids) >= 12
+    modern = Charuco(5, 6, 24.0, 17.0, legacy_pattern=False)
+    assert modern.detect(image) is None
