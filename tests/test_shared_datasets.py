@@ -11,8 +11,11 @@ import json
 import pytest
 
 from rwhe_graph.calibrate import calibrate
-from rwhe_graph.conventions import check
+from rwhe_graph.conventions import check, preflight
 from rwhe_graph.detect import detect
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.geometry import invert
+from rwhe_graph.problem import Stop
 from rwhe_graph.readers import load_dataset
 
 from conftest import SHARED_DATASETS
@@ -94,3 +97,15 @@ def test_conventions_of_the_real_sets(detected):
         assert levels["robot pose direction"] == "ok", name
         if name == "rwhe_kuka_2":
             assert levels["board units"] == "warning"
+
+
+@pytest.mark.parametrize("name", SETS)
+def test_inverted_poses_of_the_real_sets_are_refused(detected, name):
+    """Every pose inverted (base_T_hand read as hand_T_base): refused on every real set,
+    the noisy Kinect set included (its rotations fit 3.4x, its translations 5.8x better
+    the right way round)."""
+    problem = detected[name]
+    flipped = problem.replace(stops=[Stop(invert(s.hand_T_base), s.observations)
+                                     for s in problem.stops])
+    with pytest.raises(CalibrationError, match="robot pose direction"):
+        preflight(flipped)
