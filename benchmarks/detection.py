@@ -56,9 +56,17 @@ def no_board_images(n=10, seed=0):
     return images
 
 
+def _cpu() -> float:
+    import resource
+
+    own, children = (resource.getrusage(who) for who in (resource.RUSAGE_SELF,
+                                                         resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--jobs", type=int, nargs="+", default=[2])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--folder", default="/tmp/rwhe-bench-detection")
     args = parser.parse_args()
@@ -67,18 +75,32 @@ def main():
     board = problem.board
     print(f"{len(paths)} images, {board.describe()}, cores {os.cpu_count()},"
           f" default jobs {default_jobs()}, load average {os.getloadavg()[0]:.2f}")
-    times = {}
+    # Serially OpenCV may use its own threads (its default) or one (as each worker does).
+    runs = [(f"serial, OpenCV {cv2.getNumThreads()} threads", 1, cv2.getNumThreads()),
+            ("serial, OpenCV 1 thread", 1, 1)] + \
+        [(f"{jobs} processes", jobs, cv2.getNumThreads()) for jobs in args.jobs if jobs > 1]
+    threads = cv2.getNumThreads()
+    times, cpu = {}, {}
     for _ in range(args.repeat):
-        for jobs in args.jobs:
+        for label, jobs, n in runs:
+            cv2.setNumThreads(n)
+            c0 = _cpu()
             t0 = time.perf_counter()
             found = find_in_images(board, paths, jobs=jobs)
-            times.setdefault(jobs, []).append(time.perf_counter() - t0)
+            times.setdefault(label, []).append(time.perf_counter() - t0)
+            cpu.setdefault(label, []).append(_cpu() - c0)
+            cv2.setNumThreads(threads)
             assert sum(f.detection is not None for f in found) >= 0.9 * len(paths)
-    serial = min(times[min(times)])
-    print(f"{'jobs':>5s} {'best s':>8s} {'median s':>9s} {'speed-up':>9s}")
-    for jobs, values in times.items():
-        print(f"{jobs:5d} {min(values):8.2f} {np.median(values):9.2f}"
-              f" {serial / min(values):8.2f}x")
+    # CPU seconds (this process and its workers): what the images cost, whatever the
+    # machine's load; wall seconds show what other processes left of the cores.
+    print(f"{'':28s} {'best s':>7s} {'median s':>9s} {'CPU s':>7s}  speed-up vs serial"
+          " (default threads, 1 thread)")
+    best = {label: min(v) for label, v in times.items()}
+    base = [best[runs[0][0]], best[runs[1][0]]]
+    for label, _, _ in runs:
+        print(f"{label:28s} {best[label]:7.2f} {np.median(times[label]):9.2f}"
+              f" {np.median(cpu[label]):7.2f}  {base[0] / best[label]:.2f}x,"
+              f" {base[1] / best[label]:.2f}x")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     empty = no_board_images()
     for label, fn in (("before (SB EXHAUSTIVE fallback)", lambda g: old_detect(board, g)),

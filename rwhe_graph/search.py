@@ -90,16 +90,27 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     setup = {} if context.get_start_method() == "fork" else \
         {"initializer": cv2.setNumThreads, "initargs": (1,)}
     try:
-        with ProcessPoolExecutor(min(jobs, total), mp_context=context, **setup) as pool:
-            futures = {pool.submit(find_in_image, target, path): k
-                       for k, path in enumerate(paths)}
-            for done, future in enumerate(as_completed(futures), 1):
-                results[futures[future]] = future.result()
+        # A few images a task: one task costs ~1 ms of pickling and queueing, an image
+        # 15-130 ms; small enough chunks keep both workers busy to the end.
+        size = max(1, total // (8 * jobs))
+        chunks = [list(range(k, min(k + size, total))) for k in range(0, total, size)]
+        with ProcessPoolExecutor(min(jobs, len(chunks)), mp_context=context, **setup) as pool:
+            futures = {pool.submit(_find_chunk, target, [paths[k] for k in chunk]): chunk
+                       for chunk in chunks}
+            done = 0
+            for future in as_completed(futures):
+                for k, found in zip(futures[future], future.result()):
+                    results[k] = found
+                done += len(futures[future])
                 if progress:
                     progress(done, total)
     finally:
         cv2.setNumThreads(threads)
     return results
+
+
+def _find_chunk(target: Target, paths: list[Path]) -> list[Found]:
+    return [find_in_image(target, path) for path in paths]
 
 
 def _context():
