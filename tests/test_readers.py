@@ -245,3 +245,22 @@ def test_convert_writes_the_native_layout(problem, tmp_path):
     assert (out / native.FILE).exists() and (out / "images" / "camera0" / "000.png").exists()
     _same_poses(problem, again, 1e-6)
     _same_images(problem, again)
+
+
+def test_easy_handeye_sample_in_its_own_shapes(tmp_path):
+    """Flat x y z qx qy qz qw transforms, 'tracking' for 'optical', eye-on-base: the robot
+    transform is tf's base in the effector (hand_T_base), kept; metres become mm."""
+    sample = {"robot": {"x": 0.1, "y": 0.2, "z": 0.3, "qx": 0.0, "qy": 0.0, "qz": 0.0,
+                        "qw": 1.0},
+              "tracking": {"transform": {"translation": {"x": 0.0, "y": 0.0, "z": 0.8},
+                                         "rotation": {"x": 1.0, "y": 0.0, "z": 0.0,
+                                                      "w": 0.0}}}}
+    import yaml
+    (tmp_path / "ur5_eye_on_base_samples.yaml").write_text(yaml.safe_dump(
+        {"parameters": {"eye_on_hand": False, "robot_base_frame": "base_link"},
+         "samples": [sample] * 3}))
+    problem = load_dataset(tmp_path)
+    assert problem.mount.name == "eye-to-hand"
+    assert np.allclose(problem.stops[0].hand_T_base[:3, 3], [100, 200, 300])
+    A = problem.stops[0].observations["camera0"].camera_T_world
+    assert np.allclose(A[:3, 3], [0, 0, 800]) and np.allclose(np.diag(A[:3, :3]), [1, -1, -1])
