@@ -95,7 +95,7 @@ def obj(value, where) -> dict:
 def require(entry: dict, key: str, where):
     """``entry[key]``, or a message that names the missing key."""
     if key not in entry:
-        fail(where, f"missing key {key!r}")
+        fail(where, f"missing {key!r}")
     return entry[key]
 
 
@@ -256,3 +256,13 @@ def depth(value, where, limit: int = limits.MAX_JSON_DEPTH) -> None:
             stack.extend((v, level + 1) for v in node.values())
         elif isinstance(node, list):
             stack.extend((v, level + 1) for v in node)
+
+
+def square_size(value, where) -> float:
+    """A board's square (or spacing): a positive, bounded length; a negative one is named
+    for what it does (it mirrors the board, which turns X by 180 degrees)."""
+    if is_number(value) and value < 0:
+        fail(where, f"expected a positive square size, got {value!r}: a negative size mirrors"
+             " the board and turns X by 180 degrees")
+    return real(value, where, 0.0, limits.MAX_SQUARE, open_lo=True,
+                what="a positive square size (dataset units)")

@@ -4,7 +4,7 @@
                              chess_height ROWS / chess_width COLS (order matters)
     robot_cali.txt           N, then N 4x4 matrices hand_T_base (B_i), row-major,
                              whitespace separated
-    images/cameraK/*         one image per stop, sorted by file name
+    images/cameraK/*         one image per stop, in natural order (1, 2, ..., 10)
     internal_images/cameraK/ optional extra images, for intrinsics only
     ground_truth.json        optional (our simulators write it)
 
@@ -26,6 +26,7 @@ from ..problem import Camera, Observation, Problem, Stop
 from ..targets import Chessboard
 from ..writers import write_text_atomic
 from . import ground_truth, validate
+from .common import images_in
 
 NAME = "paper"
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
@@ -57,9 +58,7 @@ def read_calibration_object(path: Path) -> Chessboard:
             f"{shown(path)}: expected four values (square height, square width, chess_height,"
             f" chess_width), found {len(values)}")
     where = [f"{shown(path)}: line {line} ({name})" for (_, line), name in zip(values, names)]
-    square_h, square_w = (checks.real(v, w, 0.0, limits.MAX_SQUARE, open_lo=True,
-                                      what="a square size")
-                          for (v, _), w in zip(values[:2], where[:2]))
+    square_h, square_w = (checks.square_size(v, w) for (v, _), w in zip(values[:2], where[:2]))
     rows, cols = (checks.whole(v, w, limits.MIN_BOARD_SIDE, limits.MAX_BOARD_SIDE,
                                "a whole number of inner corners")
                   for (v, _), w in zip(values[2:4], where[2:4]))
@@ -113,18 +112,10 @@ def _camera_dirs(folder: Path) -> list[Path]:
 
 
 def _images_in(folder: Path, root: Path) -> list[Path]:
-    """The image files of one camera folder, sorted by name, each a regular file inside
-    the dataset folder ``root`` (symlinks resolved)."""
-    images = []
-    for p in sorted(folder.iterdir()):
-        if p.suffix.lower() not in IMAGE_SUFFIXES:
-            continue
-        if len(images) >= limits.MAX_IMAGES:
-            raise CalibrationError(f"{shown(folder)}: more than {limits.MAX_IMAGES} images")
-        inputs.inside(root, p.relative_to(root), shown(folder))
-        inputs.regular_file(p, what="image file")
-        images.append(p)
-    return images
+    """The image files of one camera folder in natural order (1.png ... 20.png in text
+    order would pair images with the wrong robot poses), each a regular file inside the
+    dataset folder ``root``."""
+    return images_in(folder, root=root)
 
 
 def read(folder: Path) -> Problem:

@@ -8,10 +8,14 @@ from __future__ import annotations
 
 from ..checks import kind as kind_of, shown
 from ..errors import CalibrationError
-from .base import Detection, Target
+from .base import Detection, Target, Texture
+from .charuco import Charuco
 from .chessboard import Chessboard
+from .circles import CircleGrid
+from .tags import AprilGrid, AprilTags, TagGrid
 
-TARGETS: dict[str, type[Target]] = {cls.kind: cls for cls in (Chessboard,)}
+TARGETS: dict[str, type[Target]] = {cls.kind: cls for cls in (
+    Chessboard, Charuco, AprilTags, TagGrid, AprilGrid, CircleGrid)}
 
 
 def target_from_dict(entry: dict, where: str = "board") -> Target:
@@ -29,7 +33,7 @@ def target_from_dict(entry: dict, where: str = "board") -> Target:
                                f" got {kind_of(kind)}")
     if kind not in TARGETS:
         raise CalibrationError(
-            f"{where}: board type {shown(kind)!r} is not supported yet; use one of"
+            f"{where}: board type {shown(kind)!r} is not supported; use one of"
             f" {sorted(TARGETS)}")
     try:
         return TARGETS[kind].from_dict(entry)
@@ -40,4 +44,5 @@ def target_from_dict(entry: dict, where: str = "board") -> Target:
                                f" {exc})") from None
 
 
-__all__ = ["Chessboard", "Detection", "Target", "TARGETS", "target_from_dict"]
+__all__ = ["AprilGrid", "AprilTags", "Charuco", "Chessboard", "CircleGrid", "Detection",
+           "TagGrid", "Target", "Texture", "TARGETS", "target_from_dict"]

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import checks, limits
 from ..errors import CalibrationError
-from .base import Detection, Target, read_only
+from .base import Detection, Target, Texture, grid_texture, read_only
 
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 CORNER_ORDERS = ("paper", "black-corner")
@@ -53,11 +53,9 @@ class Chessboard(Target):
         if rows * cols > limits.MAX_BOARD_POINTS:
             raise CalibrationError(f"board has {rows}x{cols} = {rows * cols} inner corners; at"
                                    f" most {limits.MAX_BOARD_POINTS} are accepted")
-        square = checks.real(self.square, "board square", 0.0, limits.MAX_SQUARE, open_lo=True,
-                             what="a square size (dataset units)")
-        height = None if self.square_height is None else checks.real(
-            self.square_height, "board square_height", 0.0, limits.MAX_SQUARE, open_lo=True,
-            what="a square size (dataset units)")
+        square = checks.square_size(self.square, "board square")
+        height = None if self.square_height is None else checks.square_size(self.square_height,
+                                                                  "board square_height")
         for name, value in (("rows", rows), ("cols", cols), ("square", square),
                             ("square_height", height)):
             object.__setattr__(self, name, value)
@@ -83,6 +81,18 @@ class Chessboard(Target):
         return self.square
 
     @property
+    def min_points(self) -> int:
+        return self.n_corners  # OpenCV's detectors find the whole board or nothing
+
+    @property
+    def ambiguity(self) -> str | None:
+        if self.corner_order == "paper":
+            return (f"a {self.describe()} with corner_order 'paper': corner 0 is the one below"
+                    " the last in the image, right while the camera rolls less than 90"
+                    " degrees relative to the board")
+        return None
+
+    @property
     def _height(self) -> float:
         return self.square if self.square_height is None else self.square_height
 
@@ -105,20 +115,35 @@ class Chessboard(Target):
     def describe(self) -> str:
         return f"{self.cols}x{self.rows} chessboard"
 
+    def texture(self) -> Texture:
+        sq, sh = self.square, self._height
+        # A white margin of one square around the outer squares, as printed boards have;
+        # 40 texels a square put every edge on a texel boundary.
+        extent = (-2 * sq, -2 * sh, (self.cols + 1) * sq, (self.rows + 1) * sh)
+        x, y = grid_texture(extent, sq / 40)
+        ix, iy = np.floor(x / sq), np.floor(y / sh)
+        on_squares = (x > -sq) & (x < self.cols * sq) & (y > -sh) & (y < self.rows * sh)
+        black = on_squares & ((ix + iy) % 2 == 0)
+        return Texture(np.where(black, 0.0, 1.0).astype(np.float32), extent)
+
     def detect(self, gray: np.ndarray) -> Detection | None:
         if min(self.rows, self.cols) < 3:
             raise CalibrationError(
                 f"a {self.describe()} cannot be found in images: OpenCV's chessboard detector"
                 " needs at least 3x3 inner corners")
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        # The standard detector with FAST_CHECK gives up in ~15 ms on an image without a
+        # board (~160 ms without it); the sector-based detector then finds most boards it
+        # misses.  Its EXHAUSTIVE flag is not used: it costs up to 1 s a blank image and
+        # found boards in empty images of a real set.
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE \
+            | cv2.CALIB_CB_FAST_CHECK
         found, corners = cv2.findChessboardCorners(gray, self.pattern_size, flags=flags)
-        if not found:
-            found, corners = cv2.findChessboardCornersSB(gray, self.pattern_size,
-                                                         flags=cv2.CALIB_CB_EXHAUSTIVE)
+        if found:
+            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
+        else:
+            found, corners = cv2.findChessboardCornersSB(gray, self.pattern_size)
             if not found:
                 return None
-        else:
-            corners = cv2.cornerSubPix(gray, corners, (5, 5), (-1, -1), SUBPIX_CRITERIA)
         pixels = self.order_corners(corners.reshape(-1, 2).astype(float), gray)
         return Detection(np.arange(self.n_corners), pixels)
 
@@ -166,15 +191,15 @@ class Chessboard(Target):
         """``{"type": "chessboard", "rows", "cols", "square", "square_height"?,
         "corner_order"?}``, every field checked (messages name the field)."""
         def side(key):
-            return checks.whole(checks.require(entry, key, "board"), key, limits.MIN_BOARD_SIDE,
-                                limits.MAX_BOARD_SIDE, "a whole number of inner corners")
+            return checks.whole(checks.require(entry, key, "chessboard"), key,
+                                limits.MIN_BOARD_SIDE, limits.MAX_BOARD_SIDE,
+                                "a whole number of inner corners")
 
         def length(key):
-            return checks.real(entry[key], key, 0.0, limits.MAX_SQUARE, open_lo=True,
-                               what="a square size (dataset units)")
+            return checks.square_size(entry[key], key)
 
         rows, cols = side("rows"), side("cols")
-        checks.require(entry, "square", "board")
+        checks.require(entry, "square", "chessboard")
         height = None if entry.get("square_height") is None else length("square_height")
         # Odd boards have a colour-fixed origin; that is the native layout's default.
         order = entry.get("corner_order", "black-corner" if (rows + cols) % 2 else "paper")
