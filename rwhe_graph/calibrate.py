@@ -41,7 +41,22 @@ def method_options(method: str, options: dict) -> dict:
     return {name: o.checked(options.get(name, o.default)) for name, o in known.items()}
 
 
-def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
+#: The default on datasets with images (or corners) and on pose-only ones: joint is the
+#: most accurate with noisy robot poses and its sigmas cover the truth (issue 9's study);
+#: with poses alone c2-separable had the lowest median error of X and Z at every robot
+#: noise level (rp-style methods need corners).
+DEFAULT_WITH_IMAGES = "joint"
+DEFAULT_POSE_ONLY = "c2-separable"
+
+
+def default_method(problem: Problem) -> str:
+    """``joint`` when some camera has images or corners, else ``c2-separable``."""
+    seen = any(o.image is not None or o.corners is not None
+               for s in problem.stops for o in s.observations.values())
+    return DEFAULT_WITH_IMAGES if seen else DEFAULT_POSE_ONLY
+
+
+def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *,
               start: str = "closed-form", weights: bool = True, distortion: str = "k1k2p1p2",
               record_history: bool = False, covariance: bool = True, checks: bool = True,
               jobs: int | None = None, progress=None, **options) -> Result:
@@ -50,7 +65,8 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     Parameters
     ----------
     dataset : a Problem, or the folder of a dataset (any layout :func:`load_dataset` reads)
-    method : a name from :data:`rwhe_graph.METHODS` (``rwhe calibrate --help`` lists them)
+    method : a name from :data:`rwhe_graph.METHODS` (``rwhe calibrate --help`` lists them);
+        None: ``joint`` on data with images or corners, ``c2-separable`` on poses alone
     start : "closed-form" (OpenCV's Shah, default) or "identity" (the paper's)
     weights : per-camera weights w_d = min_s / |S_d| (paper Eq. 23)
     distortion : lens model for calibrateCamera, "k1k2p1p2" (= Cal3DS2) or "k1k2p1p2k3"
@@ -66,15 +82,19 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
     Result - named frames, metrics, covariance and timing; raises CalibrationError on
     bad input or degenerate data.
     """
-    if method not in METHODS:
+    if method is not None and method not in METHODS:
         raise CalibrationError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
     if distortion not in DISTORTION_MODELS:
         raise CalibrationError(f"unknown distortion model {distortion!r};"
                                f" use one of {sorted(DISTORTION_MODELS)}")
-    entry = METHODS[method]
-    own = method_options(method, options)
+    if method is not None:
+        own = method_options(method, options)
     t_start = time.perf_counter()
     problem = dataset if isinstance(dataset, Problem) else load_dataset(dataset)
+    if method is None:
+        method = default_method(problem)
+        own = method_options(method, options)
+    entry = METHODS[method]
     report = None
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
@@ -94,7 +114,8 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str = "c2", *,
             Camera(c.name, c.image_size, cal.K(),
                    np.r_[cal.k(), c.dist[4:] if c.dist is not None else []], "refined")
             for c, cal in zip(problem.cameras, solution.calibrations)])
-    metrics, triangulated = evaluate(problem, solution.X, solution.Zs)
+    metrics, triangulated = evaluate(problem, solution.X, solution.Zs, solution.robot_poses)
+    warnings += solution.warnings
     outliers = solution.outliers if solution.outliers is not None else screen(problem, metrics)
     if outliers.get("warning"):
         warnings.append(outliers["warning"])

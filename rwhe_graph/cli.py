@@ -144,6 +144,8 @@ def _method_options(args) -> dict:
 
     given = {o.name: getattr(args, o.name) for m in METHODS.values() for o in m.options
              if getattr(args, o.name, None) is not None}
+    if args.method == "auto":  # calibrate() checks them once it knows the method
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in given.items()}
     own = {o.name for o in METHODS[args.method].options}
     for name in given:
         if name not in own:
@@ -172,7 +174,8 @@ def cmd_calibrate(args) -> int:
         problem = _loaded(args, plan)
         preload = _preload_rerun() if sink else None
         from .search import ProgressBar
-        result = calibrate(problem, args.method, start=args.start, weights=not args.no_weights,
+        method = None if args.method == "auto" else args.method
+        result = calibrate(problem, method, start=args.start, weights=not args.no_weights,
                            distortion=args.distortion, record_history=sink is not None,
                            jobs=args.jobs, progress=None if args.quiet else ProgressBar(),
                            **own)
@@ -415,8 +418,9 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                          " (world_T_base) and every Z (camera_T_hand); prints a summary.",
                          epilog=_methods_epilog())
     cal.add_argument("dataset", help="dataset folder (native dataset.json or the paper's layout)")
-    cal.add_argument("--method", default="c2", choices=list(METHODS), metavar="METHOD",
-                     help="one of the methods listed below (default c2)")
+    cal.add_argument("--method", default="auto", choices=["auto", *METHODS], metavar="METHOD",
+                     help="one of the methods listed below; default auto: joint on datasets"
+                     " with images (or corners), c2-separable on robot and board poses alone")
     cal.add_argument("-o", "--output", metavar="FILE",
                      help="write the result JSON here (atomically)")
     _add_common_solve(cal)

@@ -6,3 +6,7 @@ class CalibrationError(Exception):
 
     The CLI prints the message on one line and exits with status 2.
     """
+
+
+class UnobservableError(CalibrationError):
+    """The data leave part of the unknowns undetermined (singular information)."""

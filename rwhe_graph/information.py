@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from .errors import CalibrationError
+from .errors import CalibrationError, UnobservableError
 
 
 @dataclass
@@ -129,7 +129,7 @@ def covariances(rows: list[FactorRows], global_keys: list[int], dims: dict[int, 
     S_scaled = S * np.outer(scale, scale)
     eigvals, eigvecs = np.linalg.eigh((S_scaled + S_scaled.T) / 2)
     if not np.all(np.isfinite(eigvals)) or eigvals[0] <= 1e-10 * max(eigvals[-1], 1e-300):
-        raise CalibrationError(
+        raise UnobservableError(
             "the data leave the calibration unobservable (the information matrix is singular,"
             f" condition {eigvals[-1] / max(eigvals[0], 1e-300):.1e}); use stops with rotations"
             " about at least two different axes")

@@ -304,11 +304,15 @@ class Metrics:
     loop_error_per_stop: list = field(default_factory=list)
     #: target points seen by two views or more that rae left out (ill-conditioned)
     rae_left_out: int = 0
+    #: per camera, the reprojection RMSE through the robot poses the method estimated
+    #: (joint), px; None for methods that take the robot's poses as they are
+    rrmse_estimated_robot_px: list | None = None
 
     def to_dict(self) -> dict:
         out = {"rrmse_px": self.rrmse_px, "rrmse_per_stop_px": self.rrmse_per_stop_px,
                "e_R1": self.e_R1, "e_R2_deg": self.e_R2_deg, "e_t": self.e_t, "e_C": self.e_C,
                "rae": self.rae, "rae_left_out": self.rae_left_out,
+               "rrmse_estimated_robot_px": self.rrmse_estimated_robot_px,
                "loop_error_per_stop": [{i: {"rotation_deg": r, "translation": t}
                                         for i, (r, t) in per.items()}
                                        for per in self.loop_error_per_stop]}
@@ -321,14 +325,17 @@ def pose_error(estimate_T, true_T) -> PoseError:
     return PoseError(**ground_truth_errors(estimate_T, true_T))
 
 
-def evaluate(problem, X, Zs):
+def evaluate(problem, X, Zs, estimated_robot: dict | None = None):
     """Metrics of the calibration (X, [Z_d]) (paper symbols) on ``problem``.
+
+    ``estimated_robot``: {stop: B_i} the method estimated (joint); the reprojection RMSE
+    through them is reported beside the one through the robot's own poses.
 
     Returns (Metrics, (n, 3) triangulated target points or None).
     """
     robot = [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
     a_all, b_all, z_all = [], [], []
-    rrmse_px, per_stop, loop_per_stop = [], [], []
+    rrmse_px, per_stop, loop_per_stop, through_estimate = [], [], [], []
     has_corners = any(problem.corner_stops(c.name) for c in problem.cameras)
     points = problem.board.points if has_corners else None  # pose-only data: never built
     for d, cam in enumerate(problem.cameras):
@@ -348,9 +355,14 @@ def evaluate(problem, X, Zs):
                                          [points[o.point_ids] for o in seen])
             rrmse_px.append(rms(res))
             per_stop.append({int(i): rms([r]) for i, r in zip(idx, res)})
+            if estimated_robot is not None:
+                through_estimate.append(rms(reprojection_residuals(
+                    cam.K, cam.dist, X, Zs[d], [estimated_robot[i] for i in idx],
+                    [o.corners for o in seen], [points[o.point_ids] for o in seen])))
         else:
             rrmse_px.append(None)
             per_stop.append({})
+            through_estimate.append(None)
     # Per-loop Z (n, 4, 4): each loop with its own camera's Z (Eq. 22's sum over d).
     loops = (np.array(a_all), np.array(b_all), X, np.array(z_all))
     triangulated, rae_value, missed = None, None, 0
@@ -371,4 +383,5 @@ def evaluate(problem, X, Zs):
     gt = None if truth is None else GroundTruthErrors(
         pose_error(X, truth[0]), [pose_error(z, t) for z, t in zip(Zs, truth[1])])
     return Metrics(rrmse_px, per_stop, e_r1(*loops), e_r2_deg(*loops), e_t(*loops),
-                   e_c(*loops), rae_value, gt, loop_per_stop, missed), triangulated
+                   e_c(*loops), rae_value, gt, loop_per_stop, missed,
+                   through_estimate if estimated_robot is not None else None), triangulated

@@ -222,9 +222,12 @@ def summary(doc: dict) -> str:
     for name, z in zip(doc["cameras"], doc[m.z_name]):
         lines.append(_matrix_text(f"{m.z_name} ({m.symbol(m.z_name)}) {name}", z))
     met = doc["metrics"]
-    for name, value in zip(doc["cameras"], met["rrmse_px"]):
+    estimated = met.get("rrmse_estimated_robot_px") or [None] * len(doc["cameras"])
+    for name, value, own in zip(doc["cameras"], met["rrmse_px"], estimated):
         lines.append(f"reprojection RMSE {name}: "
-                     + ("n/a (no corners)" if value is None else f"{value:.4f} px"))
+                     + ("n/a (no corners)" if value is None else f"{value:.4f} px")
+                     + ("" if own is None else f" through the robot's poses, {own:.4f} px"
+                        " through the poses the method estimated"))
     left_out = met.get("rae_left_out") or 0
     lines.append(f"e_R2 {met['e_R2_deg']:.4f} deg   e_t {met['e_t']:.4f} {units}   rae "
                  + ("n/a" if met.get("rae") is None else f"{met['rae']:.4f} {units}")

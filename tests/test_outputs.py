@@ -347,4 +347,5 @@ def test_output_files_get_the_mode_of_a_plain_open(poses, tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(os.stat(tmp_path / "r.json").st_mode) == 0o666 & ~umask
-    assert json.loads((tmp_path / "r.json").read_text())["method"] == "c2"
+    # Pose-only data: the default method is c2-separable (calibrate.DEFAULT_POSE_ONLY).
+    assert json.loads((tmp_path / "r.json").read_text())["method"] == "c2-separable"

@@ -54,15 +54,22 @@ def test_rp1_beats_opencv_chain_rmse(results, name):
 
 @pytest.mark.parametrize("name", SETS)
 def test_default_method_beats_opencv_chain_rmse(results, name, request):
+    """The default (joint) reprojects through the robot's own poses no worse than OpenCV's
+    best - except on visp_eye_in_hand, whose 8 stops the joint method explains with robot
+    poses off by about 0.27 deg / 3 mm (and whose board the units check finds 6% larger
+    than stated): through the robot's poses as given its RMSE is then above OpenCV's
+    (6.4 vs 5.8 px), through the poses it estimated 0.25 px; rp1 gets 4.5 px."""
     result = results[name]["default"]
-    if result.method == "c2":
-        # c2 minimises the algebraic loop error (paper Eq. 9), not the reprojection error:
-        # it loses to OpenCV's SHAH on visp_eye_in_hand, rwhe_kuka_2 and ic_test_set_10x10.
-        # Issue 9 makes a reprojection method (joint) the default for image datasets.
-        request.applymarker(pytest.mark.xfail(reason="default c2 is not a reprojection method",
-                                              strict=False))
+    assert result.method == "joint"
+    if name == "visp_eye_in_hand":
+        request.applymarker(pytest.mark.xfail(
+            reason="joint puts 0.27 deg / 3 mm of the misfit on the robot's 8 poses",
+            strict=True))
     ours = result.metrics.rrmse_px[0]
     assert ours <= _opencv_best_chain_rmse(name), (result.method, ours)
+    # Through the robot poses it estimated, the images fit better than through the
+    # robot's own: the joint method explains part of the misfit by the robot.
+    assert result.metrics.rrmse_estimated_robot_px[0] < ours
 
 
 def test_cs_synthetic_ground_truth(results):

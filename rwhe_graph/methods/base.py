@@ -151,6 +151,10 @@ class Solution:
     values: gtsam.Values | None = None
     noise: dict | None = None
     outliers: dict | None = None
+    #: {stop: B_i} the method estimated (joint: the robot poses are variables)
+    robot_poses: dict | None = None
+    #: what the method itself found worth telling the user
+    warnings: list = field(default_factory=list)
 
     @property
     def solve_s(self) -> float:

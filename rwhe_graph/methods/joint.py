@@ -26,9 +26,13 @@ variance components and tested again until the flags stop changing.  In the trus
 study T_i > 50 flagged 492 of 492 bad stops and none of 2,788 good ones (good stops'
 T: median 5.4, largest 32.7; the smallest of a bad stop 1,118).
 
+Intrinsics are refined with the rest by default: with them held at calibrateCamera's,
+their own error bounds Z from below and the sigmas cover the truth in 0-11% of trials
+(the trust study); refined, in 60-78%.  ``refine_intrinsics=False`` holds them.
+
 Covariance: the marginal of X and each Z_d at the optimum with the estimated noise;
-with intrinsics held fixed at calibrateCamera's, their own uncertainty is carried in
-to first order (intrinsics given by the dataset are taken as exact).
+with intrinsics held at calibrateCamera's, their own uncertainty is carried in to
+first order (intrinsics given by the dataset and held are taken as exact).
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ import numpy as np
 from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_skew_priors,
                         calibration_of, pose_values)
 from ..covariance import intrinsics_covariance
-from ..errors import CalibrationError
+from ..errors import CalibrationError, UnobservableError
 from ..information import covariances, linearise, redundancy
 from ..keys import KEYS
 from ..measurements import require_stops
@@ -326,8 +330,6 @@ def solve_joint(inp: MethodInput) -> Solution:
     inp.require_corners("joint")
     require_stops(problem, corners=True)
     refine = opts["refine_intrinsics"]
-    if refine is None:  # intrinsics calibrated from these very images are refined with them
-        refine = all(c.intrinsics_from == "calibrateCamera" for c in problem.cameras)
     t0 = time.perf_counter()
     c2 = solve_loops("c2", inp, covariance=False, record_history=False)
     if opts["robot_noise"] is not None and opts["robot_noise"][0] == 0:
@@ -336,6 +338,25 @@ def solve_joint(inp: MethodInput) -> Solution:
                                  inp.covariance)
         sol.stages = {"c2": c2.solve_s, "joint": sol.solve_s}
         return sol
+    try:
+        return _solve(inp, c2, refine, t0)
+    except UnobservableError as exc:
+        # Too few stops to tell the robot's noise from the calibration: take the robot's
+        # poses as exact, and say so.
+        fallback = "rp2" if refine else "rp1"
+        sol = solve_reprojection(inp, (c2.X, c2.Zs), refine, inp.record_history,
+                                 inp.covariance)
+        sol.stages = {"c2": c2.solve_s, fallback: sol.solve_s}
+        sol.warnings = [f"joint: with {len(problem.stops)} stops the data cannot tell the"
+                        f" robot's noise from the calibration ({exc}); solved as {fallback},"
+                        " taking the robot's poses as exact: add stops (10 or more) for the"
+                        " joint estimate"]
+        return sol
+
+
+def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
+    opts = inp.options
+    problem = inp.problem
     joint = JointGraph(inp, refine)
     scale = problem.board.scale
     if opts["robot_noise"] is not None:
@@ -403,7 +424,8 @@ def solve_joint(inp: MethodInput) -> Solution:
                     iterations=iterations, final_error=graph.error(values),
                     covariance=covariance, history=list(history), values=values,
                     calibrations=[values.atCal3DS2(k) for k in joint.k_keys] if refine else None,
-                    noise=noise.to_dict(), outliers=outliers)
+                    noise=noise.to_dict(), outliers=outliers,
+                    robot_poses={i: values.atPose3(KEYS.b(i)).matrix() for i in joint.stops})
 
 
 def _robot_noise(value):
@@ -446,9 +468,10 @@ METHODS = [
                            " per axis) and translation (dataset units per axis), hand frame;"
                            " 0 0 makes it rp1; estimated from the data when not given",
                            nargs=2, metavar=("ROT_DEG", "TRANS"), check=_robot_noise),
-                    Option("refine_intrinsics", None, "joint: refine each camera's"
-                           " intrinsics (default: when calibrateCamera estimated them from"
-                           " these images)", type=bool, check=_optional_bool),
+                    Option("refine_intrinsics", True, "joint: refine each camera's"
+                           " intrinsics with the rest (default); --no-refine-intrinsics holds"
+                           " them, carrying calibrateCamera's own uncertainty into the sigmas",
+                           type=bool, check=_optional_bool),
                     Option("robust", "cauchy", "joint: robust kernel on the robot priors"
                            " (huber, cauchy, none)", type=str, check=_kernel),
                     Option("robust_threshold", 3.0, "joint: the kernel's threshold, in"
