@@ -90,12 +90,13 @@ class NoiseLevels:
     rotation: float
     translation: float
     estimated: bool = True
+    pixel_estimated: bool = True
 
     def to_dict(self) -> dict:
         return {"pixel_px": [float(p) for p in self.pixel],
                 "robot_rotation_deg": float(np.degrees(self.rotation)),
                 "robot_translation": float(self.translation),
-                "robot_estimated": self.estimated,
+                "robot_estimated": self.estimated, "pixel_estimated": self.pixel_estimated,
                 "meaning": "1-sigma per image coordinate (pixels), and per axis of the robot's"
                            " pose error in the hand frame (rotation deg, translation in"
                            " dataset units)"}
@@ -190,7 +191,7 @@ def update_noise(noise: NoiseLevels, stats: dict, floors,
     pixel, change = [], 0.0
     for d, old in enumerate(noise.pixel):
         s = stats.get(("pixel", d))
-        if s is None or s["redundancy"] <= 0:
+        if s is None or s["redundancy"] <= 0 or not noise.pixel_estimated:
             pixel.append(old)
             continue
         factor = np.sqrt(s["ee"] / s["redundancy"])
@@ -215,7 +216,8 @@ def update_noise(noise: NoiseLevels, stats: dict, floors,
             new = max(robot[part] * np.sqrt(factor), floor)
             change = max(change, abs(new / robot[part] - 1))
             robot[part] = new
-    return NoiseLevels(pixel, robot["rotation"], robot["translation"], noise.estimated), change
+    return NoiseLevels(pixel, robot["rotation"], robot["translation"], noise.estimated,
+                       noise.pixel_estimated), change
 
 
 #: A residual is tested only where the data can see it: its factor's redundancy
@@ -364,6 +366,8 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         noise = NoiseLevels([0.5] * joint.n, np.radians(rot_deg), trans, estimated=False)
     else:
         noise = NoiseLevels([0.5] * joint.n, np.radians(0.05) / np.sqrt(3), 0.02 * scale)
+    if opts["pixel_noise"] is not None:
+        noise.pixel, noise.pixel_estimated = [opts["pixel_noise"]] * joint.n, False
     floors = (1e-6, 1e-6 * scale)
     kernel, threshold = opts["robust"], opts["robust_threshold"]
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
@@ -440,6 +444,15 @@ def _robot_noise(value):
     return rot, trans
 
 
+def _pixel_noise(value):
+    if value is None:
+        return None
+    value = float(value)
+    if not (np.isfinite(value) and 0 < value < 1e4):
+        raise CalibrationError(f"pixel noise must be a positive number of pixels, got {value}")
+    return value
+
+
 def _kernel(value):
     if value not in ("huber", "cauchy", "none"):
         raise CalibrationError(f"robust kernel must be huber, cauchy or none, got {value!r}")
@@ -468,6 +481,9 @@ METHODS = [
                            " per axis) and translation (dataset units per axis), hand frame;"
                            " 0 0 makes it rp1; estimated from the data when not given",
                            nargs=2, metavar=("ROT_DEG", "TRANS"), check=_robot_noise),
+                    Option("pixel_noise", None, "joint: the corners' noise, px per coordinate"
+                           " (every camera); estimated from the data when not given",
+                           check=_pixel_noise),
                     Option("refine_intrinsics", True, "joint: refine each camera's"
                            " intrinsics with the rest (default); --no-refine-intrinsics holds"
                            " them, carrying calibrateCamera's own uncertainty into the sigmas",
