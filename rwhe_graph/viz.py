@@ -20,6 +20,10 @@ board under ``base/hand``):
     world/methods/<method>/...          every method's frames (rwhe compare --rerun)
     plots/rmse_per_stop/<cam>           Scalars per stop
     plots/loop_error/{rotation_deg,translation}/<cam>   Scalars per stop: (A_i X)^-1 Z B_i
+    <frame of X or Z_d>/uncertainty     Ellipsoids3D, 3-sigma of the frame's origin
+    uncertainty                         TextDocument, 1-sigma per axis of X and each Z_d
+    <root>/robot_stops                  Points3D per stop, the hand; red where flagged
+    outliers                            TextLog per flagged stop or image (stop timeline)
     plots/optimizer/<method>/error      Scalars per LM iteration
 """
 
@@ -316,6 +320,89 @@ def _log_main(rec, rr, result, paths, images=True):
     log_truth(rec, rr, result, paths)
 
 
+def _origin_covariance(covariance: np.ndarray, U: np.ndarray, inverted: bool) -> np.ndarray:
+    """(3, 3) covariance of a frame's origin in its own coordinates, from the right-
+    perturbation covariance of the unknown U that places it (parent_T_child = U, or U^-1).
+
+    U Exp(xi) moves U's child origin by v (child coordinates); (U Exp(xi))^-1 =
+    Exp(-xi) U^-1 moves U^-1's child origin t by [t]x w - v in parent coordinates.
+    """
+    if not inverted:
+        return covariance[3:, 3:]
+    t = -U[:3, :3].T @ U[:3, 3]
+    J = np.hstack([np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]),
+                   -np.eye(3)])
+    parent = J @ covariance @ J.T
+    return U[:3, :3] @ parent @ U[:3, :3].T
+
+
+def log_uncertainty(rec, rr, result, paths: Paths):
+    """3-sigma ellipsoids of the origins of the frames X and each Z_d place, and a text
+    with 1-sigma per axis."""
+    import gtsam
+
+    if result.covariance is None:
+        return
+    mount = result.mount
+    blocks = result.covariance.blocks
+    for entity, link, d in paths.links(result.problem.camera_names):
+        source = mount.link_source(link)
+        name = "X" if source == "X" else f"Z{d}" if source == "Z" else None
+        if name is None or name not in blocks:
+            continue
+        U = result.X if source == "X" else result.Z[d]
+        frames = mount.X if source == "X" else mount.Z
+        inverted = tuple(link) != tuple(frames)
+        cov = _origin_covariance(np.asarray(blocks[name]), U, inverted)
+        eigvals, eigvecs = np.linalg.eigh((cov + cov.T) / 2)
+        if np.linalg.det(eigvecs) < 0:
+            eigvecs[:, 0] = -eigvecs[:, 0]
+        q = gtsam.Rot3(eigvecs).toQuaternion()
+        rec.log(f"{entity}/uncertainty", rr.Ellipsoids3D(
+            half_sizes=[3 * np.sqrt(np.maximum(eigvals, 0.0))],
+            quaternions=[[q.x(), q.y(), q.z(), q.w()]], colors=[255, 200, 0],
+            labels=[f"{name} 3-sigma"]), static=True)
+    units = result.problem.units
+    lines = ["1-sigma per axis (right perturbation): rotation deg about x y z, then"
+             f" translation {units} along x y z", ""]
+    for name in blocks:
+        s = result.covariance.sigma(name)
+        lines.append(f"{name}: rotation {np.round(np.degrees(s[:3]), 4).tolist()},"
+                     f" translation {np.round(s[3:], 4).tolist()}")
+    rec.log("uncertainty", rr.TextDocument("\n".join(lines)), static=True)
+
+
+def log_outliers(rec, rr, result, paths: Paths):
+    """Every stop's hand as a point (red where the stop or one of its images was flagged),
+    and a text line per flag on the stop timeline."""
+    mount = result.mount
+    flagged_stops = set(result.outliers.get("stops", []))
+    flagged_images = {int(i) for i, _ in result.outliers.get("images", [])}
+    chain = []
+    frame = "hand"
+    parents = {child: parent for parent, child in mount.scene_links}
+    while frame in parents:
+        chain.insert(0, (parents[frame], frame))
+        frame = parents[frame]
+    positions, colors = [], []
+    for B in result.robot_poses():
+        root_T_hand = np.eye(4)
+        for link in chain:
+            root_T_hand = root_T_hand @ mount.link_pose(link, result.X, None, B)
+        positions.append(root_T_hand[:3, 3])
+    for i in range(len(positions)):
+        bad = i in flagged_stops or i in flagged_images
+        colors.append([230, 40, 40] if bad else [60, 200, 90])
+    rec.log(f"{paths.root}/robot_stops", rr.Points3D(
+        positions, colors=colors, radii=2.0 * result.problem.board.scale / 25.0,
+        labels=[f"stop {i}" for i in range(len(positions))]), static=True)
+    for e in result.outliers.get("evidence", []):
+        rec.set_time(STOP_TIMELINE, sequence=int(e["stop"]))
+        where = f"stop {e['stop']}" + (f" {e['camera']}" if e.get("camera") else "")
+        rec.log("outliers", rr.TextLog(f"{where}: {e['test']}: {e['statistic']:.3g} >"
+                                       f" {e['bound']:.3g} ({e['meaning']})", level="WARN"))
+
+
 def log_calibration(result, target, images: bool = True):
     """Record one calibration to ``target``: a path (an .rrd file) or a :class:`Sink`."""
     rr, p = _rr(), result.problem
@@ -326,6 +413,8 @@ def log_calibration(result, target, images: bool = True):
         log_history(rec, rr, result, paths)
         log_rae(rec, rr, result)
         log_loop_errors(rec, rr, result)
+        log_uncertainty(rec, rr, result, paths)
+        log_outliers(rec, rr, result, paths)
 
     _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
 

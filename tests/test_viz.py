@@ -82,6 +82,12 @@ def test_entities_archetypes_and_stop_counts(recording):
         posed = len(result.problem.pose_stops(cam))
         for part in ("rotation_deg", "translation"):
             assert _rows(chunks, f"/plots/loop_error/{part}/{cam}", "Scalars:scalars") == posed
+    # 3-sigma ellipsoids of X and every Z_d, the sigmas as text, the stops as points.
+    assert _rows(chunks, "/world/base/uncertainty", "Ellipsoids3D:half_sizes") == 1
+    for cam in result.problem.camera_names:
+        assert _rows(chunks, f"/world/base/hand/{cam}/uncertainty", "Ellipsoids3D:half_sizes") == 1
+    assert _rows(chunks, "/uncertainty", "TextDocument:text") == 1
+    assert _rows(chunks, "/world/robot_stops", "Points3D:positions") == 1
     # camera1 misses the board at a stop: its overlays are cleared there.
     assert any(_rows(chunks, f"/world/base/hand/{c}/image/detected", "Clear:is_recursive")
                for c in result.problem.camera_names)
@@ -150,3 +156,23 @@ def test_eye_to_hand_tree(tmp_path):
     assert _rows(chunks, "/base/hand/board", "Points3D:positions") == 1
     assert _rows(chunks, "/base/truth/hand/board", "Transform3D:translation") == 1
     assert _rows(chunks, "/base/camera0/image/detected", "Points2D:positions") == 8
+
+
+def test_flagged_stops_are_marked(tmp_path):
+    """A joint calibration with a wrong robot pose: the stop is red and its evidence logged."""
+    import numpy as np
+
+    from rwhe_graph.faults import wrong_robot_poses
+    from rwhe_graph.simulate import corner_problem
+    from rwhe_graph.viz import log_calibration
+
+    problem = corner_problem(1, seed=6, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5)
+    faulty, bad = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(3))
+    result = calibrate(faulty, "joint")
+    assert result.outliers["stops"] == bad
+    log_calibration(result, tmp_path / "o.rrd", images=False)
+    chunks = _chunks(_print(tmp_path / "o.rrd"))
+    assert _rows(chunks, "/outliers", "TextLog:text") == len(result.outliers["evidence"]) >= 2
+    text = _print(tmp_path / "o.rrd", "-vvv")
+    assert "robot's pose against the images" in text
