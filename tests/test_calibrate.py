@@ -94,3 +94,20 @@ def test_result_document_contract():
         sigma = np.asarray(doc["covariance"]["sigma"][name])
         np.testing.assert_allclose(sigma, np.sqrt(np.diag(cov)))
         assert np.all(np.degrees(sigma[:3]) < 1.0) and np.all(sigma[3:] < 10.0), (name, sigma)
+
+
+def test_half_turns_between_stops_are_not_refused():
+    """Relative rotations of exactly 180 degrees: the axis of R - R^T vanishes there; the
+    log map does not, so such stops count as rotating."""
+    from rwhe_graph.geometry import make_pose
+    from rwhe_graph.observability import check_motions
+    from rwhe_graph.problem import Camera, Chessboard, Observation, Problem, Stop
+
+    half_x = np.diag([1.0, -1.0, -1.0])
+    half_y = np.diag([-1.0, 1.0, -1.0])
+    stops = [Stop(make_pose(R, [k, 0, 0]), {"camera0": Observation(
+        camera_T_world=make_pose(np.eye(3), [0, 0, 500]))})
+        for k, R in enumerate([np.eye(3), half_x, half_y, half_x @ half_y])]
+    problem = Problem(Chessboard(6, 8, 25.0), [Camera("camera0")], stops)
+    warnings = check_motions(problem)
+    assert not any("never rotates" in w for w in warnings)

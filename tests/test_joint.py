@@ -94,3 +94,55 @@ def test_partial_views():
     result = calibrate(problem, "joint")
     for e in _errors(result):
         assert e.angle_deg < 0.5 and e.e_t < 3.0
+
+
+def test_sigmas_cover_the_truth_small_monte_carlo():
+    """A small version of benchmarks/trust.py coverage: over 16 seeded problems with robot
+    noise, the joint sigma of X and Z puts the truth inside the chi-square(6) 95% bound
+    in most trials (the benchmark: 0.92-0.98 over 200)."""
+    import gtsam
+
+    from rwhe_graph.stats import chi2_quantile
+
+    bound = chi2_quantile(0.95, 6)
+    inside, trials = 0, 0
+    for seed in range(16):
+        problem = corner_problem(1, seed=100 + seed, n_stops=12, robot_rotation_noise_deg=0.1,
+                                 robot_translation_noise_mm=1.0)
+        result = calibrate(problem, "joint")
+        truth = [np.asarray(problem.ground_truth["world_T_base"]),
+                 np.asarray(problem.ground_truth["camera_T_hand"][0])]
+        for name, estimate, true in (("X", result.X, truth[0]), ("Z0", result.Z[0], truth[1])):
+            e = gtsam.Pose3.Logmap(gtsam.Pose3(true).inverse() * gtsam.Pose3(estimate))
+            inside += float(e @ np.linalg.solve(result.covariance.blocks[name], e)) <= bound
+            trials += 1
+    assert inside / trials >= 0.8, inside / trials
+
+
+def test_flipped_board_detection_is_flagged():
+    """A board found turned by 180 degrees fits its own PnP, so detection keeps it; the
+    joint tests find that its stop does not fit, and the answer stays right."""
+    from rwhe_graph.detect import detect
+    from rwhe_graph.faults import false_detections
+
+    raw = corner_problem(1, seed=12, detected=False, robot_rotation_noise_deg=0.05,
+                         robot_translation_noise_mm=0.5)
+    faulty, picks = false_detections(raw, 1, np.random.default_rng(2), "flipped")
+    result = calibrate(detect(faulty)[0], "joint")
+    (stop, camera), = picks
+    assert stop in result.outliers["stops"] or [stop, camera] in result.outliers["images"]
+    clean = calibrate(detect(raw)[0], "joint")
+    for a, b in zip(_errors(result), _errors(clean)):
+        assert a.angle_deg < 1.5 * b.angle_deg + 0.05 and a.e_t < 1.5 * b.e_t + 0.5
+
+
+@pytest.mark.parametrize("config, phrase", [
+    ({"max_tilt_deg": 3.0, "max_roll_deg": 3.0}, "weakly observable"),
+    ({"max_tilt_deg": 1.0, "max_roll_deg": 45.0}, "mostly about one axis"),
+])
+def test_weak_motions_warn(config, phrase):
+    problem = corner_problem(1, seed=7, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5, **config)
+    for method in ("joint", "rp1", "c2"):
+        result = calibrate(problem, method)
+        assert any(phrase in w for w in result.warnings), (method, result.warnings)
