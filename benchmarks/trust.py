@@ -86,9 +86,7 @@ def _run(job):
         return {"kind": kind, **args, "error": f"{type(exc).__name__}: {exc}"}
 
 
-def accuracy_job(seed, cameras, pixel, robot, methods):
-    problem = corner_problem(cameras, seed=seed, pixel_noise=pixel,
-                             robot_rotation_noise_deg=robot[0], robot_translation_noise_mm=robot[1])
+def _each_method(problem, methods):
     out = {}
     for m in methods:
         try:
@@ -96,6 +94,12 @@ def accuracy_job(seed, cameras, pixel, robot, methods):
         except CalibrationError as exc:
             out[m] = {"error": str(exc)}
     return {"results": out}
+
+
+def accuracy_job(seed, cameras, pixel, robot, methods):
+    problem = corner_problem(cameras, seed=seed, pixel_noise=pixel,
+                             robot_rotation_noise_deg=robot[0], robot_translation_noise_mm=robot[1])
+    return _each_method(problem, methods)
 
 
 def outlier_job(seed, cameras, fault, fraction, robot):
@@ -130,13 +134,7 @@ def degenerate_job(seed, case):
     n_stops = config.pop("n_stops", 20)
     problem = corner_problem(1, seed=seed, n_stops=n_stops, robot_rotation_noise_deg=0.05,
                              robot_translation_noise_mm=0.5, **config)
-    out = {}
-    for m in METHODS:
-        try:
-            out[m] = evaluate(calibrate(problem, m), problem)
-        except CalibrationError as exc:
-            out[m] = {"error": str(exc)}
-    return {"results": out}
+    return _each_method(problem, METHODS)
 
 
 JOBS = {"accuracy": accuracy_job, "outliers": outlier_job, "degenerate": degenerate_job}
