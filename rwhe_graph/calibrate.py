@@ -21,6 +21,7 @@ from .outliers import screen
 from .problem import Camera, Problem
 from .readers import load_dataset
 from .result import Covariance, OptimizerReport, Result, Timing
+from .uncertainty import add_intrinsics_uncertainty
 
 import numpy as np
 
@@ -107,8 +108,22 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
         start_values = starting_point(loops, len(problem.cameras), start)
     else:
         start, start_values = None, None
-    solution = entry.solve(MethodInput(problem, loops, start_values, weights, own, record_history,
-                                       covariance))
+    inp = MethodInput(problem, loops, start_values, weights, own, record_history, covariance)
+    solution = entry.solve(inp)
+    estimated = any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras)
+    if solution.covariance is not None:
+        cov_doc = solution.covariance
+        if solution.calibrations is not None:
+            cov_doc.setdefault("intrinsics", "refined with the rest")
+        elif not estimated:
+            cov_doc.setdefault("intrinsics", "taken as exact (given by the dataset)")
+        elif entry.holds_intrinsics:
+            cov_doc["blocks"], lost = add_intrinsics_uncertainty(entry, inp, solution)
+            cov_doc["intrinsics"] = ("held exact (could not be carried)" if lost else
+                                     "calibrateCamera's uncertainty carried in")
+            solution.warnings += lost
+        else:
+            cov_doc.setdefault("intrinsics", "held exact")
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             Camera(c.name, c.image_size, cal.K(),
@@ -123,7 +138,9 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if solution.covariance is not None:
         names = ["X"] + [f"Z{d}" for d in range(len(solution.Zs))]
         cov = Covariance(dict(zip(names, solution.covariance["blocks"])),
-                         solution.covariance["variance_scale"])
+                         solution.covariance["variance_scale"],
+                         solution.covariance.get("basis", ""),
+                         solution.covariance.get("intrinsics", ""))
         warnings += weak_directions(cov.blocks, problem.board.scale, problem.units)
     timing = Timing(detection=report.detection_s if report else 0.0,
                     intrinsics=report.intrinsics_s if report else 0.0,

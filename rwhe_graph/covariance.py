@@ -8,9 +8,31 @@ import numpy as np
 from .errors import CalibrationError
 
 
-def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int = 0) -> dict:
+#: The c1 / c2 residual is the top 3x4 block of the loop error, row-major: these rows are
+#: its translation, the other nine its rotation (unitless); geodesic: [rot, trans].
+LOOP_ROWS = {"c1": ([0, 1, 2, 4, 5, 6, 8, 9, 10], [3, 7, 11]),
+             "c2": ([0, 1, 2, 4, 5, 6, 8, 9, 10], [3, 7, 11]),
+             "geodesic": ([0, 1, 2], [3, 4, 5])}
+
+
+def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int = 0,
+                     groups: tuple[list[int], list[int]] | None = None,
+                     clustered: bool = False) -> dict:
     """Marginal 6x6 covariances ([rot rad, trans] tangent) of ``keys``, scaled by the
     residual variance ``2 * error / (residual_dim - parameters)``.
+
+    ``groups``: the rotation rows and the translation rows of every factor (the loop
+    methods, :data:`LOOP_ROWS`).  Their residuals have variances of their own (unitless
+    against dataset units); each is estimated from its residuals and redundancy, and
+    the covariance is the sandwich H^-1 (sum_g s_g J_g^T J_g) H^-1 of the estimator's
+    own weighting (the paper's cost weighs all entries alike; its answer stays the
+    paper's, only its uncertainty is told right).  ``variance_components`` then holds
+    s_rotation and s_translation.
+
+    ``clustered``: every factor's residuals may share an error (an image's corners share
+    its stop's robot pose error): the cluster-robust sandwich H^-1 (sum_f J_f^T r_f r_f^T
+    J_f) H^-1 x (G - 1) / G over the G factors, each residual jackknifed (CR3): it holds
+    whatever that shared error is.
 
     Computed from the dense Gauss-Newton Hessian with an eigen-decomposition
     rather than gtsam.Marginals: mm translations next to radian rotations make the
@@ -49,18 +71,112 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
         raise CalibrationError(_unobservable(eigvals, eigvecs[:, 0], _coordinates(all_keys, values),
                                              diag, values))
     covariance = (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
+    if groups is not None:
+        return _grouped(graph, values, all_keys, keys, covariance, groups, variance)
+    if clustered:
+        return _clustered(graph, values, all_keys, keys, covariance, variance)
     blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
-    return {"variance_scale": variance, "blocks": blocks}
+    return {"variance_scale": variance, "blocks": blocks,
+            "basis": "information inverse x residual variance (one noise level)"}
 
 
-def intrinsics_covariance(problem, camera: str, pixel_sigma: float) -> np.ndarray:
+def _clustered(graph, values, all_keys, keys, h_inverse, variance) -> dict:
+    """The cluster-robust sandwich, one cluster a factor (see pose_covariances)."""
+    column, n = {}, 0
+    for key in all_keys:
+        column[key] = n
+        n += _dim(values, key)
+    meat = np.zeros((n, n))
+    linear = graph.linearize(values)
+    clusters = 0
+    for f in range(linear.size()):
+        factor = linear.at(f)
+        A, b = factor.jacobian()
+        if not np.any(b):
+            continue
+        J = np.zeros((A.shape[0], n))
+        c = 0
+        for key in factor.keys():
+            dim = _dim(values, key)
+            J[:, column[key]:column[key] + dim] = A[:, c:c + dim]
+            c += dim
+        # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
+        # clusters (20 stops) leave the plain sandwich far too small.
+        leverage = J @ h_inverse @ J.T
+        try:
+            b = np.linalg.solve(np.eye(len(b)) - leverage, b)
+        except np.linalg.LinAlgError:
+            pass
+        g = J.T @ b
+        meat += np.outer(g, g)
+        clusters += 1
+    covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
+    offsets = [column[k] for k in keys]
+    # A dozen clusters estimate the sandwich poorly where the model holds (no shared
+    # error): take, direction by direction, the larger of it and the model-based one.
+    blocks = [_larger(h_inverse[o:o + 6, o:o + 6] * variance, covariance[o:o + 6, o:o + 6])
+              for o in offsets]
+    return {"variance_scale": variance, "blocks": blocks,
+            "basis": "larger of the model-based and the cluster-robust sandwich"
+                     " (one cluster an image, CR3)"}
+
+
+def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest covariance at least ``a`` and ``b`` along the eigen-directions of
+    ``b`` whitened by ``a``: a^1/2 V max(W, 1) V^T a^1/2 with b = a^1/2 V W V^T a^1/2."""
+    try:
+        root = np.linalg.cholesky(a)
+    except np.linalg.LinAlgError:
+        return b
+    whitened = np.linalg.solve(root, np.linalg.solve(root, b).T)
+    w, v = np.linalg.eigh(0.5 * (whitened + whitened.T))
+    grown = root @ (v * np.maximum(w, 1.0)) @ v.T @ root.T
+    return 0.5 * (grown + grown.T)
+
+
+def _grouped(graph, values, all_keys, keys, h_inverse, groups, variance) -> dict:
+    """The sandwich covariance with one variance per row group (see pose_covariances)."""
+    column = {}
+    for key in all_keys:
+        column[key] = 6 * len(column)
+    n = 6 * len(all_keys)
+    parts = {name: [np.zeros((n, n)), 0.0, 0] for name in ("rotation", "translation")}
+    linear = graph.linearize(values)
+    for f in range(linear.size()):
+        factor = linear.at(f)
+        A, b = factor.jacobian()
+        J = np.zeros((A.shape[0], n))
+        for k, key in enumerate(factor.keys()):
+            J[:, column[key]:column[key] + 6] = A[:, 6 * k:6 * k + 6]
+        for name, rows in zip(("rotation", "translation"), groups):
+            info, _, _ = parts[name]
+            info += J[rows].T @ J[rows]
+            parts[name][1] += float(b[rows] @ b[rows])
+            parts[name][2] += len(rows)
+    components, meat = {}, np.zeros((n, n))
+    for name, (info, ee, rows) in parts.items():
+        redundancy = rows - float(np.sum(h_inverse * info))
+        components[name] = ee / redundancy if redundancy > 0 else float("nan")
+        meat += components[name] * info
+    covariance = h_inverse @ meat @ h_inverse
+    blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] for i in range(len(keys))]
+    return {"variance_scale": variance, "variance_components": components, "blocks": blocks,
+            "basis": "sandwich, rotation and translation residual variances estimated apart"}
+
+
+#: Every Cal3DS2 parameter but the skew (OpenCV's model has none).
+FREE_INTRINSICS = [0, 1, 3, 4, 5, 6, 7, 8]
+
+
+def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None) -> np.ndarray:
     """(9, 9) covariance of a camera's calibrateCamera intrinsics [fx, fy, s, u0, v0, k1,
     k2, p1, p2] (skew and k3 held: zero rows), from its views in ``problem``.
 
     calibrateCamera solves K with a free pose per view; its information is that
-    bundle's, the poses eliminated (Schur complement), at ``pixel_sigma`` per coordinate.
-    The views are the problem's (extra intrinsics-only images are not kept after
-    detection), so this errs on the large side when there were any.
+    bundle's, the poses eliminated (Schur complement), at ``pixel_sigma`` per coordinate
+    (default: the views' own residuals over their redundancy).  The views are the
+    problem's (extra intrinsics-only images are not kept after detection), so this errs
+    on the large side when there were any.
     """
     from factors.reprojection import intrinsics_vector, project_with_jacobians
 
@@ -71,6 +187,7 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float) -> np.ndarra
     k = intrinsics_vector(cal)
     free = [0, 1, 3, 4, 5, 6, 7, 8]
     information = np.zeros((8, 8))
+    squares, rows, views = 0.0, 0, 0
     points = problem.board.points
     for i in problem.corner_stops(camera):
         obs = problem.stops[i].observations[camera]
@@ -79,13 +196,18 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float) -> np.ndarra
         R, t = obs.camera_T_world[:3, :3], obs.camera_T_world[:3, 3]
         board_t = points[obs.point_ids]
         camera_t = board_t @ R.T + t
-        _, d_point, d_k = project_with_jacobians(k, camera_t, k3)
+        pixels, d_point, d_k = project_with_jacobians(k, camera_t, k3)
+        squares += float(np.sum((pixels - obs.corners) ** 2))
+        rows += pixels.size
+        views += 1
         # camera_T_world Exp(xi): a point moves by R (w x p + v).
-        d_pose = np.concatenate([-np.einsum("mij,jk->mik", d_point @ R, _skews(board_t)),
+        d_pose = np.concatenate([-np.einsum("mij,mjk->mik", d_point @ R, _skews(board_t)),
                                  d_point @ R], axis=2).reshape(-1, 6)
         d_k = d_k.reshape(-1, 9)[:, free]
         Jpp, Jpk, Jkk = d_pose.T @ d_pose, d_pose.T @ d_k, d_k.T @ d_k
         information += Jkk - Jpk.T @ np.linalg.solve(Jpp, Jpk)
+    if pixel_sigma is None:
+        pixel_sigma = np.sqrt(squares / max(rows - 6 * views - 8, 1))
     covariance = np.zeros((9, 9))
     scale = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))
     try:

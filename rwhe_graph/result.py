@@ -30,10 +30,16 @@ class Covariance:
     blocks : {"X": (6, 6), "Z0": (6, 6), ...} - right-perturbation tangent
         ``[rx, ry, rz (rad), tx, ty, tz (dataset units)]``
     variance_scale : the residual variance the blocks were scaled by
+    basis : how the blocks were computed, i.e. which errors they account for
+    intrinsics : how the cameras' intrinsics enter them ("refined with the rest",
+        "calibrateCamera's uncertainty carried in", "taken as exact (given by the
+        dataset)", "held exact")
     """
 
     blocks: dict[str, np.ndarray]
     variance_scale: float
+    basis: str = ""
+    intrinsics: str = ""
 
     def sigma(self, name: str) -> np.ndarray:
         """(6,) one-sigma per axis of ``name`` ("X", "Z0", ...): rad, then dataset units."""
@@ -41,6 +47,7 @@ class Covariance:
 
     def to_dict(self) -> dict:
         return {"tangent": TANGENT, "variance_scale": self.variance_scale,
+                "basis": self.basis, "intrinsics": self.intrinsics,
                 **{n: c.tolist() for n, c in self.blocks.items()},
                 "sigma": {n: self.sigma(n).tolist() for n in self.blocks}}
 
@@ -239,6 +246,8 @@ def summary(doc: dict) -> str:
             s = np.asarray(cov["sigma"][name])
             lines.append(f"1-sigma {name}: rotation {np.degrees(s[:3]).round(4).tolist()} deg,"
                          f" translation {s[3:].round(4).tolist()} {units}")
+        if cov.get("basis"):
+            lines.append(f"(sigmas: {cov['basis']}; intrinsics {cov['intrinsics']})")
     gt = met.get("ground_truth")
     if gt:
         lines.append(f"vs ground truth: X {gt['X']['angle_deg']:.4f} deg {gt['X']['e_t']:.4f}; "

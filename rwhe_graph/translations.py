@@ -18,6 +18,27 @@ def solve_translations(kind, loops, n_cameras, world_R_base, camera_R_hands, wei
     c2 (Eq. 12): t_A - R_Z R_B t~_X - R_Z t_B - t_Z = 0, unknowns t~_X (of X^-1), t_Z.
     ``weights`` per camera scale its rows by sqrt(w_d).
     """
+    A, b = translation_system(kind, loops, n_cameras, camera_R_hands, weights)
+    return poses_of(kind, world_R_base, camera_R_hands, _least_squares(A, b))
+
+
+def poses_of(kind, world_R_base, camera_R_hands, t):
+    """(X, [Z_d]) from the rotations and the solved unknowns ``t`` (3 + 3 D,)."""
+    # c2: t[:3] belongs to X^-1 = [R_X^T, t~], so X = [R_X, -R_X t~].
+    world_T_base = make_pose(world_R_base, t[:3] if kind == "c1" else -world_R_base @ t[:3])
+    return world_T_base, [make_pose(camera_R_hands[d], t[3 + 3 * d: 6 + 3 * d])
+                          for d in range(len(camera_R_hands))]
+
+
+def _least_squares(A, b):
+    if np.linalg.matrix_rank(A) < A.shape[1]:
+        raise CalibrationError("the stops leave the translations unobservable (rank-deficient"
+                               " system); add stops with varied rotations")
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def translation_system(kind, loops, n_cameras, camera_R_hands, weights):
+    """The weighted linear system (A, b) of :func:`solve_translations`: 3 rows a loop."""
     n_unknowns = 3 + 3 * n_cameras
     rows, rhs = [], []
     for lp in loops:
@@ -35,12 +56,4 @@ def solve_translations(kind, loops, n_cameras, world_R_base, camera_R_hands, wei
         w = np.sqrt(weights[lp.camera])
         rows.append(w * block)
         rhs.append(w * target)
-    A, b = np.vstack(rows), np.concatenate(rhs)
-    if np.linalg.matrix_rank(A) < n_unknowns:
-        raise CalibrationError("the stops leave the translations unobservable (rank-deficient"
-                               " system); add stops with varied rotations")
-    t = np.linalg.lstsq(A, b, rcond=None)[0]
-    # c2: t[:3] belongs to X^-1 = [R_X^T, t~], so X = [R_X, -R_X t~].
-    world_T_base = make_pose(world_R_base, t[:3] if kind == "c1" else -world_R_base @ t[:3])
-    return world_T_base, [make_pose(camera_R_hands[d], t[3 + 3 * d: 6 + 3 * d])
-                          for d in range(n_cameras)]
+    return np.vstack(rows), np.concatenate(rhs)

@@ -94,6 +94,9 @@ def test_result_document_contract():
         sigma = np.asarray(doc["covariance"]["sigma"][name])
         np.testing.assert_allclose(sigma, np.sqrt(np.diag(cov)))
         assert np.all(np.degrees(sigma[:3]) < 1.0) and np.all(sigma[3:] < 10.0), (name, sigma)
+    # The blocks say what they account for: c2 estimates its two residual variances apart.
+    assert "rotation and translation" in doc["covariance"]["basis"]
+    assert doc["covariance"]["intrinsics"]
 
 
 def test_half_turns_between_stops_are_not_refused():

@@ -44,3 +44,22 @@ def test_good_views_are_all_kept():
     detected, report = detect(_corner_problem(seed=5))
     assert report.cameras[0].rejected == []
     assert len(detected.pose_stops("camera0")) == 12
+
+
+def test_intrinsics_covariance_matches_calibrate_camera():
+    """Our calibrateCamera information (poses eliminated) gives OpenCV's own standard
+    deviations of the intrinsics (calibrateCameraExtended) to 1e-4."""
+    import cv2
+
+    from rwhe_graph.covariance import intrinsics_covariance
+    from rwhe_graph.simulate import corner_problem
+
+    problem = corner_problem(1, seed=3)
+    sigma = np.sqrt(np.diag(intrinsics_covariance(problem, "camera0")))[[0, 1, 3, 4, 5, 6, 7, 8]]
+    points = problem.board.points
+    stops = problem.corner_stops("camera0")
+    obj = [points[problem.stops[i].observations["camera0"].point_ids].astype(np.float32)
+           for i in stops]
+    img = [problem.stops[i].observations["camera0"].corners.astype(np.float32) for i in stops]
+    out = cv2.calibrateCameraExtended(obj, img, (640, 480), None, None, flags=cv2.CALIB_FIX_K3)
+    np.testing.assert_allclose(sigma, out[5].ravel()[:8], rtol=1e-4)

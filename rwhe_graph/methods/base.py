@@ -62,6 +62,8 @@ class Method:
     uses_start : True when it iterates from the closed-form (or identity) start
     options : its own parameters
     reference : where it comes from (paper equations)
+    holds_intrinsics : it takes the intrinsics as exact, so that calibrateCamera's own
+        uncertainty must be carried into its covariance afterwards (:mod:`..uncertainty`)
     """
 
     name: str
@@ -73,6 +75,7 @@ class Method:
     uses_start: bool = True
     options: tuple[Option, ...] = ()
     reference: str = ""
+    holds_intrinsics: bool = False
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ import numpy as np
 
 from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_skew_priors,
                         calibration_of, pose_values)
-from ..covariance import intrinsics_covariance
+from ..covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
 from ..information import covariances, linearise, redundancy
 from ..keys import KEYS
@@ -73,8 +73,6 @@ RETEST_ROUNDS = 3
 #: A group whose redundancy is below this share of its rows cannot resolve a smaller
 #: sigma (the data do not see that noise): it is held where it is.
 MIN_REDUNDANCY_SHARE = 0.05
-#: Every Cal3DS2 parameter but the skew (OpenCV's model has none).
-FREE_INTRINSICS = [0, 1, 3, 4, 5, 6, 7, 8]
 
 
 @dataclass
@@ -413,9 +411,14 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
     covariance = None
     if inp.covariance:
         blocks = [cov.block(k) for k in joint.pose_keys]
-        if not refine and any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras):
+        carried = not refine and any(c.intrinsics_from == "calibrateCamera"
+                                     for c in problem.cameras)
+        if carried:
             blocks = with_intrinsics_uncertainty(joint, noise, values, used)
-        covariance = {"variance_scale": 1.0, "blocks": blocks}
+        covariance = {"variance_scale": 1.0, "blocks": blocks,
+                      "basis": "information inverse, pixel and robot noise estimated (VCE)"}
+        if carried:
+            covariance["intrinsics"] = "calibrateCamera's uncertainty carried in"
     names = problem.camera_names
     outliers = {"stops": sorted(flags.stops),
                 "images": sorted([i, names[d]] for i, d in flags.images),

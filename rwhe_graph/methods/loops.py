@@ -8,7 +8,7 @@ import gtsam
 import numpy as np
 
 from ..builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
-from ..covariance import pose_covariances
+from ..covariance import LOOP_ROWS, pose_covariances
 from ..errors import CalibrationError
 from ..keys import KEYS
 from ..limits import ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
@@ -43,7 +43,8 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
     values = report.values
     want_cov = inp.covariance if covariance is None else covariance
     per_factor = 6 if kind == "geodesic" else 12
-    cov = pose_covariances(graph, values, keys, per_factor * len(inp.loops)) if want_cov else None
+    cov = pose_covariances(graph, values, keys, per_factor * len(inp.loops),
+                           groups=LOOP_ROWS[kind]) if want_cov else None
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={kind: elapsed}, iterations=report.iterations,
@@ -72,14 +73,15 @@ def _geodesic(inp: MethodInput) -> Solution:
 
 METHODS = [
     Method("c1", "sum ||A_i X - Z B_i||_F^2 over all loops, simultaneous", "loop", "paper",
-           lambda inp: solve_loops("c1", inp), reference="Eq. 5-6, 22"),
+           lambda inp: solve_loops("c1", inp), reference="Eq. 5-6, 22", holds_intrinsics=True),
     Method("c2", "sum ||A_i - Z B_i X^-1||_F^2 over all loops, simultaneous", "loop", "paper",
-           lambda inp: solve_loops("c2", inp), reference="Eq. 9-10"),
+           lambda inp: solve_loops("c2", inp), reference="Eq. 9-10", holds_intrinsics=True),
     Method("geodesic", "sum ||Log((A_i X)^-1 Z B_i)||^2 with rotation / translation sigmas:"
            " the unit-consistent loop error", "loop", "ours", _geodesic,
            options=(Option("geodesic_sigmas", (float(np.degrees(GEODESIC_SIGMAS[0])),
                                                GEODESIC_SIGMAS[1]),
                            "geodesic: expected loop error per stop, rotation (deg) and"
                            " translation (dataset units)", nargs=2,
-                           metavar=("ROT_DEG", "TRANS"), check=_geodesic_sigmas),)),
+                           metavar=("ROT_DEG", "TRANS"), check=_geodesic_sigmas),),
+           holds_intrinsics=True),
 ]

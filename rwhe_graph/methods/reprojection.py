@@ -36,9 +36,11 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
                                  if record_history else None)
     elapsed = time.perf_counter() - t0
     values = report.values
+    # An image's corners share its stop's robot pose error, which neither method models:
+    # cluster by image (the model-based sigma of rp2 covered 0 of 20 at 0.1 deg / 1 mm).
     cov = pose_covariances(graph, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
                            sum(2 * len(im.corners) for im in inp.images),
-                           len(extra)) if covariance else None
+                           len(extra), clustered=True) if covariance else None
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={"rp2" if refine_intrinsics else "rp1": elapsed},
@@ -66,7 +68,7 @@ def _chain(inp: MethodInput, refine: bool) -> Solution:
 METHODS = [
     Method("rp1", "reprojection error of every corner through Z B_i X^-1, intrinsics fixed;"
            " starts from c2", "reprojection", "paper", lambda inp: _chain(inp, False),
-           needs_corners=True, reference="Eq. 16"),
+           needs_corners=True, reference="Eq. 16", holds_intrinsics=True),
     Method("rp2", "as rp1, each camera's intrinsics refined (Cal3DS2); starts from rp1",
            "reprojection", "paper", lambda inp: _chain(inp, True), needs_corners=True,
            reference="Eq. 17"),

@@ -8,13 +8,12 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import add_loop_factors, add_rotation_factors, loop_noise_models, pose_values
+from ..builders import add_rotation_factors
 from ..builders import rotation_values
-from ..covariance import pose_covariances
 from ..geometry import make_pose
 from ..keys import KEYS
 from ..solvers import levenberg_marquardt
-from ..translations import solve_translations
+from ..translations import poses_of, solve_translations, translation_system
 from .base import Method, MethodInput, Solution
 from .loops import history_recorder
 
@@ -38,23 +37,88 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     camera_R_hands = [report.values.atRot3(KEYS.z(d)).matrix() for d in range(n)]
     X, Zs = solve_translations(kind, inp.loops, n, world_R_base, camera_R_hands, weights)
     elapsed = time.perf_counter() - t0
-    cov = None
-    if inp.covariance:
-        # The covariance of the simultaneous c1/c2 cost at the separable solution.
-        loop_graph = gtsam.NonlinearFactorGraph()
-        add_loop_factors(loop_graph, kind, inp.loops, loop_noise_models(kind, weights))
-        cov = pose_covariances(loop_graph, pose_values(X, Zs),
-                               [KEYS.x] + [KEYS.z(d) for d in range(n)], 12 * len(inp.loops))
+    cov = separable_covariance(kind, inp, graph, report.values, weights) \
+        if inp.covariance else None
     return Solution(X, Zs, stages={f"{kind}-separable": elapsed}, iterations=report.iterations,
                     initial_error=report.initial_error, final_error=report.final_error,
                     covariance=cov, history=history)
 
 
+def separable_covariance(kind: str, inp: MethodInput, graph, rotations, weights) -> dict:
+    """The covariance of the separable estimator itself (not of the simultaneous cost).
+
+    Stage 1 gives the rotations delta (Rot3 tangent) with s_R (J^T J)^-1, s_R from the
+    rotation residuals; stage 2 the translation unknowns tau = argmin |A(delta) tau - b|
+    with s_t (A^T A)^-1 given the rotations, plus G Sigma_delta G^T through the rotations
+    (G = d tau / d delta by central differences).  Both map to the poses' tangents by
+    the derivative of (delta, tau) -> (X, Z_d), also by central differences.
+    """
+    n = inp.n_cameras
+    keys = [KEYS.x] + [KEYS.z(d) for d in range(n)]
+    R0 = [rotations.atRot3(k).matrix() for k in keys]
+    # Stage 1: the rotation graph at its optimum.
+    ordering = gtsam.Ordering()
+    for k in keys:
+        ordering.push_back(k)
+    linear = graph.linearize(rotations)
+    J, b = linear.jacobian(ordering)
+    H = J.T @ J
+    p_r = 3 * len(keys)
+    s_r = float(b @ b) / (len(b) - p_r)
+    C_delta = s_r * _inverse(H, "rotations")
+
+    def tau(delta):
+        Rs = [R @ gtsam.Rot3.Expmap(delta[3 * k:3 * k + 3]).matrix() for k, R in enumerate(R0)]
+        A, rhs = translation_system(kind, inp.loops, n, Rs[1:], weights)
+        return np.linalg.lstsq(A, rhs, rcond=None)[0], A, rhs
+
+    t0, A, rhs = tau(np.zeros(p_r))
+    s_t = float(np.sum((A @ t0 - rhs) ** 2)) / (len(rhs) - len(t0))
+    C_tau_given = s_t * _inverse(A.T @ A, "translations")
+    eps = 1e-6
+    G = np.column_stack([(tau(eps * e)[0] - tau(-eps * e)[0]) / (2 * eps) for e in np.eye(p_r)])
+    C = np.block([[C_delta, C_delta @ G.T], [G @ C_delta, C_tau_given + G @ C_delta @ G.T]])
+
+    def poses(theta):
+        delta, t = theta[:p_r], theta[p_r:]
+        Rs = [R @ gtsam.Rot3.Expmap(delta[3 * k:3 * k + 3]).matrix() for k, R in enumerate(R0)]
+        X, Zs = poses_of(kind, Rs[0], Rs[1:], t)
+        return [X] + Zs
+
+    base = poses(np.r_[np.zeros(p_r), t0])
+
+    def tangent(theta):
+        return np.concatenate([gtsam.Pose3.Logmap(gtsam.Pose3(P0).inverse() * gtsam.Pose3(P))
+                               for P0, P in zip(base, poses(theta))])
+
+    theta0 = np.r_[np.zeros(p_r), t0]
+    scale = np.r_[np.full(p_r, 1e-6), np.full(len(t0), 1e-6 * max(1.0, np.abs(t0).max()))]
+    F = np.column_stack([(tangent(theta0 + h * e) - tangent(theta0 - h * e)) / (2 * h)
+                         for h, e in zip(scale, np.eye(len(theta0)))])
+    full = F @ C @ F.T
+    return {"variance_scale": s_t, "variance_components": {"rotation": s_r, "translation": s_t},
+            "blocks": [full[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k in range(len(keys))],
+            "basis": "two stages, the rotation's error carried into the translation"}
+
+
+def _inverse(matrix, what):
+    from ..errors import UnobservableError
+
+    scale = 1.0 / np.sqrt(np.maximum(np.diag(matrix), 1e-300))
+    scaled = matrix * np.outer(scale, scale)
+    eigvals, eigvecs = np.linalg.eigh((scaled + scaled.T) / 2)
+    if eigvals[0] <= 1e-12 * eigvals[-1]:
+        raise UnobservableError(f"the stops leave the {what} unobservable (singular"
+                                " information); use stops with rotations about at least two"
+                                " different axes")
+    return (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
+
+
 METHODS = [
     Method("c1-separable", "rotations by sum ||R_A R_X - R_Z R_B||_F^2 (Rot3 graph), then the"
            " translations by linear least squares", "separable", "paper",
-           lambda inp: solve_separable("c1", inp), reference="Eq. 7-8"),
+           lambda inp: solve_separable("c1", inp), reference="Eq. 7-8", holds_intrinsics=True),
     Method("c2-separable", "rotations by sum ||R_A - R_Z R_B R_X^T||_F^2 (Rot3 graph), then"
            " the translations by linear least squares", "separable", "paper",
-           lambda inp: solve_separable("c2", inp), reference="Eq. 11-12"),
+           lambda inp: solve_separable("c2", inp), reference="Eq. 11-12", holds_intrinsics=True),
 ]

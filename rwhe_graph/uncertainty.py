@@ -1,0 +1,108 @@
+"""calibrateCamera's own uncertainty carried into a method that holds its intrinsics.
+
+A method that takes the intrinsics as exact (c1, c2, geodesic, the separable ones, rp1)
+reports a covariance conditional on them; when calibrateCamera estimated them from the
+same images, their error moves every board pose A_i the same way and bounds Z from
+below (the trust study: 0.2 deg / 1.2 mm, sigmas covering 0-6% of trials).  Here the
+intrinsics are moved along each principal direction of their covariance by one sigma
+each way, the board poses solved again by PnP and the method solved again from its own
+answer; the spread of the answers is added to the covariance (first order:
+Sigma += sum_j g_j g_j^T, g_j the half-difference along direction j).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gtsam
+import numpy as np
+
+from .builders import calibration_of
+from .covariance import FREE_INTRINSICS, intrinsics_covariance
+from .detect import solve_pnp
+from .errors import CalibrationError
+from .measurements import loops_of
+from .problem import Camera, Stop
+
+#: Directions of the intrinsics whose sigma is below this share of the largest are
+#: left out (they move nothing measurable; PnP noise would dominate the difference).
+MIN_DIRECTION_SHARE = 1e-6
+
+#: Step sizes tried, in sigmas: a poorly determined K (weak motions, few views) can leave
+#: +-1 sigma outside the valid intrinsics (a negative focal length); the difference
+#: quotient is first order either way.
+STEPS = (1.0, 0.1, 0.01)
+
+
+def _with_intrinsics(problem, d: int, vector: np.ndarray):
+    """The problem with camera d's Cal3DS2 vector changed and its board poses re-solved."""
+    cam = problem.cameras[d]
+    fx, fy, s, u0, v0, k1, k2, p1, p2 = vector
+    K = np.array([[fx, s, u0], [0.0, fy, v0], [0.0, 0.0, 1.0]])
+    dist = np.r_[k1, k2, p1, p2, cam.dist[4:] if cam.dist is not None else 0.0][:len(
+        cam.dist) if cam.dist is not None else 5]
+    cameras = list(problem.cameras)
+    cameras[d] = Camera(cam.name, cam.image_size, K, dist, cam.intrinsics_from)
+    points = problem.board.points
+    stops = []
+    for stop in problem.stops:
+        seen = dict(stop.observations)
+        obs = seen.get(cam.name)
+        if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
+            seen[cam.name] = dataclasses.replace(
+                obs, camera_T_world=solve_pnp(points[obs.point_ids], obs.corners, K, dist))
+        stops.append(Stop(stop.hand_T_base, seen))
+    return problem.replace(cameras=cameras, stops=stops)
+
+
+def _tangent(solution, base) -> np.ndarray:
+    poses = [solution.X] + list(solution.Zs)
+    return np.concatenate([gtsam.Pose3.Logmap(gtsam.Pose3(b).inverse() * gtsam.Pose3(p))
+                           for b, p in zip(base, poses)])
+
+
+def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], list[str]]:
+    """The covariance blocks of X and each Z_d with calibrateCamera's intrinsics
+    uncertainty added (cameras whose intrinsics came from the dataset are exact), and
+    warnings for directions that could not be carried."""
+    from .methods.base import MethodInput
+
+    problem = inp.problem
+    base = [solution.X] + list(solution.Zs)
+    n = 6 * len(base)
+    extra = np.zeros((n, n))
+    warnings = []
+
+    def answer(d, vector):
+        moved = _with_intrinsics(problem, d, vector)
+        moved_inp = MethodInput(moved, loops_of(moved), (solution.X, list(solution.Zs)),
+                                inp.weights, inp.options, False, False)
+        return _tangent(entry.solve(moved_inp), base)
+
+    for d, cam in enumerate(problem.cameras):
+        if cam.intrinsics_from != "calibrateCamera":
+            continue
+        sigma_k = intrinsics_covariance(problem, cam.name)[np.ix_(FREE_INTRINSICS,
+                                                                     FREE_INTRINSICS)]
+        eigvals, eigvecs = np.linalg.eigh(sigma_k)
+        k0 = np.asarray(calibration_of(cam.K, cam.dist)[0].vector())
+        for value, direction in zip(eigvals, eigvecs.T):
+            if value <= MIN_DIRECTION_SHARE * eigvals.max():
+                continue
+            step = np.zeros(9)
+            step[FREE_INTRINSICS] = np.sqrt(value) * direction
+            for h in STEPS:
+                try:
+                    g = (answer(d, k0 + h * step) - answer(d, k0 - h * step)) / (2 * h)
+                except CalibrationError:
+                    continue
+                extra += np.outer(g, g)
+                break
+            else:
+                warnings.append(
+                    f"camera {cam.name}: its intrinsics are too poorly determined to carry"
+                    " their uncertainty into X and Z (moving them by 1% of a sigma already"
+                    " leaves no valid solution); the sigmas hold them exact - add views with"
+                    " the board tilted and in the image corners, or use the joint method")
+    blocks = solution.covariance["blocks"]
+    return [b + extra[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k, b in enumerate(blocks)], warnings
