@@ -224,6 +224,9 @@ MIN_TESTABLE_REDUNDANCY = 0.1
 #: Flags on more than this share of the stops (or images) mean the noise model does not
 #: fit the data, not that they are outliers: nothing is dropped, and the result warns.
 MAX_FLAGGED_SHARE = 0.3
+#: An image is flagged only when its standardised residual is also this large in pixels
+#: (RMS per coordinate).
+MIN_OUTLIER_RMS_PX = 0.25
 
 
 def standardised(f, cov, used: bool) -> float | None:
@@ -263,7 +266,12 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
         dof = 2 * len(im.corners)
         bound = chi2_isf(tail, dof)
         T = standardised(rows[k], cov, used=(im.stop, im.camera) not in flags.images)
-        if T is not None and T > bound and im.stop not in out.stops:
+        # Significant is not enough: at an estimated 0.03 px, rendering and detection bias
+        # make clean images "fail" at 0.05-0.1 px (datasets/sample); a wrong board misses
+        # by pixels.
+        rms_px = noise.pixel[im.camera] * np.sqrt(T / dof) if T is not None else 0.0
+        if T is not None and T > bound and rms_px > MIN_OUTLIER_RMS_PX \
+                and im.stop not in out.stops:
             out.images.add((im.stop, im.camera))
             out.evidence.append({"stop": im.stop, "camera": names[im.camera],
                                  "test": "the image against the rest", "statistic": T,
