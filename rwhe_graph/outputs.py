@@ -257,10 +257,7 @@ class OutputPlan:
                                        " give each output its own file")
         self._check_target(flag, final)
         self._check_not_input(flag, final)
-        if parent.resolve() not in self._folders:
-            with _locked([parent.resolve()]):
-                sweep(parent.resolve())
-            self._folders.append(parent.resolve())
+        self._sweep_once(parent.resolve())
         temporary = temporary_path(final)
         if os.path.lexists(temporary) and temporary not in LIVE:  # a dead process's
             _remove(temporary)
@@ -271,10 +268,7 @@ class OutputPlan:
         except OSError as exc:
             raise CalibrationError(f"{flag} {shown(path)}: cannot write in {shown(parent)}"
                                    f" ({exc.strerror})") from None
-        LIVE.add(temporary)
-        out = Output(flag, final, temporary)
-        self.outputs.append(out)
-        return out
+        return self._planned(flag, final, temporary)
 
     def new_folder(self, flag: str, path) -> Output:
         """Plan a folder the run creates whole (``rwhe simulate OUT``): it must not exist or
@@ -290,16 +284,23 @@ class OutputPlan:
             what = "a folder that is not empty" if final.is_dir() else "not a folder"
             raise CalibrationError(f"{flag} {shown(path)}: is {what}")
         self._check_not_input(flag, final)
-        if parent.resolve() not in self._folders:
-            with _locked([parent.resolve()]):
-                sweep(parent.resolve())
-            self._folders.append(parent.resolve())
+        self._sweep_once(parent.resolve())
         temporary = temporary_path(final)
         try:
             temporary.mkdir()
         except OSError as exc:
             raise CalibrationError(f"{flag} {shown(path)}: cannot write in {shown(parent)}"
                                    f" ({exc.strerror})") from None
+        return self._planned(flag, final, temporary)
+
+    def _sweep_once(self, folder: Path) -> None:
+        """Remove dead runs' temporaries from ``folder``, the first time it is used."""
+        if folder not in self._folders:
+            with _locked([folder]):
+                sweep(folder)
+            self._folders.append(folder)
+
+    def _planned(self, flag: str, final: Path, temporary: Path) -> Output:
         LIVE.add(temporary)
         out = Output(flag, final, temporary)
         self.outputs.append(out)
