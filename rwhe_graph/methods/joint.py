@@ -367,7 +367,8 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
     else:
         noise = NoiseLevels([0.5] * joint.n, np.radians(0.05) / np.sqrt(3), 0.02 * scale)
     if opts["pixel_noise"] is not None:
-        noise.pixel, noise.pixel_estimated = [opts["pixel_noise"]] * joint.n, False
+        noise.pixel, noise.pixel_estimated = pixel_noise_per_camera(opts["pixel_noise"],
+                                                                    joint.n), False
     floors = (1e-6, 1e-6 * scale)
     kernel, threshold = opts["robust"], opts["robust_threshold"]
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
@@ -445,12 +446,26 @@ def _robot_noise(value):
 
 
 def _pixel_noise(value):
+    """One number of pixels for every camera, or (Python API) a sequence of one per camera."""
     if value is None:
         return None
-    value = float(value)
-    if not (np.isfinite(value) and 0 < value < 1e4):
-        raise CalibrationError(f"pixel noise must be a positive number of pixels, got {value}")
-    return value
+    values = [float(v) for v in np.ravel(np.asarray(value, dtype=float))]
+    for v in values:
+        if not (np.isfinite(v) and 0 < v < 1e4):
+            raise CalibrationError(f"pixel noise must be a positive number of pixels, got {v}")
+    if not values:
+        raise CalibrationError("pixel noise: give a number of pixels (or one per camera)")
+    return values[0] if np.ndim(value) == 0 else tuple(values)
+
+
+def pixel_noise_per_camera(value, n_cameras: int) -> list[float]:
+    """The ``pixel_noise`` option as one level per camera (a number serves every camera)."""
+    if isinstance(value, tuple):
+        if len(value) != n_cameras:
+            raise CalibrationError(f"pixel noise: {len(value)} levels for {n_cameras} cameras;"
+                                   " give one number or one per camera")
+        return list(value)
+    return [value] * n_cameras
 
 
 def _kernel(value):
