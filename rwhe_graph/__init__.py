@@ -23,6 +23,7 @@ loops_of, corner_images, loops_per_camera : a problem's measurements in the pape
 closed_form_start, starting_point : initial X and Z_d
 levenberg_marquardt, pose_covariances : the solver and covariance steps
 CalibrationError : the one exception for bad input and degenerate data
+OnlineCalibrator : calibration while collecting (ISAM2, stop by stop; see rwhe_graph.online)
 """
 
 from .builders import (ImageCorners, Loop, add_intrinsics, add_loop_factors,
@@ -36,6 +37,7 @@ from .errors import CalibrationError
 from .frames import EYE_IN_HAND, EYE_TO_HAND, Mount
 from .keys import KEYS, Keys
 from .methods import METHODS, Method
+from .online import OnlineCalibrator
 from .problem import Camera, Observation, Problem, Stop
 from .readers import READERS, load_dataset
 from .result import Result
@@ -50,4 +52,4 @@ __all__ = ["calibrate", "Result", "load_dataset", "READERS", "Problem", "Stop", 
            "add_intrinsics", "calibration_of", "camera_weights", "loop_noise",
            "loop_noise_models", "pose_values", "loops_of", "corner_images", "loops_per_camera",
            "closed_form_start", "starting_point", "levenberg_marquardt", "pose_covariances",
-           "CalibrationError", "__version__"]
+           "CalibrationError", "OnlineCalibrator", "__version__"]
