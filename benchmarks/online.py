@@ -15,6 +15,7 @@ itself against it, in its sigmas.
 """
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -24,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph import calibrate  # noqa: E402
-from rwhe_graph.online import OnlineCalibrator  # noqa: E402
-from rwhe_graph.simulate import corner_problem  # noqa: E402
+from rwhe_graph import calibrate
+from rwhe_graph.online import OnlineCalibrator
+from rwhe_graph.simulate import corner_problem
 
 
 def tangent_difference(a, b) -> np.ndarray:
@@ -37,7 +38,7 @@ def tangent_difference(a, b) -> np.ndarray:
 def windows(n_stops: int, started: int):
     edges = [started + 1, 50, 100, 150, 200, 250, 300, 400, 600, 1000]
     edges = [e for e in edges if e <= n_stops] + [n_stops]
-    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    return [(a, b) for a, b in itertools.pairwise(edges) if b > a]
 
 
 def main():
