@@ -89,19 +89,25 @@ class Noise:
 
     pixel : per camera, px per image coordinate; rotation : the robot's, rad per axis;
     translation : the robot's, dataset units per axis (both in the hand frame, as
-    :meth:`~rwhe_graph.frames.Mount.robot_noise_whitening`); estimated : by the start's
-    variance components (False: given).
+    :meth:`~rwhe_graph.frames.Mount.robot_noise_whitening`); robot_estimated,
+    pixel_estimated : by the start's variance components (False: given).
     """
 
     pixel: tuple[float, ...]
     rotation: float
     translation: float
-    estimated: bool = True
+    robot_estimated: bool = True
+    pixel_estimated: bool = True
+
+    @property
+    def estimated(self) -> bool:
+        return self.robot_estimated or self.pixel_estimated
 
     def to_dict(self) -> dict:
         return {"pixel_px": [float(p) for p in self.pixel],
                 "robot_rotation_deg": float(np.degrees(self.rotation)),
-                "robot_translation": float(self.translation), "estimated": self.estimated,
+                "robot_translation": float(self.translation),
+                "robot_estimated": self.robot_estimated, "pixel_estimated": self.pixel_estimated,
                 "meaning": "1-sigma per image coordinate (pixels), and per axis of the robot's"
                            " pose error in the hand frame (rotation deg, translation in"
                            " dataset units), held from the start on"}
@@ -607,8 +613,8 @@ class OnlineCalibrator:
     def _start(self, problem: Problem, posed: list[int], solution) -> None:
         doc = solution.noise
         self.noise = Noise(tuple(doc["pixel_px"]), np.radians(doc["robot_rotation_deg"]),
-                           doc["robot_translation"], bool(doc["robot_estimated"] or
-                                                          doc["pixel_estimated"]))
+                           doc["robot_translation"], bool(doc["robot_estimated"]),
+                           bool(doc["pixel_estimated"]))
         refine = self.options["refine_intrinsics"]
         self._calibrations = [calibration_of(c.K, c.dist) for c in self.cameras]
         params = gtsam.ISAM2Params()
@@ -825,6 +831,49 @@ class OnlineCalibrator:
                 return update.estimate
         return None
 
+    # -- where next --------------------------------------------------------------------
+
+    def suggestion_state(self):
+        """The calibration so far for :func:`rwhe_graph.suggest.rank`: the ISAM2 estimate,
+        the held noise levels and the information of X, the Z_d and (refined) the
+        intrinsics - the inverse of ISAM2's joint marginal covariance (every stop's pose,
+        marginalised ones included, eliminated; the skew, held by its prior, dropped)."""
+        from .suggest import FREE_INTRINSICS, CalibrationState, _inverse
+
+        if self._isam is None:
+            raise CalibrationError(f"{self.source}: the online calibration has not started"
+                                   " yet: " + (self.updates[-1].message if self.updates
+                                               else "no stops"))
+        refine = self.options["refine_intrinsics"]
+        n = len(self.cameras)
+        keys = self._global_keys() + ([KEYS.k(d) for d in range(n)] if refine else [])
+        joint = self._isam.jointMarginalCovariance(keys)
+        dims = [6] * (1 + n) + ([9] * n if refine else [])
+        blocks = [[joint.at(a, b) for b in keys] for a in keys]
+        full = np.block(blocks)
+        keep = np.r_[np.arange(6 * (1 + n)), [6 * (1 + n) + 9 * d + j for d in range(n)
+                                              for j in FREE_INTRINSICS]] \
+            if refine else np.arange(sum(dims))
+        covariance = full[np.ix_(keep, keep)]
+        cameras = [Camera(c.name, self._sizes.get(c.name) or c.image_size, K, dist,
+                          c.intrinsics_from)
+                   for c, (K, dist) in zip(self.cameras, self._intrinsics_now())]
+        X = self._isam.calculateEstimatePose3(KEYS.x).matrix()
+        Zs = [self._isam.calculateEstimatePose3(KEYS.z(d)).matrix() for d in range(n)]
+        return CalibrationState(self.board, self.mount, cameras, X, Zs, list(self.noise.pixel),
+                                self.noise.rotation, self.noise.translation, refine,
+                                _inverse(covariance))
+
+    def suggest(self, candidates, count: int, criterion: str = "d-optimal"):
+        """Rank candidate robot poses (a sequence of hand_T_base (4, 4), dataset units) by
+        what they would add to the calibration so far, greedily for ``count`` picks:
+        :func:`rwhe_graph.suggest.rank` on :meth:`suggestion_state`."""
+        from .suggest import rank
+
+        return rank(self.suggestion_state(), [_pose(c, f"candidate {k}")
+                                              for k, c in enumerate(candidates)],
+                    count, criterion)
+
     # -- the end -----------------------------------------------------------------------
 
     def batch_options(self) -> dict:
@@ -895,6 +944,57 @@ class OnlineCalibrator:
     def history(self) -> list[dict]:
         """Every update as a document (result.json's ``online`` list)."""
         return [u.to_dict() for u in self.updates]
+
+    def summary_document(self) -> dict:
+        """How the online run went (result.json's ``online_mode``)."""
+        tracked = [u.solve_seconds for u in self.updates[(self.started_at or 0) + 1:]]
+        return {"started_at": self.started_at,
+                "noise": None if self.noise is None else self.noise.to_dict(),
+                "window": self.window,
+                "final": "one batch Levenberg-Marquardt solve of the plain graph (held noise"
+                         " levels, no robust kernel, nothing dropped) from the ISAM2 estimate",
+                "final_iterations": getattr(self, "final_iterations", None),
+                "update_ms_median": float(np.median(tracked) * 1000) if tracked else None,
+                "rejected_detections": list(self._rejected),
+                "batch_options": self.batch_options() if self.noise is not None else None}
+
+    def result(self, ground_truth: dict | None = None, start_time: float | None = None):
+        """The final estimate (:meth:`finish`, run if needed) as a
+        :class:`~rwhe_graph.result.Result` of the joint method, with its metrics;
+        ``ground_truth`` (a dataset's, one entry per stop) adds errors against it."""
+        from .metrics import evaluate
+        from .observability import weak_directions
+        from .result import Covariance, OptimizerReport, Result, Timing
+
+        if self.noise is None:
+            raise CalibrationError(
+                f"{self.source}: the online calibration never started: "
+                + (self.updates[-1].message if self.updates else "no stops"))
+        t0 = time.perf_counter()
+        final = self.final or self.finish()
+        finish_s = time.perf_counter() - t0
+        problem = self.problem
+        refine = self.options["refine_intrinsics"]
+        problem = problem.replace(cameras=[
+            Camera(c.name, c.image_size, K, dist, "refined" if refine else c.intrinsics_from)
+            for c, (K, dist) in zip(problem.cameras, final.intrinsics)],
+            ground_truth=ground_truth)
+        metrics, triangulated = evaluate(problem, final.X, final.Zs, self.robot_poses())
+        covariance = Covariance(dict(final.covariance), 1.0)
+        warnings = weak_directions(covariance.blocks, problem.board.scale, problem.units)
+        warnings += [f"stop {r['stop']} {r['camera']}: detection rejected: {r['reason']}"
+                     for r in self._rejected]
+        solve = sum(u.solve_seconds for u in self.updates) + finish_s
+        total = sum(u.seconds for u in self.updates) + finish_s
+        timing = Timing(detection=total - solve, intrinsics=0.0, solve=solve,
+                        total=(time.perf_counter() - start_time) if start_time else total,
+                        solve_stages={"online_updates": solve - finish_s, "finish": finish_s})
+        outliers = {"stops": [], "images": [], "dropped": False, "evidence": [],
+                    "note": "outlier dropping is a batch feature: the online graph keeps every"
+                            " stop (with the robust kernel on its prior while collecting)"}
+        return Result("joint", problem, final.X, final.Zs, metrics, covariance, timing,
+                      OptimizerReport(self.final_iterations), None, "closed-form",
+                      triangulated, warnings, self.noise.to_dict(), outliers)
 
 
 def replay(problem: Problem, progress=None, **options) -> OnlineCalibrator:

@@ -335,6 +335,77 @@ def corner_problem(n_cameras: int = 1, seed: int = 0, n_stops: int = 20,
     return detect(problem)[0] if detected else problem
 
 
+def corners_at(board: Target, cameras, X, Zs, hand_T_base, mount: str | Mount = "eye-in-hand",
+               pixel_noise: float = 0.0, rng: np.random.Generator | None = None,
+               partial: bool = False, pad: float = 12.0) -> dict:
+    """The corners each camera sees from one robot pose, as the simulator draws them.
+
+    Parameters
+    ----------
+    board : the target; cameras : list of Camera with K, dist and image_size (pixels)
+    X, Zs : (4, 4) arrays - the true paper's X and each Z_d (eye-in-hand world_T_base,
+        camera_T_hand), dataset units
+    hand_T_base : (4, 4) array - the robot's true pose (robot base -> hand)
+    pixel_noise : Gaussian noise added per coordinate, px (needs ``rng``)
+    partial : accept views that cut the board (targets that allow partial views)
+    pad : the points must lie this far inside the image, px
+
+    Returns
+    -------
+    {camera name: (point ids (k,), pixels (k, 2))} for the cameras that see the board
+    (whole, or with ``partial`` in part), none for the others.
+    """
+    mount = mount_named(mount)
+    B = mount.robot_pose(np.asarray(hand_T_base, float))
+    X_inv = invert(np.asarray(X, float))
+    out = {}
+    for cam, Z in zip(cameras, Zs):
+        seen = _sees_board(np.asarray(Z, float) @ B @ X_inv, cam.K, cam.dist, board,
+                           cam.image_size, pad, partial)
+        if seen is None:
+            continue
+        ids, px = seen
+        if pixel_noise > 0:
+            px = px + rng.normal(scale=pixel_noise, size=px.shape)
+        out[cam.name] = (ids, px)
+    return out
+
+
+def look_at(camera_center, target, down_hint) -> np.ndarray:
+    """(4, 4) camera_T_board of a camera at ``camera_center`` (board frame, dataset units)
+    looking at ``target``, its image's down direction (y) towards ``down_hint``."""
+    z = np.asarray(target, float) - camera_center
+    z /= np.linalg.norm(z)
+    y = down_hint - z * (down_hint @ z)
+    y /= np.linalg.norm(y)
+    return invert(make_pose(np.column_stack([np.cross(y, z), y, z]), camera_center))
+
+
+def workspace_poses(rng: np.random.Generator, board: Target, X, Zs,
+                    mount: str | Mount = "eye-in-hand", n: int = 60,
+                    max_tilt_deg: float = 65.0, distance=(300.0, 1000.0)) -> list[np.ndarray]:
+    """``n`` true robot poses (hand_T_base, (4, 4)) across the workspace in front of the
+    board: camera 0 aimed near the board's centre from up to ``max_tilt_deg`` off its
+    normal, ``distance`` (dataset units) away, rolled up to 45 degrees - candidate stops
+    of which some do not see the board (:func:`corners_at` says which)."""
+    mount = mount_named(mount)
+    centre = np.r_[board.points[:, :2].mean(axis=0), 0.0]
+    width = np.ptp(board.points[:, 0]) + board.scale
+    out = []
+    for _ in range(n):
+        tilt = np.radians(rng.uniform(0, max_tilt_deg))
+        azimuth = rng.uniform(0, 2 * np.pi)
+        view = np.array([np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth),
+                         -np.cos(tilt)])
+        target = centre + np.r_[rng.normal(scale=0.25 * width, size=2), 0.0]
+        roll = np.radians(rng.uniform(-45, 45))
+        A = look_at(target + rng.uniform(*distance) * view, target,
+                    np.array([np.sin(roll), -np.cos(roll), 0.0]))
+        out.append(mount.hand_T_base(invert(np.asarray(Zs[0], float)) @ A @
+                                     np.asarray(X, float)))
+    return out
+
+
 def write_rendered(cfg: RenderConfig, folder) -> Problem:
     """Render and write in the paper's layout plus ``ground_truth.json`` (a target or a
     mount the paper's layout cannot hold adds ``dataset.json``, the native layout)."""
