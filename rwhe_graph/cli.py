@@ -19,7 +19,7 @@ from pathlib import Path
 from .errors import CalibrationError
 
 #: Subcommands that can write a rerun recording.
-RECORDING_COMMANDS = ("calibrate", "compare", "experiment")
+RECORDING_COMMANDS = ("calibrate", "compare", "experiment", "suggest")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -175,18 +175,124 @@ def cmd_calibrate(args) -> int:
         preload = _preload_rerun() if sink else None
         from .search import ProgressBar
         method = None if args.method == "auto" else args.method
-        result = calibrate(problem, method, start=args.start, weights=not args.no_weights,
-                           distortion=args.distortion, record_history=sink is not None,
-                           jobs=args.jobs, progress=None if args.quiet else ProgressBar(),
-                           **own)
+        online = None
+        if not args.online and (args.window is not None or args.min_stops is not None):
+            raise CalibrationError("--window and --min-stops apply to --online only")
+        if args.online:
+            online, result = _calibrate_online(args, problem, own)
+        else:
+            result = calibrate(problem, method, start=args.start, weights=not args.no_weights,
+                               distortion=args.distortion, record_history=sink is not None,
+                               jobs=args.jobs, progress=None if args.quiet else ProgressBar(),
+                               **own)
         if result_file is not None:
-            result_file.write_text(json_text(result.to_json()))
+            doc = result.to_json()
+            if online is not None:
+                doc["online"] = online.history()
+                doc["online_mode"] = online.summary_document()
+            result_file.write_text(json_text(doc))
         if sink:
             from .viz import log_calibration
             preload.join()
-            log_calibration(result, sink)
+            log_calibration(result, sink, online=None if online is None else online.history())
         plan.publish()
     _say(args, sink, result.summary())
+    if args.output:
+        _say(args, sink, f"wrote {args.output}")
+    _wrote(args, sink)
+    return 0
+
+
+def _calibrate_online(args, problem, own):
+    """``calibrate --online``: the stops replayed one by one through an OnlineCalibrator."""
+    import time
+
+    from .online import replay
+
+    t0 = time.perf_counter()
+    if args.method not in ("auto", "joint"):
+        raise CalibrationError(f"--online runs the joint method, not {args.method}: drop"
+                               " --method or give --method joint")
+    unsupported = sorted(set(own) - {"robot_noise", "pixel_noise", "refine_intrinsics",
+                                     "robust", "robust_threshold"})
+    if unsupported:
+        flags = ", ".join("--" + n.replace("_", "-") for n in unsupported)
+        raise CalibrationError(f"{flags}: not available with --online (the online graph has"
+                               " no outlier dropping and starts from the closed form)")
+    if args.start != "closed-form":
+        raise CalibrationError("--online starts from the closed form; drop --start")
+    options = dict(own)
+    if args.window is not None:
+        options["window"] = None if args.window == 0 else args.window
+    if args.min_stops is not None:
+        options["min_stops"] = args.min_stops
+
+    def progress(update):
+        if not args.quiet:
+            print(f"stop {update.stop}: {update.message}", file=sys.stderr, flush=True)
+
+    online = replay(problem, progress=progress, distortion=args.distortion, **options)
+    return online, online.result(problem.ground_truth, start_time=t0)
+
+
+def cmd_suggest(args) -> int:
+    """``rwhe suggest``: rank candidate robot poses by what they would add."""
+    import json
+
+    import numpy as np
+
+    from .detect import detect
+    from .suggest import read_candidates, rank, sample_candidates, state_of
+    from .writers import json_text
+
+    sink = _sink(args)
+    if args.count < 1:
+        raise CalibrationError(f"--count: give a positive number of picks, not {args.count}")
+    with _plan(args) as plan:
+        order_file = plan.file("--output", args.output) if args.output else None
+        sink = _planned_sink(plan, sink)
+        problem = _loaded(args, plan)
+        problem, _ = detect(problem, distortion=args.distortion, jobs=args.jobs)
+        state = state_of(problem, robot_noise=args.robot_noise, pixel_noise=args.pixel_noise)
+        if args.candidates:
+            path = Path(args.candidates)
+            try:
+                document = json.loads(path.read_text())
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise CalibrationError(f"{path}: not a candidates JSON file ({exc})") from None
+            candidates = read_candidates(document, str(path))
+            sampled = False
+        else:
+            n = args.samples or max(60, 6 * args.count)
+            candidates = sample_candidates(state, problem, n, np.random.default_rng(args.seed))
+            sampled = True
+        ranking = rank(state, candidates, args.count, args.criterion)
+        doc = ranking.to_dict(problem.camera_names)
+        doc["criterion"] = args.criterion
+        if sampled:
+            doc["candidates"] = {"hand_T_base": [c.tolist() for c in candidates],
+                                 "sampled": f"around the stops so far, seed {args.seed}"}
+        if order_file is not None:
+            order_file.write_text(json_text(doc))
+        if sink:
+            from .viz import log_suggestion
+            log_suggestion(state, candidates, ranking, sink)
+        plan.publish()
+    lines = [f"{len(candidates)} candidate stops ({'sampled' if sampled else args.candidates}),"
+             f" {sum(bool(v) for v in ranking.visible)} from which a camera sees the board"]
+    names = ["X"] + [f"Z{d}" for d in range(len(problem.cameras))]
+
+    def largest(sigma):
+        return ", ".join(f"{n} {np.degrees(max(sigma[n][:3])):.4f} deg"
+                         f" {max(sigma[n][3:]):.4g} {problem.units}" for n in names)
+
+    lines.append(f"now: largest 1-sigma {largest(ranking.current_sigma)}")
+    for r, (k, gain, sigma) in enumerate(zip(ranking.order, ranking.gain,
+                                             ranking.expected_sigma)):
+        lines.append(f"pick {r + 1}: candidate {k} (gain {gain:.2f} nats) -> {largest(sigma)}")
+    if len(ranking.order) < args.count:
+        lines.append(f"only {len(ranking.order)} candidates add anything")
+    _say(args, sink, "\n".join(lines))
     if args.output:
         _say(args, sink, f"wrote {args.output}")
     _wrote(args, sink)
@@ -447,9 +553,59 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                              metavar=option.metavar, default=None, help=option.help + shown)
     cal.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="processes that search the images (default: every core)")
+    cal.add_argument("--online", action="store_true",
+                     help="replay the stops one by one through the online calibrator (the"
+                     " joint method in ISAM2, rwhe_graph.OnlineCalibrator): a line per stop,"
+                     " and result.json's \"online\" list holds the estimate and sigmas after"
+                     " each stop; the final estimate is the batch joint's with the noise"
+                     " levels it fixed at its start")
+    cal.add_argument("--window", type=int, default=None, metavar="N",
+                     help="--online: the newest stops whose robot poses stay ISAM2 variables"
+                     " (default 10; 0 keeps every stop)")
+    cal.add_argument("--min-stops", type=int, default=None, metavar="N",
+                     help="--online: stops with the board before the first solve (default 10,"
+                     " 3 when --robot-noise and --pixel-noise are both given)")
     cal.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_recording(cal, recording_flags_for == "calibrate", "the calibration")
     cal.set_defaults(func=cmd_calibrate)
+
+    sug = sub.add_parser("suggest", help="rank candidate robot stops by what they would add",
+                         description="Calibrate the stops so far (the joint method), then rank"
+                         " candidate robot poses by the expected information gain on X and"
+                         " every Z: each candidate's board views are predicted through the"
+                         " estimate (a camera that would not see the whole board adds"
+                         " nothing) and the picks are made greedily by log det of the"
+                         " posterior covariance. Prints the picks with the 1-sigma expected"
+                         " after each.")
+    sug.add_argument("dataset", help="dataset folder: the stops so far")
+    sug.add_argument("--candidates", metavar="POSES",
+                     help="JSON file {\"hand_T_base\": [4x4, ...]} or {\"base_T_hand\": [...]}"
+                     " (dataset units); default: sampled around the stops so far")
+    sug.add_argument("--count", type=int, default=5, metavar="K", help="picks (default 5)")
+    sug.add_argument("-o", "--output", metavar="FILE",
+                     help="write {\"order\": [candidate indices, best first],"
+                     " \"expected_sigma\": [...], ...} here (atomically)")
+    sug.add_argument("--criterion", default="d-optimal", choices=("d-optimal", "groups"),
+                     help="d-optimal: log det of the joint covariance of X and the Z_d"
+                     " (default); groups: the sum of log dets of every rotation and"
+                     " translation block")
+    sug.add_argument("--samples", type=int, default=None, metavar="N",
+                     help="candidates to sample without --candidates (default max(60, 6 K))")
+    sug.add_argument("--seed", type=int, default=0, help="seed of the sampled candidates")
+    sug.add_argument("--robot-noise", type=float, nargs=2, default=None,
+                     metavar=("DEG", "UNITS"), help="the robot's noise per axis (default:"
+                     " estimated, as the joint method does)")
+    sug.add_argument("--pixel-noise", type=float, default=None, metavar="PX",
+                     help="the corners' noise (default: estimated)")
+    sug.add_argument("--mount", choices=MOUNTS, help="override the dataset's mount")
+    _add_allow_outside(sug)
+    sug.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
+                     help="lens model for intrinsic calibration")
+    sug.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="processes that search the images (default: every core)")
+    sug.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    _add_recording(sug, recording_flags_for == "suggest", "the candidates")
+    sug.set_defaults(func=cmd_suggest)
 
     view = sub.add_parser("view", help="open a recording in the rerun viewer",
                           description="Replay a recording written with --rerun (same as"

@@ -403,8 +403,71 @@ def log_outliers(rec, rr, result, paths: Paths):
                                        f" {e['bound']:.3g} ({e['meaning']})", level="WARN"))
 
 
-def log_calibration(result, target, images: bool = True):
-    """Record one calibration to ``target``: a path (an .rrd file) or a :class:`Sink`."""
+def log_online(rec, rr, history: list[dict]):
+    """The online mode's updates (``OnlineCalibrator.history()``) on the stop timeline: a
+    text line per stop (what it did or waits for), and once started the largest 1-sigma
+    of each unknown (rotation deg, translation) and each translation of the unknowns."""
+    for update in history:
+        rec.set_time(STOP_TIMELINE, sequence=int(update["stop"]))
+        rec.log("online/log", rr.TextLog(f"stop {update['stop']}: {update['message']}",
+                                         level="INFO" if update["initialised"] else "DEBUG"))
+        for name, values in update.get("sigma", {}).items():
+            sigma = np.asarray(values)
+            rec.log(f"online/sigma/{name}/rotation_deg", rr.Scalars(np.degrees(sigma[:3]).max()))
+            rec.log(f"online/sigma/{name}/translation", rr.Scalars(sigma[3:].max()))
+        for key, value in update.items():
+            shape = np.shape(value) if key not in ("sigma", "intrinsics", "residuals") else ()
+            if len(shape) < 2 or shape[-2:] != (4, 4):
+                continue
+            for d, matrix in enumerate(np.reshape(value, (-1, 4, 4))):
+                entity = f"online/{key}" + (f"/{d}" if len(shape) == 3 else "")
+                for axis, t in zip("xyz", matrix[:3, 3]):
+                    rec.log(f"{entity}/t{axis}", rr.Scalars(float(t)))
+
+
+def log_candidates(rec, rr, state, candidates, ranking, root: str = "suggest"):
+    """Each candidate stop as the point where camera 0 (or the first camera that would see
+    the board) would stand, in the board's frame, coloured by its gain alone (grey: sees
+    nothing; dark to bright yellow), the picks labelled by their rank."""
+    from .geometry import invert
+
+    gains = np.asarray(ranking.first_gain, float)
+    top = gains.max() if gains.size and gains.max() > 0 else 1.0
+    rank_of = {k: r for r, k in enumerate(ranking.order)}
+    positions, colors, labels = [], [], []
+    for k, hand_T_base in enumerate(candidates):
+        d = ranking.visible[k][0] if ranking.visible[k] else 0
+        B = state.mount.robot_pose(np.asarray(hand_T_base, float))
+        board_T_camera = invert(state.Zs[d] @ B @ invert(state.X))
+        positions.append(board_T_camera[:3, 3])
+        if not ranking.visible[k]:
+            colors.append([120, 120, 120])
+        else:
+            level = gains[k] / top
+            colors.append([int(60 + 195 * level), int(40 + 180 * level), 30])
+        labels.append(f"candidate {k}" + (f": pick {rank_of[k] + 1}" if k in rank_of else "")
+                      + f" (gain {gains[k]:.2f})")
+    rec.log(f"{root}/candidates", rr.Points3D(
+        positions, colors=colors, labels=labels,
+        radii=[3.0 * state.board.scale / 25.0 if k in rank_of else 1.5 * state.board.scale
+               / 25.0 for k in range(len(positions))]), static=True)
+    rec.log(f"{root}/board", rr.Points3D(state.board.points, colors=[255, 255, 255],
+                                          radii=0.5 * state.board.scale / 25.0), static=True)
+
+
+def log_suggestion(state, candidates, ranking, target):
+    """Record a ranking (``rwhe suggest --rerun``): the candidates and the board."""
+    rr = _rr()
+    rec = rr.RecordingStream(APP_ID + "-suggest")
+    import rerun.blueprint as rrb
+
+    _emit(rec, target, rrb.Blueprint(rrb.Spatial3DView(origin="suggest", name="candidates")),
+          lambda: log_candidates(rec, rr, state, candidates, ranking))
+
+
+def log_calibration(result, target, images: bool = True, online: list[dict] | None = None):
+    """Record one calibration to ``target``: a path (an .rrd file) or a :class:`Sink`;
+    ``online``: the online mode's updates (:func:`log_online`)."""
     rr, p = _rr(), result.problem
     paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
 
@@ -415,6 +478,8 @@ def log_calibration(result, target, images: bool = True):
         log_loop_errors(rec, rr, result)
         log_uncertainty(rec, rr, result, paths)
         log_outliers(rec, rr, result, paths)
+        if online:
+            log_online(rec, rr, online)
 
     _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
 
