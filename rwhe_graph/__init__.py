@@ -17,27 +17,34 @@ Problem, Stop, Observation, Camera : the data model
 Target, Chessboard, Detection, TARGETS : calibration targets
 METHODS, Method : the method registry
 Mount, EYE_IN_HAND, EYE_TO_HAND : which frames A, B, X, Z are
-Keys, Loop, ImageCorners, add_loop_factors, add_reprojection_factors, ... : factor
-    builders for your own gtsam graph (see also the ``factors`` package)
+Keys, Loop, ImageCorners, add_loop_factors, add_reprojection_factors,
+    add_joint_reprojection_factors, add_robot_priors, ... : factor builders for your own
+    gtsam graph, with your keys and noise models (see also the ``factors`` package and
+    examples/mobile_manipulator.py)
 loops_of, corner_images, loops_per_camera : a problem's measurements in the paper's symbols
-closed_form_start, starting_point : initial X and Z_d
+closed_form_start, starting_point, opencv_robot_world_hand_eye : initial X and Z_d
+find_target, solve_pnp : the board's corners in an image, and its pose from them
 levenberg_marquardt, pose_covariances : the solver and covariance steps
 CalibrationError : the one exception for bad input and degenerate data
 OnlineCalibrator : calibration while collecting (ISAM2, stop by stop; see rwhe_graph.online)
+rank_candidates : the next best stops (rwhe_graph.suggest.rank; ``OnlineCalibrator.suggest``)
 """
 
-from .builders import (ImageCorners, Loop, add_intrinsics, add_loop_factors,
-                       add_reprojection_factors, add_rotation_factors, calibration_of,
-                       camera_weights, loop_noise, loop_noise_models, pose_values)
+from .builders import (ImageCorners, Loop, add_intrinsics, add_joint_reprojection_factors,
+                       add_loop_factors, add_reprojection_factors, add_robot_priors,
+                       add_rotation_factors, calibration_of, camera_weights, loop_noise,
+                       loop_noise_models, pose_values)
 from .calibrate import calibrate
 from .covariance import pose_covariances
-from .init import closed_form_start, starting_point
+from .detect import find_target, solve_pnp
+from .init import closed_form_start, opencv_robot_world_hand_eye, starting_point
 from .measurements import corner_images, loops_of, loops_per_camera
 from .errors import CalibrationError
 from .frames import EYE_IN_HAND, EYE_TO_HAND, Mount
 from .keys import KEYS, Keys
 from .methods import METHODS, Method
 from .online import OnlineCalibrator
+from .suggest import rank as rank_candidates
 from .problem import Camera, Observation, Problem, Stop
 from .readers import READERS, load_dataset
 from .result import Result
@@ -49,7 +56,9 @@ __all__ = ["calibrate", "Result", "load_dataset", "READERS", "Problem", "Stop", 
            "Camera", "Target", "Chessboard", "Detection", "TARGETS", "METHODS", "Method",
            "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "Keys", "KEYS", "Loop", "ImageCorners",
            "add_loop_factors", "add_rotation_factors", "add_reprojection_factors",
-           "add_intrinsics", "calibration_of", "camera_weights", "loop_noise",
-           "loop_noise_models", "pose_values", "loops_of", "corner_images", "loops_per_camera",
-           "closed_form_start", "starting_point", "levenberg_marquardt", "pose_covariances",
-           "CalibrationError", "OnlineCalibrator", "__version__"]
+           "add_joint_reprojection_factors", "add_robot_priors", "add_intrinsics",
+           "calibration_of", "camera_weights", "loop_noise", "loop_noise_models", "pose_values",
+           "loops_of", "corner_images", "loops_per_camera", "closed_form_start",
+           "opencv_robot_world_hand_eye", "starting_point", "find_target", "solve_pnp",
+           "levenberg_marquardt", "pose_covariances", "CalibrationError", "OnlineCalibrator",
+           "rank_candidates", "__version__"]

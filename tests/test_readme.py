@@ -15,10 +15,10 @@ def _python_blocks():
 
 
 def test_readme_has_python_examples():
-    assert len(_python_blocks()) >= 2
+    assert len(_python_blocks()) >= 3
 
 
-@pytest.mark.parametrize("index", range(2))
+@pytest.mark.parametrize("index", range(3))
 def test_readme_python_example_runs(index):
     code = _python_blocks()[index]
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
