@@ -178,7 +178,18 @@ def cmd_calibrate(args) -> int:
         online = None
         if not args.online and (args.window is not None or args.min_stops is not None):
             raise CalibrationError("--window and --min-stops apply to --online only")
-        if args.online:
+        if args.online and sink:
+            from .viz import log_calibration_live
+            preload.join()
+            runs = []
+
+            def run(log_update):
+                runs.append(_calibrate_online(args, problem, own, log_update))
+                return runs[0][1]
+
+            log_calibration_live(problem, sink, run)
+            online, result = runs[0]
+        elif args.online:
             online, result = _calibrate_online(args, problem, own)
         else:
             result = calibrate(problem, method, start=args.start, weights=not args.no_weights,
@@ -191,10 +202,10 @@ def cmd_calibrate(args) -> int:
                 doc["online"] = online.history()
                 doc["online_mode"] = online.summary_document()
             result_file.write_text(json_text(doc))
-        if sink:
+        if sink and online is None:
             from .viz import log_calibration
             preload.join()
-            log_calibration(result, sink, online=None if online is None else online.history())
+            log_calibration(result, sink)
         plan.publish()
     _say(args, sink, result.summary())
     if args.output:
@@ -203,8 +214,9 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _calibrate_online(args, problem, own):
-    """``calibrate --online``: the stops replayed one by one through an OnlineCalibrator."""
+def _calibrate_online(args, problem, own, log_update=None):
+    """``calibrate --online``: the stops replayed one by one through an OnlineCalibrator
+    (``log_update(document)`` after each: the live recording)."""
     import time
 
     from .online import replay
@@ -228,6 +240,8 @@ def _calibrate_online(args, problem, own):
         options["min_stops"] = args.min_stops
 
     def progress(update):
+        if log_update is not None:
+            log_update(update.to_dict())
         if not args.quiet:
             print(f"stop {update.stop}: {update.message}", file=sys.stderr, flush=True)
 

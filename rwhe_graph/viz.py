@@ -472,16 +472,37 @@ def log_calibration(result, target, images: bool = True, online: list[dict] | No
     paths, rec = Paths(p.mount), rr.RecordingStream(APP_ID)
 
     def log_all():
-        _log_main(rec, rr, result, paths, images)
-        log_history(rec, rr, result, paths)
-        log_rae(rec, rr, result)
-        log_loop_errors(rec, rr, result)
-        log_uncertainty(rec, rr, result, paths)
-        log_outliers(rec, rr, result, paths)
+        _log_result(rec, rr, result, paths, images)
         if online:
             log_online(rec, rr, online)
 
     _emit(rec, target, blueprint(p.camera_names, p.mount), log_all)
+
+
+def _log_result(rec, rr, result, paths, images):
+    _log_main(rec, rr, result, paths, images)
+    log_history(rec, rr, result, paths)
+    log_rae(rec, rr, result)
+    log_loop_errors(rec, rr, result)
+    log_uncertainty(rec, rr, result, paths)
+    log_outliers(rec, rr, result, paths)
+
+
+def log_calibration_live(problem, target, run, images: bool = True):
+    """Record an online calibration as it runs: ``run(log_update)`` replays the stops,
+    calling ``log_update(update_document)`` after each (logged at once, :func:`log_online`:
+    a viewer on ``target`` shows each stop as it arrives), and returns the final Result,
+    whose scene is logged last.  Returns what ``run`` returned."""
+    rr = _rr()
+    paths, rec = Paths(problem.mount), rr.RecordingStream(APP_ID)
+    out = {}
+
+    def log_all():
+        out["result"] = run(lambda update: log_online(rec, rr, [update]))
+        _log_result(rec, rr, out["result"], paths, images)
+
+    _emit(rec, target, blueprint(problem.camera_names, problem.mount), log_all)
+    return out["result"]
 
 
 def log_comparison(results, target):
