@@ -266,3 +266,18 @@ def square_size(value, where) -> float:
              " the board and turns X by 180 degrees")
     return real(value, where, 0.0, limits.MAX_SQUARE, open_lo=True,
                 what="a positive square size (dataset units)")
+
+
+def flag(value, where) -> bool:
+    """A boolean (``true`` / ``false``); 0, 1 and "yes" are not."""
+    if not isinstance(value, (bool, np.bool_)):
+        fail(where, f"expected true or false, got {kind(value)}")
+    return bool(value)
+
+
+def choice(value, where, choices) -> str:
+    """One of ``choices`` (strings)."""
+    name = text(value, where)
+    if name not in choices:
+        fail(where, f"{shown(name)!r} is not one of {', '.join(map(repr, choices))}")
+    return name

@@ -108,9 +108,9 @@ def read_bytes(path, limit: int, what: str = "file") -> bytes:
     return b"".join(chunks)
 
 
-def read_text(path, limit: int = limits.MAX_TEXT_BYTES) -> str:
+def read_text(path, limit: int = limits.MAX_TEXT_BYTES, what: str = "text file") -> str:
     """A UTF-8 text file (a byte-order mark is allowed), bounded."""
-    data = read_bytes(path, limit, "text file")
+    data = read_bytes(path, limit, what)
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -45,6 +45,23 @@ MAX_IMAGE_PIXELS = 100_000_000
 #: Images in one camera folder of the paper's layout (stops + internal images).
 MAX_IMAGES = MAX_STOPS
 
+#: Other tools' layouts (readers/visp.py, easy_handeye.py, rosbag.py, common.py): a YAML
+#: file (ViSP's pose files, easy_handeye's samples, a ROS 2 bag's metadata.yaml), its
+#: nesting and its nodes (aliases are refused: a "billion laughs" document is never
+#: expanded); ViSP's camera XML (no DTD, no entities); rwhe.json beside a layout.
+MAX_YAML_BYTES = 16 * 2**20
+MAX_YAML_DEPTH = 32
+MAX_YAML_NODES = 1_000_000
+MAX_XML_BYTES = 4 * 2**20
+MAX_SETTINGS_BYTES = 2**20
+#: A ROS bag (all its files), the tf samples kept from it, and the largest tolerance
+#: between an image's stamp and a tf sample, seconds.
+MAX_BAG_BYTES = 64 * 2**30
+MAX_TF_SAMPLES = 5_000_000
+MAX_TOLERANCE_S = 60.0
+#: A rotation vector's (ViSP's theta-u) components, radians.
+MAX_ROTATION_VECTOR = 1e3
+
 #: Geodesic sigmas: rotation degrees in [1e-6, 180], translation in [1e-9, 1e9].
 ROTATION_SIGMA_DEG = (1e-6, 180.0)
 TRANSLATION_SIGMA = (1e-9, 1e9)
