@@ -20,6 +20,7 @@ from ..errors import CalibrationError
 from ..inputs import reading_policy
 from ..problem import Problem
 from . import csv_poses, easy_handeye, ground_truth, native, paper, rosbag, rwhe_calib, visp
+from .common import matching
 
 READERS = (native, rosbag, visp, rwhe_calib, easy_handeye, csv_poses, paper)
 
@@ -70,14 +71,23 @@ def load_dataset(path: str | os.PathLike, *, allow_outside: bool = False,
 
 def input_paths(folder: str | os.PathLike, problem: Problem | None = None):
     """(files, folders) a run must never write onto or into: every layout's own files in
-    ``folder`` (present or not, so that no output turns the folder into another layout),
-    ``ground_truth.json``, the layouts' image folders and every file ``problem`` reads."""
-    folder = Path(folder)
+    the dataset folder (``FILES``, present or not, so that no output turns the folder
+    into another layout; and the files there that match a layout's ``PATTERNS``, such
+    as ViSP's pose files or a bag), ``ground_truth.json``, the layouts' image folders
+    (``DIRS``) and every file ``problem`` reads.  ``folder`` may be a bag file: then its
+    folder holds the layouts' files, and the bag is an input."""
+    given = Path(folder)
+    folder = given.parent if given.suffix == ".bag" and not given.is_dir() else given
     files = {folder / ground_truth.FILE}
+    if folder != given:
+        files.add(given)
     dirs = set()
+    patterns = []
     for reader in READERS:
         files.update(folder / name for name in getattr(reader, "FILES", ()))
         dirs.update(folder / name for name in getattr(reader, "DIRS", ()))
+        patterns += getattr(reader, "PATTERNS", ())
+    files.update(matching(folder, patterns))
     if problem is not None:
         files.update(o.image for s in problem.stops for o in s.observations.values()
                      if o.image is not None)

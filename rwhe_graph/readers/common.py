@@ -1,19 +1,31 @@
-"""What the readers of other tools' layouts share: image lists in natural order, poses
-from translations and quaternions, unit factors, and ``rwhe.json``, the file beside a
-foreign layout that says what it does not (the board, the mount, the unit)."""
+"""What the readers of other tools' layouts share: their files read through the
+validation layer, image lists in natural order, poses from translations and
+quaternions, unit factors, and ``rwhe.json``, the file beside a foreign layout that
+says what it does not (the board, the mount, a bag's frames).
+
+Every file a reader opens goes through :func:`layout_file` / :func:`read_text` /
+:func:`load_yaml` (:mod:`..inputs`: inside the dataset folder unless
+``--allow-outside``, a regular file checked before it is opened, a size bound, UTF-8
+with an error that names the line), and every number and structure through
+:mod:`..checks` (finite, in range per :mod:`..limits`, types named with the key or
+line).  YAML is read with PyYAML's safe loader, bounded in size, nesting and nodes,
+and without aliases: a "billion laughs" document is refused at its first alias
+instead of being expanded.
+"""
 
 from __future__ import annotations
 
-import json
+import math
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 
-from .. import inputs, limits
-from ..checks import shown
+from .. import checks, inputs, limits
+from ..checks import Where, shown
 from ..errors import CalibrationError
-from ..geometry import make_pose, quaternion_to_rotation, rotation_problem
+from ..geometry import make_pose, quaternion_to_rotation
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
 SETTINGS_FILE = "rwhe.json"
@@ -23,10 +35,142 @@ MM_PER = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
 _DIGITS = re.compile(r"(\d+)")
 
 
+def one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def natural_key(name: str):
     """Sort key that puts ``2.png`` before ``10.png``: digit runs compare as numbers."""
-    return [(0, int(part), "") if part.isdigit() else (1, 0, part.lower())
-            for part in _DIGITS.split(str(name)) if part]
+    return [(0, int(part), "") if part.isdigit() and part.isascii() and len(part) < 100
+            else (1, 0, part.lower()) for part in _DIGITS.split(str(name)) if part]
+
+
+# -- files -----------------------------------------------------------------------------
+
+def layout_file(root: Path, path: Path, what: str = "file", limit: int | None = None) -> Path:
+    """``path`` (in or under the dataset folder ``root``), checked without opening it: it
+    resolves inside ``root`` (unless ``--allow-outside``), it is a regular file (a FIFO,
+    a device or a folder is refused) of at most ``limit`` bytes."""
+    root, path = Path(root), Path(path)
+    try:
+        relative = path.relative_to(root)
+    except ValueError:
+        relative = path
+    inputs.inside(root, relative, shown(root))
+    inputs.regular_file(path, limit, what)
+    return path
+
+
+def read_text(root: Path, path: Path, limit: int = limits.MAX_TEXT_BYTES,
+              what: str = "text file") -> str:
+    """A layout's text file: :func:`layout_file`, then read bounded and decoded as UTF-8
+    (the error names the line of the first bad byte)."""
+    layout_file(root, path, what)
+    return inputs.read_text(path, limit, what)
+
+
+def lines_of(root: Path, path: Path, what: str = "text file") -> list[str]:
+    """The lines of a text file of at most MAX_STOPS + 1000 lines that matter."""
+    lines = read_text(root, path, what=what).splitlines()
+    if len(lines) > limits.MAX_STOPS + 1000:
+        raise CalibrationError(f"{shown(path)}: {len(lines)} lines; at most"
+                               f" {limits.MAX_STOPS} poses (one a line) are accepted")
+    return lines
+
+
+class _Refused(Exception):
+    def __init__(self, mark, message: str):
+        super().__init__(message)
+        self.mark = mark
+
+
+def _bounded_loader():
+    """PyYAML's SafeLoader bounded while it composes, before any value is built: at most
+    MAX_YAML_NODES values and MAX_YAML_DEPTH levels *as expanded*, an alias counting as
+    the node it stands for (so that a "billion laughs" document of nested aliases is
+    refused at the alias that crosses the bound, after a few hundred events, instead of
+    being expanded by whoever walks the result); an alias to a node that contains it
+    (a recursive structure) is refused too."""
+    import yaml
+
+    class BoundedSafeLoader(yaml.SafeLoader):
+        def __init__(self, stream):
+            super().__init__(stream)
+            self._level = 0        # nesting of the node being composed
+            self._deepest = 0      # deepest level reached in the current subtree
+            self._values = 0       # values so far, aliases expanded
+            self._sizes = {}       # anchor -> (values, levels) of its node once composed
+
+        def _count(self, values: int, levels: int, mark):
+            self._values += values
+            self._deepest = max(self._deepest, self._level + levels - 1)
+            if self._values > limits.MAX_YAML_NODES:
+                raise _Refused(mark, f"more than {limits.MAX_YAML_NODES} values (aliases"
+                               " expanded); a document of aliases that stand for billions of"
+                               " values is refused")
+            if self._deepest > limits.MAX_YAML_DEPTH:
+                raise _Refused(mark, f"nested more than {limits.MAX_YAML_DEPTH} levels deep")
+
+        def compose_node(self, parent, index):
+            event = self.peek_event()
+            if isinstance(event, yaml.AliasEvent):
+                if event.anchor in self.anchors and event.anchor not in self._sizes:
+                    raise _Refused(event.start_mark, f"the alias *{event.anchor} stands for a"
+                                   " node that contains it (a recursive structure)")
+                self._level += 1
+                try:
+                    self._count(*self._sizes.get(event.anchor, (1, 1)), event.start_mark)
+                finally:
+                    self._level -= 1
+                return super().compose_node(parent, index)
+            anchor = getattr(event, "anchor", None)
+            before, outer = self._values, self._deepest
+            self._level += 1
+            self._deepest = self._level
+            try:
+                self._count(1, 1, event.start_mark)
+                node = super().compose_node(parent, index)
+                if anchor is not None:
+                    self._sizes[anchor] = (self._values - before, self._deepest - self._level + 1)
+            finally:
+                self._level -= 1
+                self._deepest = max(outer, self._deepest)
+            return node
+
+    return BoundedSafeLoader
+
+
+def parse_yaml(text: str, where: str):
+    """A YAML document (one) from text, with the bounds of :func:`_bounded_loader`."""
+    import yaml
+
+    loader = None
+    try:
+        loader = _bounded_loader()(text)  # its reader refuses control characters
+        return loader.get_single_data()
+    except _Refused as exc:
+        line = f" at line {exc.mark.line + 1}" if exc.mark is not None else ""
+        raise CalibrationError(f"{where}: refused{line}: {exc}") from None
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        at = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
+        raise CalibrationError(one_line(f"{where}: invalid YAML{at}:"
+                                        f" {exc.problem or exc.context}")) from None
+    except yaml.YAMLError as exc:
+        raise CalibrationError(one_line(f"{where}: invalid YAML ({exc})")) from None
+    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
+        # int('9' * 5000), a date like 2001-13-45, an unhashable key
+        raise CalibrationError(one_line(f"{where}: a value YAML cannot read"
+                                        f" ({type(exc).__name__}: {exc})")) from None
+    finally:
+        if loader is not None:
+            loader.dispose()
+
+
+def load_yaml(root: Path, path: Path, limit: int = limits.MAX_YAML_BYTES):
+    """A layout's YAML file: a regular UTF-8 file inside the folder, at most ``limit``
+    bytes, read with the safe loader and the bounds of :func:`parse_yaml`."""
+    return parse_yaml(read_text(root, path, limit, "YAML file"), shown(path))
 
 
 def images_in(folder: Path, pattern: str | None = None, root: Path | None = None) -> list[Path]:
@@ -36,47 +180,117 @@ def images_in(folder: Path, pattern: str | None = None, root: Path | None = None
     are resolved (:mod:`..inputs`), and there are at most ``limits.MAX_IMAGES``."""
     folder = Path(folder)
     root = folder if root is None else Path(root)
+    inputs.inside(root, folder.relative_to(root), shown(root))
     rx = re.compile(pattern) if pattern else None
-    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
-             and (rx is None or rx.fullmatch(p.name))]
+    try:
+        files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+                 and (rx is None or rx.fullmatch(p.name))]
+    except OSError as exc:
+        raise CalibrationError(f"{shown(folder)}: cannot list the folder ({exc.strerror})"
+                               ) from None
     if len(files) > limits.MAX_IMAGES:
         raise CalibrationError(f"{shown(folder)}: more than {limits.MAX_IMAGES} images")
     for p in files:
-        inputs.inside(root, p.relative_to(root), shown(folder))
-        inputs.regular_file(p, what="image file")
+        layout_file(root, p, "image file")
     return sorted(files, key=lambda p: natural_key(p.name))
 
 
-def pose_from_quaternion(t, q_xyzw, where: str) -> np.ndarray:
-    """(4, 4) pose from a translation (3,) and a unit quaternion (x, y, z, w) (ROS order)."""
-    q = np.asarray(q_xyzw, float)
-    t = np.asarray(t, float)
-    if q.shape != (4,) or t.shape != (3,) or not np.all(np.isfinite(q)) \
-            or not np.all(np.isfinite(t)):
-        raise CalibrationError(f"{where}: expected x y z and qx qy qz qw, got {t} {q}")
-    norm = np.linalg.norm(q)
+def subfolders(folder: Path, root: Path) -> list[Path]:
+    """The folders in ``folder`` (camera folders), natural order, at most MAX_CAMERAS,
+    each inside ``root`` once symlinks are resolved."""
+    try:
+        dirs = [d for d in Path(folder).iterdir() if d.is_dir()]
+    except OSError as exc:
+        raise CalibrationError(f"{shown(folder)}: cannot list the folder ({exc.strerror})"
+                               ) from None
+    if len(dirs) > limits.MAX_CAMERAS:
+        raise CalibrationError(f"{shown(folder)}: {len(dirs)} camera folders; at most"
+                               f" {limits.MAX_CAMERAS} are accepted")
+    for d in dirs:
+        inputs.inside(root, d.relative_to(root), shown(folder))
+    return sorted(dirs, key=lambda d: natural_key(d.name))
+
+
+def matching(folder: Path, patterns) -> list[Path]:
+    """Entries of ``folder`` whose name matches one of ``patterns`` (compiled regexes);
+    nothing when the folder cannot be listed."""
+    try:
+        return [p for p in Path(folder).iterdir() if any(rx.fullmatch(p.name) for rx in patterns)]
+    except OSError:
+        return []
+
+
+# -- numbers and poses ---------------------------------------------------------------
+
+def text_number(token: str, where, what: str = "a number") -> float:
+    """A finite number written as text (``nan``, ``inf``, ``1e400``, ``0x10`` refused)."""
+    try:
+        value = float(token)
+    except ValueError:
+        checks.fail(where, f"{shown(token[:40])!r} is not {what}")
+    if not math.isfinite(value):
+        checks.fail(where, f"{shown(token[:40])!r} is not {what} (NaN and infinity are not"
+                    " allowed)")
+    return value
+
+
+def line_numbers(line: str, where, split=None) -> list[float] | None:
+    """The numbers of one text line (None when a field is not a number)."""
+    fields = [f for f in (split(line) if split else line.split()) if f]
+    try:
+        values = [float(f) for f in fields]
+    except ValueError:
+        return None
+    for f, v in zip(fields, values):
+        if not math.isfinite(v):
+            checks.fail(where, f"{shown(f[:40])!r} is not a number (NaN and infinity are not"
+                        " allowed)")
+    return values
+
+
+def _translation(values, where, factor: float) -> np.ndarray:
+    t = checks.array(values, where, (3,), "a translation x y z")
+    if np.abs(t).max() > limits.MAX_TRANSLATION / factor:  # no overflow for 1e308
+        checks.fail(where, f"translation of {np.abs(t).max():.3g} is out of range (at most"
+                    f" {limits.MAX_TRANSLATION / factor:g} in the file's unit); check the"
+                    " units of this pose")
+    return t
+
+
+def pose_from_quaternion(t, q_xyzw, where, factor: float = 1.0) -> np.ndarray:
+    """(4, 4) pose from a translation (3,) and a unit quaternion (x, y, z, w) (ROS order),
+    its translation multiplied by ``factor`` (a unit change) and bounded."""
+    t = _translation(t, where, factor)
+    q = checks.array(q_xyzw, where, (4,), "a quaternion qx qy qz qw")
+    if np.abs(q).max() > 2.0:
+        checks.fail(where, f"quaternion component of {np.abs(q).max():.3g}, not a rotation;"
+                    " check the column order (x y z qx qy qz qw)")
+    norm = float(np.linalg.norm(q))
     if abs(norm - 1) > 1e-3:
-        raise CalibrationError(f"{where}: quaternion norm {norm:.6g}, not a rotation; check the"
-                               " column order (x y z qx qy qz qw)")
-    return make_pose(quaternion_to_rotation(np.r_[q[3], q[:3]] / norm), t)
+        checks.fail(where, f"quaternion norm {norm:.6g}, not a rotation; check the column"
+                    " order (x y z qx qy qz qw)")
+    return make_pose(quaternion_to_rotation(np.r_[q[3], q[:3]] / norm), t * factor)
 
 
-def pose_from_thetau(values, where: str) -> np.ndarray:
-    """(4, 4) pose from ViSP's vpPoseVector [tx ty tz tux tuy tuz] (theta-u = axis-angle)."""
+def pose_from_thetau(values, where, factor: float = 1.0) -> np.ndarray:
+    """(4, 4) pose from ViSP's vpPoseVector [tx ty tz tux tuy tuz] (theta-u = axis-angle,
+    radians), its translation multiplied by ``factor`` and bounded."""
     import cv2
 
-    v = np.asarray(values, float).ravel()
-    if v.shape != (6,) or not np.all(np.isfinite(v)):
-        raise CalibrationError(f"{where}: expected 6 numbers tx ty tz tux tuy tuz, got {v}")
-    return make_pose(cv2.Rodrigues(v[3:].reshape(3, 1))[0], v[:3])
+    v = checks.array(values, where, (6,), "6 numbers tx ty tz tux tuy tuz")
+    t = _translation(v[:3], where, factor)
+    if np.abs(v[3:]).max() > limits.MAX_ROTATION_VECTOR:
+        checks.fail(where, f"theta-u of {np.abs(v[3:]).max():.3g} rad is out of range (at most"
+                    f" {limits.MAX_ROTATION_VECTOR:g}); check the order tx ty tz tux tuy tuz")
+    return make_pose(cv2.Rodrigues(v[3:].reshape(3, 1))[0], t * factor)
 
 
-def checked_matrix(values, where: str) -> np.ndarray:
-    m = np.asarray(values, float).reshape(4, 4)
-    problem = rotation_problem(m)
-    if problem:
-        raise CalibrationError(f"{where}: {problem}")
-    return m
+def matrix_pose(values, where, factor: float = 1.0, what: str = "a 4x4 pose") -> np.ndarray:
+    """A row-major 4x4 (16 numbers) checked rigid, its translation multiplied by
+    ``factor`` and bounded."""
+    m = checks.rigid(np.asarray(values, float).reshape(4, 4), where, what)
+    _translation(m[:3, 3], where, factor)
+    return scaled(m, factor)
 
 
 def scaled(pose: np.ndarray, factor: float) -> np.ndarray:
@@ -86,41 +300,133 @@ def scaled(pose: np.ndarray, factor: float) -> np.ndarray:
     return out
 
 
-def unit_factor(unit: str, where: str) -> float:
-    if unit not in MM_PER:
-        raise CalibrationError(f"{where}: unknown length unit {unit!r}; use one of"
-                               f" {', '.join(MM_PER)}")
+def unit_factor(unit, where) -> float:
+    """Millimetres per ``unit`` (one of MM_PER)."""
+    if not isinstance(unit, str) or unit not in MM_PER:
+        checks.fail(where, f"unknown length unit {checks.kind(unit)}; use one of"
+                    f" {', '.join(MM_PER)}")
     return MM_PER[unit]
 
 
-def settings(folder: Path, given: dict | None = None) -> dict:
-    """``rwhe.json`` beside a foreign layout, overridden by ``given`` (the CLI's flags):
-    ``board`` (dataset.json's board entry), ``mount``, ``units`` (the problem's, default
-    mm), ``cameras`` ([{"name", "K", "dist"}]), and a reader's own keys."""
-    path = Path(folder) / SETTINGS_FILE
-    doc: dict = {}
-    if path.is_file():
-        try:
-            doc = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise CalibrationError(f"{path}: invalid JSON ({exc})") from None
-        if not isinstance(doc, dict):
-            raise CalibrationError(f"{path}: expected an object")
-    doc.update({k: v for k, v in (given or {}).items() if v is not None})
-    return doc
+# -- rwhe.json and the settings a layout does not hold -------------------------------
+
+def _board(value, where):
+    from ..targets import Target, target_from_dict
+
+    return value if isinstance(value, Target) else target_from_dict(value, str(where))
 
 
-def board_of(folder: Path, config: dict, layout: str):
+def _mount(value, where):
+    from ..frames import MOUNTS, Mount
+
+    return value.name if isinstance(value, Mount) else checks.choice(value, where, tuple(MOUNTS))
+
+
+def _units(value, where):
+    if value != "mm":
+        checks.fail(where, f"expected \"mm\", got {checks.kind(value)}: the readers of other"
+                    " tools' layouts give poses in mm, so the board's lengths must be in mm"
+                    " too (leave units out)")
+    return value
+
+
+def _at(where, key):
+    return where / key if isinstance(where, Where) else f"{where}[{key}]"
+
+
+def _topics(value, where):
+    if isinstance(value, str):
+        return [checks.text(value, where, 512)]
+    names = checks.items(value, where, limits.MAX_CAMERAS, 1, "image topics (one a camera)")
+    topics = [checks.text(v, _at(where, k), 512) for k, v in enumerate(names)]
+    if len(set(topics)) != len(topics):
+        checks.fail(where, f"a topic repeats in {topics}; give each camera's topic once")
+    return topics
+
+
+def _frame(value, where):
+    name = checks.text(value, where, 512).lstrip("/")
+    if not name:
+        checks.fail(where, "expected a tf frame name, got '/'")
+    return name
+
+
+def _source_units(value, where):
+    unit_factor(value, where)
+    return value
+
+
+#: The settings rwhe.json (or the command line) can give, and their checks.  Keys that
+#: start with "_" are comments.
+SETTING_CHECKS = {
+    "board": _board,
+    "mount": _mount,
+    "units": _units,
+    "source_units": _source_units,
+    "base_frame": _frame,
+    "hand_frame": _frame,
+    "image_topic": _topics,
+    "tolerance": lambda v, w: checks.real(v, w, 0.0, limits.MAX_TOLERANCE_S, open_lo=True,
+                                          what="a tolerance in seconds"),
+    "stops": lambda v, w: checks.choice(v, w, ("still", "all")),
+}
+
+
+class Settings(dict):
+    """Checked settings; :meth:`where` names where one came from (rwhe.json's key or the
+    command line's flag), for the messages of the checks a reader makes later."""
+
+    def __init__(self, values: dict, origins: dict):
+        super().__init__(values)
+        self.origins = origins
+
+    def where(self, key: str):
+        return self.origins.get(key, key)
+
+
+def settings(folder: Path, given: dict | None = None) -> Settings:
+    """``rwhe.json`` beside a foreign layout (a regular UTF-8 JSON file of at most
+    MAX_SETTINGS_BYTES, inside the folder), overridden by ``given`` (the CLI's flags or
+    ``load_dataset``'s keywords), each value checked (:data:`SETTING_CHECKS`): ``board``
+    (dataset.json's board entry), ``mount``, ``units`` (mm), ``source_units``, and the
+    bags' ``base_frame``, ``hand_frame``, ``image_topic``, ``tolerance``, ``stops``."""
+    from .validate import load_json
+
+    folder = Path(folder)
+    path = folder / SETTINGS_FILE
+    values: dict = {}
+    origins: dict = {}
+    if os.path.lexists(path):
+        layout_file(folder, path, "settings file")
+        doc = checks.obj(load_json(path, limits.MAX_SETTINGS_BYTES), Where(path))
+        for key, value in doc.items():
+            values[key], origins[key] = value, Where(path) / key
+    for key, value in (given or {}).items():
+        if value is not None:
+            values[key] = value
+            origins[key] = f"--{key.replace('_', '-')}" if key in SETTING_CHECKS else \
+                f"setting {key!r}"
+    out = {}
+    for key, value in values.items():
+        if key.startswith("_"):
+            continue
+        check = SETTING_CHECKS.get(key)
+        if check is None:
+            checks.fail(origins[key], f"unknown setting {shown(key)!r}; the settings are"
+                        f" {', '.join(SETTING_CHECKS)} (keys that start with _ are comments)")
+        out[key] = check(value, origins[key])
+    return Settings(out, origins)
+
+
+def board_of(folder: Path, config: Settings, layout: str):
     """The target the settings describe; CalibrationError saying how to give it."""
-    from ..targets import target_from_dict
-
     if "board" not in config:
         raise CalibrationError(
-            f"{folder}: the {layout} layout does not say which board the images show; add"
-            f" {SETTINGS_FILE} beside it with e.g. {{\"board\": {{\"type\": \"chessboard\","
-            " \"rows\": 6, \"cols\": 9, \"square\": 25}}} (the square in the dataset's unit,"
-            " mm), or pass --board")
-    return target_from_dict(config["board"], f"{folder / SETTINGS_FILE}: board")
+            f"{shown(folder)}: the {layout} layout does not say which board the images show;"
+            f" add {SETTINGS_FILE} beside it with e.g. {{\"board\": {{\"type\":"
+            " \"chessboard\", \"rows\": 6, \"cols\": 9, \"square\": 25}}} (the square in the"
+            " dataset's unit, mm), or pass --board")
+    return config["board"]
 
 
 def write_settings(folder: Path, problem, extra: dict | None = None) -> None:

@@ -13,6 +13,12 @@ Poses: the direction the first line names is converted once: ``base_T_hand`` is
 inverted into the problem's ``hand_T_base``.  Units: the file's unit becomes mm.
 A file that does not say its direction is refused: guessing is the mistake the
 convention checks exist for.
+
+Validation (:mod:`.common`): ``poses.csv`` is a regular UTF-8 text file inside the
+folder (64 MiB at most); every number finite; translations at most 1e9 mm;
+quaternions of norm 1 (to 1e-3); 4x4 matrices rigid (orthonormal to 1e-4, last row
+0 0 0 1); at most 100,000 poses and 64 camera folders, each inside the folder with
+regular image files.
 """
 
 from __future__ import annotations
@@ -24,92 +30,117 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks, limits
+from ..checks import shown
 from ..errors import CalibrationError
 from ..geometry import invert, rotation_to_quaternion
 from ..problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
-from .common import (board_of, checked_matrix, images_in, pose_from_quaternion, scaled,
-                     settings, unit_factor, write_settings)
+from .common import (SETTINGS_FILE, board_of, images_in, line_numbers, lines_of, matrix_pose,
+                     pose_from_quaternion, scaled, settings, subfolders, unit_factor,
+                     write_settings)
 
 NAME = "csv"
 SETTINGS = True
 FILE = "poses.csv"
 DIRECTIONS = ("base_T_hand", "hand_T_base")
 _SPLIT = re.compile(r"[,\s;]+")
+#: What this layout reads in a dataset folder (no output may be written there).
+FILES = (FILE, SETTINGS_FILE)
+DIRS = ("images",)
 
 
 def recognises(folder: Path) -> bool:
-    return (folder / FILE).is_file()
+    return os.path.lexists(Path(folder) / FILE)
 
 
 def _camera_dirs(folder: Path) -> list[Path]:
     root = folder / "images"
-    if not root.is_dir():
+    if not os.path.lexists(root):
         return []
-    return sorted((d for d in root.iterdir() if d.is_dir()),
-                  key=lambda d: (len(d.name), d.name))
+    if not root.is_dir():
+        raise CalibrationError(f"{shown(root)}: not a folder; the CSV layout keeps its images"
+                               " in images/cameraK/")
+    return subfolders(root, folder)
 
 
-def read_poses(path: Path) -> tuple[list[np.ndarray], str, str]:
-    """(poses as written, direction, unit) of a poses.csv."""
-    lines = path.read_text().splitlines()
+def read_poses(path: Path, root: Path | None = None) -> tuple[list[np.ndarray], str, str]:
+    """(poses in millimetres, in the direction the file says, direction, unit)."""
+    root = Path(path).parent if root is None else root
+    lines = lines_of(root, path)
+    where = shown(path)
     head = lines[0].lstrip("#").replace(",", " ").split() if lines and \
         lines[0].startswith("#") else []
     if len(head) < 2 or head[0] not in DIRECTIONS:
         raise CalibrationError(
-            f"{path}: the first line must say the poses' direction and unit, e.g."
+            f"{where}: line 1: the first line must say the poses' direction and unit, e.g."
             " '# base_T_hand m' (what robot controllers report) or '# hand_T_base mm'")
     direction, unit = head[0], head[1]
-    unit_factor(unit, str(path))
+    factor = unit_factor(unit, f"{where}: line 1")
     poses = []
     for k, line in enumerate(lines[1:], 2):
-        fields = [f for f in _SPLIT.split(line.strip()) if f]
-        if not fields or fields[0].startswith("#"):
+        fields = line.strip()
+        if not fields or fields.startswith("#"):
             continue
-        try:
-            values = [float(v) for v in fields]
-        except ValueError:
-            if not poses:
-                continue  # the header row of column names
-            raise CalibrationError(f"{path}:{k}: not numbers: {line!r}") from None
+        here = f"{where}: line {k}"
+        values = line_numbers(fields, here, _SPLIT.split)
+        if values is None:
+            if not poses and not any(_is_number(f) for f in _SPLIT.split(fields) if f):
+                continue  # the header row of column names (none of them a number)
+            raise CalibrationError(f"{here}: not numbers: {shown(fields[:60])!r}")
         if len(values) == 7:
-            poses.append(pose_from_quaternion(values[:3], values[3:], f"{path}:{k}"))
+            poses.append(pose_from_quaternion(values[:3], values[3:], here, factor))
         elif len(values) == 16:
-            poses.append(checked_matrix(values, f"{path}:{k}"))
+            poses.append(matrix_pose(values, here, factor, direction))
         else:
-            raise CalibrationError(f"{path}:{k}: {len(values)} numbers; a line holds x y z"
+            raise CalibrationError(f"{here}: {len(values)} numbers; a line holds x y z"
                                    " qx qy qz qw (7) or a row-major 4x4 (16)")
+        if len(poses) > limits.MAX_STOPS:
+            raise CalibrationError(f"{where}: more than {limits.MAX_STOPS} poses")
+    if not poses:
+        raise CalibrationError(f"{where}: no poses after its first line")
     return poses, direction, unit
+
+
+def _is_number(field: str) -> bool:
+    try:
+        float(field)
+    except ValueError:
+        return False
+    return True
 
 
 def read(folder: Path, **given) -> Problem:
     folder = Path(folder)
     config = settings(folder, given)
-    poses, direction, unit = read_poses(folder / FILE)
-    factor = unit_factor(unit, FILE)
-    hand_T_bases = [scaled(p, factor) if direction == "hand_T_base" else
-                    invert(scaled(p, factor)) for p in poses]
+    poses, direction, _ = read_poses(folder / FILE, folder)
+    hand_T_bases = [p if direction == "hand_T_base" else invert(p) for p in poses]
     cameras, observations = [], [{} for _ in poses]
     for cam_dir in _camera_dirs(folder):
-        images = images_in(cam_dir)
+        images = images_in(cam_dir, root=folder)
         if len(images) != len(poses):
-            raise CalibrationError(f"{cam_dir}: {len(images)} images but {FILE} has"
+            raise CalibrationError(f"{shown(cam_dir)}: {len(images)} images but {FILE} has"
                                    f" {len(poses)} poses; each stop needs one image")
-        cameras.append(Camera(cam_dir.name))
+        name = shown(cam_dir.name)
+        checks.text(name, f"{shown(cam_dir)}: camera name", name_like=True)
+        cameras.append(Camera(name))
         for seen, image in zip(observations, images):
-            seen[cam_dir.name] = Observation(image=image)
+            seen[name] = Observation(image=image)
     if not cameras:
-        raise CalibrationError(f"{folder}: no images/cameraK/ folders beside {FILE}")
+        raise CalibrationError(f"{shown(folder)}: no images/cameraK/ folders beside {FILE}")
     return Problem(board=board_of(folder, config, "CSV"), cameras=cameras,
                    stops=[Stop(b, o) for b, o in zip(hand_T_bases, observations)],
-                   mount=config.get("mount", "eye-in-hand"), units="mm", source=str(folder),
+                   mount=config.get("mount", "eye-in-hand"), units="mm", source=shown(folder),
                    ground_truth=ground_truth.read(folder))
 
 
 def write(problem: Problem, folder: str | os.PathLike) -> None:
     """poses.csv as '# base_T_hand m', x y z qx qy qz qw; images copied; rwhe.json."""
     folder = Path(folder)
+    if problem.units != "mm":
+        raise CalibrationError("the CSV writer needs a problem in mm (rwhe.json's board is"
+                               " read in mm)")
     folder.mkdir(parents=True, exist_ok=True)
     factor = unit_factor(problem.units, "problem units")
     rows = ["# base_T_hand m", "x,y,z,qx,qy,qz,qw"]

@@ -16,90 +16,113 @@ robot base, ``base_T_hand``, when ``eye_on_hand``, and of the base in the effect
 inverted here, once (frames.py says what B is for the mount); ``optical`` is the
 marker in the tracking (camera) frame: the paper's A, as is.
 Units: tf's metres become millimetres.  Mount: ``eye_on_hand`` false is eye-to-hand.
+
+Validation (:mod:`.common`): one samples file, a regular UTF-8 YAML file inside the
+folder (16 MiB, 32 levels, 1,000,000 values at most, no aliases), read with the safe
+loader; every transform's numbers finite, translations at most 1e9 mm, quaternions
+of norm 1 (to 1e-3); ``eye_on_hand`` a boolean; at most 100,000 samples.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 
+from .. import checks, limits
+from ..checks import Where, shown
 from ..errors import CalibrationError
 from ..frames import mount as mount_named
 from ..geometry import invert, rotation_to_quaternion
 from ..problem import Camera, Observation, Problem, Stop
 from ..targets import TagGrid
 from ..writers import write_text_atomic
-from .common import pose_from_quaternion, scaled, settings, unit_factor
+from .common import (SETTINGS_FILE, load_yaml, matching, pose_from_quaternion, scaled,
+                     settings, unit_factor)
 
 NAME = "easy_handeye"
 SETTINGS = True
 CAMERA = "camera0"
+SAMPLES = re.compile(r".*(?:\.samples|samples\.ya?ml)")
+#: What this layout reads in a dataset folder: rwhe.json and the samples file.
+FILES = (SETTINGS_FILE,)
+PATTERNS = (SAMPLES,)
 #: Stands for the marker when rwhe.json does not describe it: a pose-only set never
 #: detects it, its size only scales warnings.
 NOMINAL_MARKER = TagGrid(square=50.0)
 
 
 def _files(folder: Path) -> list[Path]:
-    return sorted(p for p in folder.iterdir() if p.is_file() and (
-        p.suffix == ".samples" or p.name.endswith("samples.yaml")
-        or p.name.endswith("samples.yml")))
+    return sorted(matching(folder, (SAMPLES,)))
 
 
 def recognises(folder: Path) -> bool:
     return folder.is_dir() and bool(_files(folder))
 
 
-def _transform(entry, where: str) -> np.ndarray:
-    if not isinstance(entry, dict):
-        raise CalibrationError(f"{where}: expected a transform, got {entry!r}")
-    entry = entry.get("transform", entry)  # a TransformStamped
-    try:
-        if "translation" in entry:
-            t, r = entry["translation"], entry["rotation"]
-            return pose_from_quaternion([t["x"], t["y"], t["z"]],
-                                        [r["x"], r["y"], r["z"], r["w"]], where)
-        return pose_from_quaternion([entry["x"], entry["y"], entry["z"]],
-                                    [entry["qx"], entry["qy"], entry["qz"], entry["qw"]], where)
-    except (KeyError, TypeError) as exc:
-        raise CalibrationError(f"{where}: transform lacks {exc}") from None
+def _number(entry: dict, key: str, where) -> float:
+    return checks.real(checks.require(entry, key, where), where / key)
+
+
+def _transform(entry, where: Where, factor: float) -> np.ndarray:
+    """A geometry_msgs/Transform (or TransformStamped, or flat x y z qx qy qz qw) in
+    millimetres."""
+    checks.obj(entry, where)
+    if "transform" in entry:  # a TransformStamped
+        where = where / "transform"
+        entry = checks.obj(entry["transform"], where)
+    if "translation" in entry or "rotation" in entry:
+        t_at, r_at = where / "translation", where / "rotation"
+        t = checks.obj(checks.require(entry, "translation", where), t_at)
+        r = checks.obj(checks.require(entry, "rotation", where), r_at)
+        return pose_from_quaternion([_number(t, k, t_at) for k in "xyz"],
+                                    [_number(r, k, r_at) for k in "xyzw"], where, factor)
+    return pose_from_quaternion([_number(entry, k, where) for k in "xyz"],
+                                [_number(entry, k, where) for k in ("qx", "qy", "qz", "qw")],
+                                where, factor)
 
 
 def read(folder: Path, **given) -> Problem:
-    import yaml
-
     from .common import board_of
 
     folder = Path(folder)
     config = settings(folder, given)
-    path = _files(folder)[0]
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise CalibrationError(f"{path}: invalid YAML ({exc})") from None
-    samples = doc.get("samples") if isinstance(doc, dict) else doc
-    parameters = doc.get("parameters", {}) if isinstance(doc, dict) else {}
-    if not isinstance(samples, list) or not samples:
-        raise CalibrationError(f"{path}: no samples (a list of robot / optical transforms)")
+    files = _files(folder)
+    if len(files) > 1:
+        raise CalibrationError(f"{shown(folder)}: {len(files)} samples files"
+                               f" ({', '.join(shown(p.name) for p in files[:4])}); keep one"
+                               " per folder")
+    path = files[0]
+    doc = load_yaml(folder, path)
+    where = Where(path)
+    if isinstance(doc, dict):
+        samples = checks.require(doc, "samples", where)
+        parameters = doc.get("parameters")
+        parameters = {} if parameters is None else checks.obj(parameters, where / "parameters")
+        samples_at = where / "samples"
+    else:
+        samples, parameters, samples_at = doc, {}, where
+    samples = checks.items(samples, samples_at, limits.MAX_STOPS, 1,
+                           "samples (robot and optical transforms)")
     mount = mount_named(config.get("mount", "eye-in-hand"))
     if "eye_on_hand" in parameters:
-        mount = mount_named("eye-in-hand" if parameters["eye_on_hand"] else "eye-to-hand")
-    factor = unit_factor(config.get("source_units", "m"), f"{path}: source_units")
+        on_hand = checks.flag(parameters["eye_on_hand"], where / "parameters" / "eye_on_hand")
+        mount = mount_named("eye-in-hand" if on_hand else "eye-to-hand")
+    factor = unit_factor(config.get("source_units", "m"), config.where("source_units"))
     stops = []
     for k, sample in enumerate(samples):
-        where = f"{path}: sample {k}"
-        if not isinstance(sample, dict) or "robot" not in sample:
-            raise CalibrationError(f"{where}: expected robot and optical transforms")
-        robot = scaled(_transform(sample["robot"], f"{where}: robot"), factor)
-        optical = sample.get("optical", sample.get("tracking"))
-        camera_T_board = scaled(_transform(optical, f"{where}: optical"), factor)
+        here = samples_at / k
+        checks.obj(sample, here)
+        robot = _transform(checks.require(sample, "robot", here), here / "robot", factor)
+        key = "optical" if "optical" in sample else "tracking"
+        camera_T_board = _transform(checks.require(sample, key, here), here / key, factor)
         hand_T_base = mount.hand_T_base(invert(robot))
         stops.append(Stop(hand_T_base, {CAMERA: Observation(camera_T_world=camera_T_board)}))
     board = board_of(folder, config, "easy_handeye") if "board" in config else NOMINAL_MARKER
     return Problem(board=board, cameras=[Camera(CAMERA)], stops=stops,
-                   mount=mount, units="mm",
-                   source=str(path))
+                   mount=mount, units="mm", source=shown(path))
 
 
 def write(problem: Problem, folder: str | os.PathLike) -> None:

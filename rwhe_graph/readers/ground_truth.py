@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from .. import inputs
+from ..checks import shown
 from ..writers import write_json_atomic
 from . import validate
 
@@ -16,6 +18,7 @@ def read(folder: Path) -> dict | None:
     path = Path(folder) / FILE
     if not os.path.lexists(path):
         return None
+    inputs.inside(folder, Path(FILE), shown(folder))  # a symlink out of the folder
     return validate.ground_truth_document(validate.load_json(path), path)
 
 

@@ -17,6 +17,12 @@ eye-to-hand) as is, used where a stop has no image (else the board is detected).
 Units: ViSP's metres become millimetres (x 1000).  Camera: ViSP's
 ``perspectiveProjWithDistortion`` model has one radial term ``kud`` (undistorted to
 distorted, on normalised coordinates), which is OpenCV's k1.
+
+Validation (:mod:`.common`): every file is a regular file inside the folder, bounded
+(YAML 16 MiB, XML 4 MiB) and UTF-8; YAML is read safely without aliases; the XML may
+hold no DTD or entity; every number is finite and in range (translations at most
+1e9 mm, theta-u at most 1e3 rad, focal lengths in [1, 1e6] px, image sides in
+[16, 65535]); stop numbers are unique, and all pose files share one prefix.
 """
 
 from __future__ import annotations
@@ -28,44 +34,79 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import checks, limits
+from ..checks import Where, shown
 from ..errors import CalibrationError
 from ..geometry import invert
 from ..problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
-from .common import (IMAGE_SUFFIXES, board_of, pose_from_thetau, scaled, settings,
+from .common import (IMAGE_SUFFIXES, SETTINGS_FILE, board_of, layout_file, load_yaml, matching,
+                     pose_from_thetau, read_text, scaled, settings, text_number,
                      write_settings)
 
 NAME = "visp"
 SETTINGS = True
-POSE = re.compile(r"(?P<prefix>.*?)pose_(?P<frame>[rf])Pe_(?P<n>\d+)\.yaml")
+POSE = re.compile(r"(?P<prefix>.*?)pose_(?P<frame>[rf])Pe_(?P<n>[0-9]+)\.yaml")
+BOARD_POSE = re.compile(r".*pose_cPo_[0-9]+\.yaml")
+IMAGE = re.compile(r".*image-[0-9]+\.(?:" + "|".join(s[1:] for s in sorted(IMAGE_SUFFIXES))
+                   + ")", re.IGNORECASE)
+XML = re.compile(r".*camera.*\.xml")
 CAMERA = "camera0"
 MM_PER_M = 1000.0
+#: What this layout reads in a dataset folder: rwhe.json, and every file matching
+#: PATTERNS (outputs.py refuses to write onto any of them).
+FILES = (SETTINGS_FILE,)
+PATTERNS = (POSE, BOARD_POSE, IMAGE, XML)
 
 
 def _pose_files(folder: Path) -> dict[int, Path]:
-    found = {}
-    for path in folder.iterdir():
+    """{stop number: robot pose file}; CalibrationError for two files of one stop, two
+    prefixes, or more than MAX_STOPS files."""
+    found: dict[int, Path] = {}
+    prefixes = set()
+    for path in matching(folder, (POSE,)):
         m = POSE.fullmatch(path.name)
-        if m:
-            found[int(m["n"])] = path
+        if len(m["n"]) > 9:
+            raise CalibrationError(f"{shown(path)}: stop number of {len(m['n'])} digits;"
+                                   " number the stops 1, 2, ...")
+        n = int(m["n"])
+        if n in found:
+            raise CalibrationError(f"{shown(found[n])} and {shown(path.name)} are both the"
+                                   f" pose of stop {n}; keep one")
+        found[n] = path
+        prefixes.add(m["prefix"])
+        if len(found) > limits.MAX_STOPS:
+            raise CalibrationError(f"{shown(folder)}: more than {limits.MAX_STOPS} pose files")
+    if len(prefixes) > 1:
+        raise CalibrationError(f"{shown(folder)}: pose files with {len(prefixes)} prefixes"
+                               f" ({', '.join(repr(shown(p)) for p in sorted(prefixes))});"
+                               " keep one set of pose files per folder")
     return dict(sorted(found.items()))
 
 
 def recognises(folder: Path) -> bool:
-    return folder.is_dir() and bool(_pose_files(folder))
+    return folder.is_dir() and bool(matching(folder, (POSE,)))
 
 
-def read_pose_vector(path: Path) -> np.ndarray:
-    """A vpPoseVector YAML file (``rows: 6, cols: 1, data: [[tx], ...]``) -> (4, 4), metres."""
-    import yaml
-
-    try:
-        doc = yaml.safe_load(path.read_text())
-        values = np.asarray(doc["data"], dtype=float).ravel()
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
-        raise CalibrationError(f"{path}: not a ViSP vpPoseVector file ({exc})") from None
-    return pose_from_thetau(values, str(path))
+def read_pose_vector(path: Path, root: Path | None = None) -> np.ndarray:
+    """A vpPoseVector YAML file (``rows: 6, cols: 1, data: [[tx], ...]``) -> (4, 4), in
+    millimetres (the file's metres x 1000)."""
+    root = Path(path).parent if root is None else root
+    doc = load_yaml(root, path)
+    where = Where(path)
+    checks.obj(doc, where)
+    for key, want in (("rows", 6), ("cols", 1)):
+        if key in doc and doc[key] != want:
+            checks.whole(doc[key], where / key, want, want, "the vpPoseVector's size")
+    data = checks.items(checks.require(doc, "data", where), where / "data", 6, 6,
+                        "values tx ty tz tux tuy tuz (6 rows of 1)")
+    values = []
+    for k, row in enumerate(data):
+        value = checks.items(row, where / "data" / k, 1, 1, "value (a row of 1)")[0] \
+            if isinstance(row, list) else row
+        values.append(checks.real(value, where / "data" / k))
+    return pose_from_thetau(values, where, MM_PER_M)
 
 
 def write_pose_vector(path: Path, pose_m: np.ndarray) -> None:
@@ -77,24 +118,61 @@ def write_pose_vector(path: Path, pose_m: np.ndarray) -> None:
                       + "".join(f"  - [{v!r}]\n" for v in map(float, values)))
 
 
-def read_camera_xml(path: Path) -> Camera:
+def read_camera_xml(path: Path, root: Path | None = None) -> Camera:
     """vpXmlParserCamera's file -> Camera with K and OpenCV distortion (k1 = kud)."""
+    root = Path(path).parent if root is None else root
+    text = read_text(root, path, limits.MAX_XML_BYTES, "camera XML file")
+    where = shown(path)
+    if "<!DOCTYPE" in text or "<!ENTITY" in text:
+        raise CalibrationError(f"{where}: has a DTD or an entity declaration; a camera file"
+                               " needs neither (they are refused): remove it")
     try:
-        camera = ET.parse(path).getroot().find("camera")
-        size = (int(camera.findtext("image_width")), int(camera.findtext("image_height")))
-        models = {m.findtext("type"): m for m in camera.findall("model")}
-    except (ET.ParseError, AttributeError, TypeError, ValueError) as exc:
-        raise CalibrationError(f"{path}: not a ViSP camera file ({exc})") from None
+        root_element = ET.fromstring(text)
+    except (ET.ParseError, ValueError) as exc:
+        raise CalibrationError(f"{where}: not XML ({exc})") from None
+    camera = root_element.find("camera")
+    if camera is None:
+        raise CalibrationError(f"{where}: no <camera> element; not a ViSP camera file"
+                               " (vpXmlParserCamera)")
+
+    def value(element, tag, what, lo, hi, default=None):
+        found = element.findtext(tag)
+        if found is None:
+            if default is not None:
+                return default
+            raise CalibrationError(f"{where}: <{tag}> missing; a ViSP camera file gives {what}")
+        number = text_number(found.strip(), f"{where}: <{tag}>", what)
+        return checks.real(number, f"{where}: <{tag}>", lo, hi, what=what)
+
+    width, height = (checks.whole(value(camera, tag, "the image size in pixels", 0, 1e9),
+                                  f"{where}: <{tag}>", limits.MIN_IMAGE_SIDE,
+                                  limits.MAX_IMAGE_SIDE, "an image side in pixels")
+                     for tag in ("image_width", "image_height"))
+    models = {m.findtext("type"): m for m in camera.findall("model")}
     model = models.get("perspectiveProjWithDistortion") or \
         models.get("perspectiveProjWithoutDistortion")
     if model is None:
-        raise CalibrationError(f"{path}: no perspectiveProj model")
+        raise CalibrationError(f"{where}: no perspectiveProjWithDistortion or"
+                               " perspectiveProjWithoutDistortion <model>")
+    px, py = (value(model, k, "a focal length in pixels", limits.MIN_FOCAL, limits.MAX_PIXEL)
+              for k in ("px", "py"))
+    u0, v0 = (value(model, k, "a principal point in pixels", -limits.MAX_PIXEL,
+                    limits.MAX_PIXEL) for k in ("u0", "v0"))
+    kud = value(model, "kud", "a distortion coefficient", -limits.MAX_DIST_COEFFICIENT,
+                limits.MAX_DIST_COEFFICIENT, default=0.0)
     try:
-        px, py, u0, v0 = (float(model.findtext(k)) for k in ("px", "py", "u0", "v0"))
-        kud = float(model.findtext("kud") or 0.0)
-    except (TypeError, ValueError) as exc:
-        raise CalibrationError(f"{path}: bad intrinsics ({exc})") from None
-    return Camera(CAMERA, size, [[px, 0, u0], [0, py, v0], [0, 0, 1]], [kud, 0, 0, 0, 0])
+        return Camera(CAMERA, (width, height), [[px, 0, u0], [0, py, v0], [0, 0, 1]],
+                      [kud, 0, 0, 0, 0])
+    except CalibrationError as exc:
+        raise CalibrationError(f"{where}: {exc}") from None
+
+
+def _image_of(folder: Path, prefix: str, n: int) -> Path | None:
+    for suffix in sorted(IMAGE_SUFFIXES):
+        path = folder / f"{prefix}image-{n}{suffix}"
+        if os.path.lexists(path):
+            return layout_file(folder, path, "image file")
+    return None
 
 
 def read(folder: Path, **given) -> Problem:
@@ -102,23 +180,22 @@ def read(folder: Path, **given) -> Problem:
     config = settings(folder, given)
     poses = _pose_files(folder)
     prefix = POSE.fullmatch(next(iter(poses.values())).name)["prefix"]
-    xmls = sorted(folder.glob("*camera*.xml"))
-    camera = read_camera_xml(xmls[0]) if xmls else Camera(CAMERA)
+    xmls = sorted(p for p in matching(folder, (XML,)))
+    camera = read_camera_xml(xmls[0], folder) if xmls else Camera(CAMERA)
+    board = board_of(folder, config, "ViSP")
     stops = []
     for n, path in poses.items():
-        base_T_hand = scaled(read_pose_vector(path), MM_PER_M)
+        base_T_hand = read_pose_vector(path, folder)
         seen = {}
-        image = next((folder / f"{prefix}image-{n}{s}" for s in sorted(IMAGE_SUFFIXES)
-                      if (folder / f"{prefix}image-{n}{s}").exists()), None)
+        image = _image_of(folder, prefix, n)
         cpo = folder / f"{prefix}pose_cPo_{n}.yaml"
-        if image is not None or cpo.exists():
-            seen[CAMERA] = Observation(
-                image=image,
-                camera_T_world=scaled(read_pose_vector(cpo), MM_PER_M) if cpo.exists() and
-                image is None else None)
+        if image is not None:
+            seen[CAMERA] = Observation(image=image)
+        elif os.path.lexists(cpo):
+            seen[CAMERA] = Observation(camera_T_world=read_pose_vector(cpo, folder))
         stops.append(Stop(invert(base_T_hand), seen))
-    return Problem(board=board_of(folder, config, "ViSP"), cameras=[camera], stops=stops,
-                   mount=config.get("mount", "eye-in-hand"), units="mm", source=str(folder),
+    return Problem(board=board, cameras=[camera], stops=stops,
+                   mount=config.get("mount", "eye-in-hand"), units="mm", source=shown(folder),
                    ground_truth=ground_truth.read(folder))
 
 
@@ -142,15 +219,15 @@ def write(problem: Problem, folder: str | os.PathLike) -> None:
             write_pose_vector(folder / f"pose_cPo_{n}.yaml",
                               scaled(obs.camera_T_world, 1 / MM_PER_M))
     if cam.K is not None and cam.image_size is not None:
-        K = cam.K
+        K = cam.K.astype(float).tolist()  # Python floats: repr of np.float64 is not a number
         kud = float(cam.dist[0]) if cam.dist is not None else 0.0
         write_text_atomic(folder / "camera.xml", (
             '<?xml version="1.0"?>\n<root>\n  <camera>\n    <name>Camera</name>\n'
             f"    <image_width>{cam.image_size[0]}</image_width>\n"
             f"    <image_height>{cam.image_size[1]}</image_height>\n    <model>\n"
             "      <type>perspectiveProjWithDistortion</type>\n"
-            f"      <px>{K[0, 0]!r}</px>\n      <py>{K[1, 1]!r}</py>\n"
-            f"      <u0>{K[0, 2]!r}</u0>\n      <v0>{K[1, 2]!r}</v0>\n"
+            f"      <px>{K[0][0]!r}</px>\n      <py>{K[1][1]!r}</py>\n"
+            f"      <u0>{K[0][2]!r}</u0>\n      <v0>{K[1][2]!r}</v0>\n"
             f"      <kud>{kud!r}</kud>\n      <kdu>{-kud!r}</kdu>\n"
             "    </model>\n  </camera>\n</root>\n"))
     write_settings(folder, problem)
