@@ -104,14 +104,165 @@ def seeds(base: Path, with_native_images: bool = False) -> dict[str, Path]:
     return out
 
 
+#: The board of the sample (and of every seed made from it), for rwhe.json.
+SAMPLE_BOARD = {"type": "chessboard", "rows": 6, "cols": 8, "square": 25.0}
+#: The seeds of other tools' layouts (readers/visp.py ... rosbag.py).
+FOREIGN = ("visp", "rwhe_calib", "easy_handeye", "csv", "rosbag1", "rosbag2")
+
+
+def _with_intrinsics(problem):
+    """The problem with camera0's K, dist and image size from the sample's truth."""
+    from rwhe_graph.problem import Camera
+
+    truth = json.loads((SAMPLE / "ground_truth.json").read_text())["intrinsics"][0]
+    cam = Camera("camera0", (512, 384), truth["K"], truth["dist"])
+    return problem.replace(cameras=[cam])
+
+
+def foreign_seeds(base: Path, names=FOREIGN) -> dict[str, Path]:
+    """Small samples of other tools' layouts, written by the layouts' own writers (and
+    a ROS bag by rosbags) from a 4-stop paper subset and a pose-only set; each with an
+    ``rwhe.json`` that names the board.  {name: folder}."""
+    from rwhe_graph.problem import Observation, Stop
+    from rwhe_graph.readers import csv_poses, easy_handeye, load_dataset, rwhe_calib, visp
+
+    base = Path(base)
+    paper = load_dataset(paper_subset(base / "_paper"))
+    paper = _with_intrinsics(paper)
+    poses = load_dataset(pose_only(base / "_poses"))
+    out = {}
+    for name in names:
+        folder = base / name
+        if name == "visp":  # stop 1 with an image, the others with pose_cPo files
+            stops = [Stop(s.hand_T_base, {"camera0": Observation(
+                image=paper.stops[0].observations["camera0"].image)} if i == 0 else
+                dict(s.observations)) for i, s in enumerate(poses.stops)]
+            visp.write(_with_intrinsics(poses).replace(stops=stops, board=paper.board), folder)
+        elif name == "rwhe_calib":
+            rwhe_calib.write(paper, folder)
+        elif name == "csv":
+            csv_poses.write(paper, folder)
+        elif name == "easy_handeye":
+            easy_handeye.write(poses, folder)
+            (folder / "rwhe.json").write_text(json.dumps({"board": SAMPLE_BOARD,
+                                                          "source_units": "m"}))
+        elif name in ("rosbag1", "rosbag2"):
+            try:
+                import rosbags  # noqa: F401
+            except ImportError:
+                continue
+            folder.mkdir(parents=True)
+            ros1 = name == "rosbag1"
+            write_bag(folder / "calib.bag" if ros1 else folder / "bag", paper, ros1)
+            settings = {"board": SAMPLE_BOARD, "base_frame": "base", "hand_frame": "tool0",
+                        "image_topic": "/cam/image", "tolerance": 0.01}
+            (folder / ("rwhe.json" if ros1 else "bag/rwhe.json")).write_text(
+                json.dumps(settings))
+            folder = folder if ros1 else folder / "bag"
+        out[name] = folder
+    (base / "outside.txt").write_text("a text file outside the dataset folder\n")
+    return out
+
+
+def ros_messages(typestore, problem, ros1: bool, frames_per_stop: int = 1, moving: int = 0):
+    """(topic, msgtype, time ns, message) of a recording of ``problem``: the hand through
+    base -> link1 (static) -> tool0 (moving, ``moving`` blurred frames between stops),
+    and camera0's images (mono8), ``frames_per_stop`` still frames a stop."""
+    import cv2
+
+    from rwhe_graph.geometry import invert, make_pose, rotation_to_quaternion
+
+    T = typestore.types
+    Time = T["builtin_interfaces/msg/Time"]
+
+    def header(t, frame):
+        stamp = Time(sec=int(t), nanosec=round((t % 1) * 1e9))
+        if ros1:
+            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def transform(t, parent, child, pose_mm):
+        w, x, y, z = rotation_to_quaternion(pose_mm[:3, :3])
+        tx, ty, tz = pose_mm[:3, 3] / 1000.0
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=header(t, parent), child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=tx, y=ty, z=tz),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
+
+    def tf(t, parent, child, pose_mm):
+        return T["tf2_msgs/msg/TFMessage"](transforms=[transform(t, parent, child, pose_mm)])
+
+    def image(t, gray):
+        return T["sensor_msgs/msg/Image"](header=header(t, "cam"), height=gray.shape[0],
+                                           width=gray.shape[1], encoding="mono8",
+                                           is_bigendian=0, step=gray.shape[1],
+                                           data=gray.ravel())
+
+    base_T_link = make_pose(cv2.Rodrigues(np.array([0.0, 0.0, 0.5]))[0], [0.0, 0.0, 300.0])
+    out = [("/tf_static", "tf2_msgs/msg/TFMessage", 0, tf(0.5, "base", "link1", base_T_link))]
+    t = 1.0
+    for k, stop in enumerate(problem.stops):
+        link_T_tool = invert(base_T_link) @ invert(stop.hand_T_base)
+        gray = cv2.imread(str(stop.observations["camera0"].image), cv2.IMREAD_GRAYSCALE)
+        for _ in range(moving if k else 0):  # moving between stops: tf changes, blur
+            wobble = make_pose(np.eye(3), np.random.default_rng(k).normal(scale=20, size=3))
+            out.append(("/tf", "tf2_msgs/msg/TFMessage", int(t * 1e9),
+                        tf(t, "link1", "tool0", link_T_tool @ wobble)))
+            out.append(("/cam/image", "sensor_msgs/msg/Image", int(t * 1e9),
+                        image(t, cv2.blur(gray, (9, 9)))))
+            t += 0.1
+        for _ in range(frames_per_stop):
+            out.append(("/tf", "tf2_msgs/msg/TFMessage", int(t * 1e9),
+                        tf(t + 0.004, "link1", "tool0", link_T_tool)))
+            out.append(("/cam/image", "sensor_msgs/msg/Image", int(t * 1e9), image(t, gray)))
+            t += 0.1
+    return out
+
+
+def write_bag(path: Path, problem, ros1: bool, frames_per_stop: int = 1, moving: int = 0,
+              edit=None):
+    """A ROS 1 ``.bag`` or a ROS 2 bag folder of :func:`ros_messages` (changed by
+    ``edit(types, messages)`` when given), with rosbags."""
+    from rosbags.typesys import Stores, get_typestore
+
+    typestore = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:  # rosbags' ROS 1 store lacks tf2_msgs
+        from rosbags.typesys import get_types_from_msg
+        typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                              "tf2_msgs/msg/TFMessage"))
+    messages = ros_messages(typestore, problem, ros1, frames_per_stop, moving)
+    if edit is not None:
+        messages = edit(typestore.types, messages)
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        serialize = typestore.serialize_ros1
+        writer = Writer(path)
+    else:
+        from rosbags.rosbag2 import Writer
+        serialize = typestore.serialize_cdr
+        writer = Writer(path, version=9)
+    with writer:
+        connections = {}
+        for topic, msgtype, _, _ in messages:
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, msgtype, typestore=typestore)
+        for topic, msgtype, stamp, msg in sorted(messages, key=lambda m: m[2]):
+            writer.write(connections[topic], stamp, serialize(msg, msgtype))
+    return path
+
+
 # -- mutations -----------------------------------------------------------------------
 
 def _files(folder: Path) -> list[Path]:
     return sorted(p for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
 
 
+TEXT_SUFFIXES = (".txt", ".json", ".yaml", ".yml", ".csv", ".xml", ".samples")
+
+
 def _text_files(folder: Path) -> list[Path]:
-    return [p for p in _files(folder) if p.suffix in (".txt", ".json")]
+    return [p for p in _files(folder) if p.suffix in TEXT_SUFFIXES]
 
 
 def mutate_bytes(folder: Path, rng: random.Random) -> str:
@@ -301,11 +452,100 @@ def mutate_file(folder: Path, rng: random.Random) -> str:
     return f"file:{how}:{path.name}"
 
 
+_NUMBER = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+
+
+def mutate_number(folder: Path, rng: random.Random) -> str:
+    """One number of a text file replaced, wherever it stands (inside an XML element, a
+    comma-separated row, a YAML flow list), by a nasty token or a scaled value."""
+    path = rng.choice(_text_files(folder))
+    text = path.read_text(encoding="utf-8", errors="surrogateescape")
+    numbers = list(_NUMBER.finditer(text))
+    if not numbers:
+        return mutate_token(folder, rng)
+    m = rng.choice(numbers)
+    if rng.random() < 0.5:
+        new = rng.choice(NASTY_TOKENS)
+    else:
+        new = repr(float(m.group(0)) * rng.choice([-1.0, 0.0, 2.0, 1e3, 1e6, 1e12, 1e-3]))
+    path.write_text(text[:m.start()] + new + text[m.end():], encoding="utf-8",
+                    errors="surrogateescape")
+    return f"number:{path.name}:{new[:20]!r}"
+
+
+def _yaml_bomb(levels: int = 9) -> str:
+    lines = ['lol0: &lol0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    lines += [f"lol{k}: &lol{k} [" + ", ".join([f"*lol{k - 1}"] * 9) + "]"
+              for k in range(1, levels)]
+    return "\n".join(lines) + "\n"
+
+
+#: Whole YAML documents (or their starts) that a safe, bounded loader must refuse.
+NASTY_YAML = [_yaml_bomb(), "a: &a [*a]\n", "[" * 200 + "]" * 200, "- " * 100 + "1\n",
+              "!!python/object/apply:os.system ['true']\n", "a: !!binary AAAA\n",
+              "a: 1\n---\nb: 2\n", "a: 2001-13-45\n", "a: " + "9" * 5000 + "\n",
+              "? [1, 2]\n: x\n", "a:\tb\n", "a: 1\na: 2\n", "\x00", "{", "'", "*x\n",
+              "data: &d [[0.1]]\nrows: 6\ncols: 1\nx: [*d, *d, *d]\n"]
+
+
+def mutate_yaml(folder: Path, rng: random.Random) -> str:
+    """A YAML file's value changed (as mutate_json does), or the file replaced by (or
+    prefixed with) a document a safe, bounded loader must refuse."""
+    import yaml
+
+    candidates = [p for p in _files(folder) if p.suffix in (".yaml", ".yml", ".samples")]
+    if not candidates:
+        return mutate_number(folder, rng)
+    path = rng.choice(candidates)
+    how = rng.choice(["value", "value", "value", "delete", "wrap", "nasty", "nasty",
+                      "prefix", "alias"])
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError, ValueError):
+        doc, how = None, "nasty"
+    if how in ("nasty", "prefix"):
+        nasty = rng.choice(NASTY_YAML)
+        text = nasty if how == "nasty" else nasty + path.read_text(errors="replace")
+        path.write_text(text, encoding="utf-8", errors="surrogateescape")
+        return f"yaml:{how}:{path.name}:{nasty[:20]!r}"
+    paths = [w for w in _paths(doc) if w]
+    if not paths:
+        path.write_text(yaml.safe_dump(rng.choice(NASTY_VALUES)))
+        return f"yaml:root:{path.name}"
+    where = rng.choice(paths)
+    parent = doc
+    for key in where[:-1]:
+        parent = parent[key]
+    key = where[-1]
+    if how == "delete":
+        del parent[key]
+    elif how == "wrap":
+        parent[key] = [parent[key]]
+    elif how == "alias":  # the same object twice: the dumper writes an anchor and an alias
+        parent[key] = [parent[key]] * rng.choice([2, 3])
+    else:
+        value = rng.choice(NASTY_VALUES)
+        parent[key] = value if not (isinstance(value, str) and "\udcff" in value) else "\xff"
+    try:
+        text = yaml.safe_dump(doc, allow_unicode=True)
+    except (yaml.YAMLError, RecursionError, ValueError):
+        return f"yaml:skipped:{path.name}"
+    path.write_text(text)
+    return f"yaml:{how}:{path.name}:{'/'.join(map(str, where))[:40]}"
+
+
 MUTATIONS = (mutate_bytes, mutate_token, mutate_json, mutate_file)
+#: For the other tools' layouts: numbers wherever they stand, and YAML structure.
+FOREIGN_MUTATIONS = (mutate_bytes, mutate_token, mutate_number, mutate_json, mutate_yaml,
+                     mutate_file)
 
 
-def mutated_copy(seed_folder: Path, work: Path, rng: random.Random) -> tuple[Path, str]:
-    """A copy of ``seed_folder`` under ``work`` with one to three mutations."""
+def mutated_copy(seed_folder: Path, work: Path, rng: random.Random,
+                 mutations=None) -> tuple[Path, str]:
+    """A copy of ``seed_folder`` under ``work`` with one to three of ``mutations``
+    (default: MUTATIONS, or FOREIGN_MUTATIONS for a seed of another tool's layout)."""
+    if mutations is None:
+        mutations = FOREIGN_MUTATIONS if _is_foreign(seed_folder) else MUTATIONS
     if work.exists():
         _force_rmtree(work)
     work.mkdir(parents=True)
@@ -315,10 +555,15 @@ def mutated_copy(seed_folder: Path, work: Path, rng: random.Random) -> tuple[Pat
     done = []
     for _ in range(rng.choice([1, 1, 1, 2, 3])):
         try:
-            done.append(rng.choice(MUTATIONS)(folder, rng))
+            done.append(rng.choice(mutations)(folder, rng))
         except Exception as exc:  # a mutation that does not apply (an image already broken)
             done.append(f"skipped:{type(exc).__name__}")
     return folder, "+".join(done)
+
+
+def _is_foreign(folder: Path) -> bool:
+    return not (Path(folder) / "dataset.json").exists() and not (
+        Path(folder) / "robot_cali.txt").exists()
 
 
 def _force_rmtree(path: Path) -> None:

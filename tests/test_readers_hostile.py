@@ -1,0 +1,541 @@
+"""Issue 11's standard for issue 10's readers (ViSP, RWHE-Calib, easy_handeye, CSV, ROS 1
+and ROS 2 bags): each defect class in each layout is one clear CalibrationError, and
+through the CLI one ``rwhe: error:`` line, exit 2, nothing written.
+
+Defect classes: non-UTF-8 bytes, a FIFO, a symlink out of the folder, an oversize file,
+NaN / inf / 1e308 numbers, wrong types, deep nesting and YAML alias bombs, a truncated
+bag; plus ``--output`` onto a file a layout reads, and ``rwhe check`` / ``rwhe convert``
+on every layout."""
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import pytest
+
+from rwhe_graph import limits
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.readers import load_dataset
+
+import fuzzing
+
+LAYOUTS = list(fuzzing.FOREIGN)
+#: Each layout's main file (the robot poses), relative to its folder.
+MAIN = {"visp": "pose_rPe_2.yaml", "rwhe_calib": "RobotPosesVec.txt",
+        "easy_handeye": "rwhe.samples", "csv": "poses.csv", "rosbag1": "calib.bag",
+        "rosbag2": "metadata.yaml"}
+#: The text files of each layout that a reader decodes (rwhe.json in every one).
+TEXT = {"visp": ["pose_rPe_2.yaml", "pose_cPo_3.yaml", "camera.xml", "rwhe.json"],
+        "rwhe_calib": ["RobotPosesVec.txt", "rwhe.json"],
+        "easy_handeye": ["rwhe.samples", "rwhe.json"],
+        "csv": ["poses.csv", "rwhe.json"], "rosbag1": ["rwhe.json"],
+        "rosbag2": ["metadata.yaml", "rwhe.json"]}
+#: Each main file's size bound.
+BOUND = {"visp": limits.MAX_YAML_BYTES, "rwhe_calib": limits.MAX_TEXT_BYTES,
+         "easy_handeye": limits.MAX_YAML_BYTES, "csv": limits.MAX_TEXT_BYTES,
+         "rosbag1": limits.MAX_BAG_BYTES, "rosbag2": limits.MAX_YAML_BYTES}
+
+
+@pytest.fixture(scope="module")
+def seeds(tmp_path_factory):
+    pytest.importorskip("rosbags")
+    return fuzzing.foreign_seeds(tmp_path_factory.mktemp("foreign"))
+
+
+@pytest.fixture
+def copy(seeds, tmp_path):
+    """copy(layout) -> a fresh copy of the layout's sample (with outside.txt beside it)."""
+    (tmp_path / "outside.txt").write_text("a text file outside the dataset folder\n")
+
+    def make(layout):
+        return Path(shutil.copytree(seeds[layout], tmp_path / layout, symlinks=True))
+    return make
+
+
+def refused(folder, *needles, seconds=10.0, **settings) -> str:
+    """load_dataset raises one CalibrationError (one line, naming each needle) in time."""
+    start = time.perf_counter()
+    with fuzzing.time_limit(seconds), pytest.raises(CalibrationError) as info:
+        load_dataset(folder, **settings)
+    message = str(info.value)
+    assert time.perf_counter() - start < seconds
+    assert message.strip() and "\n" not in message, message
+    for needle in needles:
+        assert needle in message, message
+    return message
+
+
+def cli(*args):
+    """``rwhe ARGS`` in this process: (exit code, stdout, stderr)."""
+    from rwhe_graph.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()
+
+
+def error_line(code, err, *needles) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("rwhe: error:"), err
+    assert "internal error" not in lines[0] and "Traceback" not in err, lines[0]
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+def _yaml_edit(path: Path, change):
+    """The YAML file changed in place by ``change(doc)``, or replaced by what it returns."""
+    import yaml
+
+    doc = yaml.safe_load(path.read_text())
+    doc = change(doc) or doc
+    path.write_text(yaml.safe_dump(doc))
+
+
+def _bag(copy, layout, edit):
+    """The layout's sample with its bag written again through ``edit(types, messages)``."""
+    folder = copy(layout)
+    paper = load_dataset(fuzzing.paper_subset(folder.parent / "paper-src"))
+    ros1 = layout == "rosbag1"
+    if ros1:
+        (folder / "calib.bag").unlink()
+        fuzzing.write_bag(folder / "calib.bag", paper, True, edit=edit)
+    else:
+        settings = (folder / "rwhe.json").read_text()
+        shutil.rmtree(folder)
+        fuzzing.write_bag(folder, paper, False, edit=edit)
+        (folder / "rwhe.json").write_text(settings)
+    return folder
+
+
+def _first_tf(types, messages, **values):
+    """The messages with the first /tf sample's translation fields set to ``values``."""
+    out, done = [], False
+    for topic, msgtype, stamp, msg in messages:
+        changed = msg
+        if topic == "/tf" and not done:
+            tr = msg.transforms[0]
+            t = tr.transform.translation
+            vec = types["geometry_msgs/msg/Vector3"](**{"x": t.x, "y": t.y, "z": t.z, **values})
+            tr = types["geometry_msgs/msg/TransformStamped"](
+                header=tr.header, child_frame_id=tr.child_frame_id,
+                transform=types["geometry_msgs/msg/Transform"](translation=vec,
+                                                               rotation=tr.transform.rotation))
+            changed = types["tf2_msgs/msg/TFMessage"](transforms=[tr])
+            done = True
+        out.append((topic, msgtype, stamp, changed))
+    return out
+
+
+def _images(**fields):
+    """An edit that replaces fields of every image message (``data`` may be a function of
+    the original data)."""
+    def edit(types, messages):
+        out = []
+        for topic, msgtype, stamp, msg in messages:
+            if topic == "/cam/image":
+                given = {k: getattr(msg, k) for k in ("header", "height", "width", "encoding",
+                                                      "is_bigendian", "step", "data")}
+                given.update({k: v(given[k]) if callable(v) else v for k, v in fields.items()})
+                msg = types["sensor_msgs/msg/Image"](**given)  # noqa: PLW2901
+            out.append((topic, msgtype, stamp, msg))
+        return out
+    return edit
+
+
+# -- the samples load, and only their own reader takes them ---------------------------
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_the_samples_load(seeds, layout):
+    problem = load_dataset(seeds[layout])
+    assert len(problem.stops) >= 4
+
+
+# -- non-UTF-8 bytes -----------------------------------------------------------------
+
+@pytest.mark.parametrize("layout,name", [(lay, name) for lay in LAYOUTS for name in TEXT[lay]])
+def test_non_utf8_bytes(copy, layout, name):
+    folder = copy(layout)
+    path = folder / name
+    lines = path.read_bytes().count(b"\n")
+    path.write_bytes(path.read_bytes() + b"# caf\xe9 \xff\n")
+    refused(folder, name, "not UTF-8", f"line {lines + 1}", "save the file as UTF-8")
+
+
+# -- FIFOs, symlinks out of the folder, oversize files --------------------------------
+
+@pytest.mark.parametrize("layout", LAYOUTS + ["rosbag2-storage", "visp-image", "csv-image"])
+def test_a_fifo_is_refused_without_opening_it(copy, layout):
+    layout, _, which = layout.partition("-")
+    folder = copy(layout)
+    name = {"storage": "bag.db3", "image": "image-1.png" if layout == "visp" else
+            "images/camera0/001.png"}.get(which, MAIN[layout])
+    (folder / name).unlink()
+    os.mkfifo(folder / name)
+    refused(folder, Path(name).name, "FIFO", seconds=5.0)
+
+
+@pytest.mark.parametrize("layout,name", [(lay, MAIN[lay]) for lay in LAYOUTS]
+                         + [("visp", "camera.xml"), ("csv", "rwhe.json"),
+                            ("rosbag2", "bag.db3"), ("rwhe_calib", "im_02.png")])
+def test_a_symlink_out_of_the_folder_is_refused(copy, tmp_path, layout, name):
+    folder = copy(layout)
+    outside = tmp_path / ("outside" + Path(name).suffix)
+    shutil.move(folder / name, outside)
+    (folder / name).symlink_to(outside)
+    refused(folder, "outside the dataset folder", "--allow-outside")
+    load_dataset(folder, allow_outside=True)  # for those who mean it
+
+
+def test_a_camera_folder_symlinked_out_is_refused(copy, tmp_path):
+    folder = copy("csv")
+    shutil.move(folder / "images" / "camera0", tmp_path / "elsewhere")
+    (folder / "images" / "camera0").symlink_to(tmp_path / "elsewhere")
+    refused(folder, "outside the dataset folder")
+
+
+@pytest.mark.parametrize("layout,name", [(lay, MAIN[lay]) for lay in LAYOUTS]
+                         + [("visp", "camera.xml"), ("csv", "rwhe.json")])
+def test_an_oversize_file_is_refused_before_it_is_read(copy, layout, name):
+    folder = copy(layout)
+    bound = {"camera.xml": limits.MAX_XML_BYTES, "rwhe.json": limits.MAX_SETTINGS_BYTES}.get(
+        name, BOUND[layout])
+    os.truncate(folder / name, bound + 1)  # sparse: nothing is allocated or read
+    refused(folder, name, f"{bound + 1} bytes", f"at most {bound}", seconds=5.0)
+
+
+# -- numbers: NaN, infinity, 1e308 ---------------------------------------------------
+
+NASTY = [("nan", "NaN"), ("inf", "NaN"), ("1e308", "out of range")]
+
+
+@pytest.mark.parametrize("token,needle", NASTY)
+def test_visp_pose_numbers(copy, token, needle):
+    folder = copy("visp")
+    yaml_token = {"nan": ".nan", "inf": ".inf", "1e308": "1.0e+308"}[token]
+    text = (folder / "pose_rPe_2.yaml").read_text().splitlines()
+    text[3] = f"  - [{yaml_token}]"
+    (folder / "pose_rPe_2.yaml").write_text("\n".join(text) + "\n")
+    refused(folder, "pose_rPe_2.yaml", needle)
+
+
+@pytest.mark.parametrize("token,needle", NASTY)
+def test_visp_camera_xml_numbers(copy, token, needle):
+    folder = copy("visp")
+    xml = (folder / "camera.xml").read_text()
+    start, end = xml.index("<px>") + 4, xml.index("</px>")
+    (folder / "camera.xml").write_text(xml[:start] + token + xml[end:])
+    refused(folder, "camera.xml", "<px>", needle if token != "1e308" else "out of range")
+
+
+@pytest.mark.parametrize("token,needle", NASTY)
+@pytest.mark.parametrize("layout", ["rwhe_calib", "csv"])
+def test_text_pose_numbers(copy, layout, token, needle):
+    folder = copy(layout)
+    path = folder / MAIN[layout]
+    lines = path.read_text().splitlines()
+    row = 2 if layout == "csv" else 0           # the first pose
+    sep = "," if layout == "csv" else " "
+    fields = lines[row].split(sep)
+    fields[{"csv": 0, "rwhe_calib": 3}[layout]] = token   # x (a translation)
+    lines[row] = sep.join(fields)
+    path.write_text("\n".join(lines) + "\n")
+    refused(folder, MAIN[layout], f"line {row + 1}", needle)
+
+
+@pytest.mark.parametrize("token,needle", NASTY)
+def test_easy_handeye_numbers(copy, token, needle):
+    folder = copy("easy_handeye")
+    value = float(token)
+    _yaml_edit(folder / "rwhe.samples",
+               lambda d: d["samples"][1]["robot"]["translation"].update(x=value))
+    refused(folder, "rwhe.samples", "samples[1].robot.translation.x" if token != "1e308"
+            else "samples[1].robot", needle)
+
+
+@pytest.mark.parametrize("layout", ["rosbag1", "rosbag2"])
+@pytest.mark.parametrize("value,needle", [(float("nan"), "NaN"), (float("inf"), "NaN"),
+                                          (1e308, "out of range")])
+def test_bag_tf_numbers(copy, layout, value, needle):
+    folder = _bag(copy, layout, lambda types, msgs: _first_tf(types, msgs, x=value))
+    refused(folder, "tf link1 -> tool0", needle)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("key,value,needle", [
+    ("board", {"type": "chessboard", "rows": 6, "cols": 8, "square": 1e308}, "out of range"),
+    ("board", {"type": "chessboard", "rows": float("nan"), "cols": 8, "square": 25},
+     "rows"),
+    ("tolerance", float("nan"), "NaN"), ("tolerance", 1e308, "out of range")])
+def test_settings_numbers(copy, layout, key, value, needle):
+    folder = copy(layout)
+    doc = json.loads((folder / "rwhe.json").read_text())
+    doc[key] = value
+    (folder / "rwhe.json").write_text(json.dumps(doc))
+    refused(folder, "rwhe.json", key, needle)
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0, 1e308])
+def test_a_tolerance_flag_is_checked_like_the_file(seeds, value):
+    refused(seeds["rosbag1"], "--tolerance", tolerance=value)
+
+
+# -- wrong types ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("change,needle", [
+    (lambda d: d.update(data="abc"), "data: expected a list"),
+    (lambda d: d["data"].__setitem__(2, ["abc"]), "data[2]: expected a number, got the string"),
+    (lambda d: d["data"].__setitem__(2, [True]), "data[2]: expected a number, got true"),
+    (lambda d: d["data"].pop() and None, "data: expected 6..6"),
+    (lambda d: d.update(rows=[6]), "rows"),
+    (lambda d: [d], "expected an object"),
+    (lambda d: d.pop("data") and None, "missing 'data'")])
+def test_visp_wrong_types(copy, change, needle):
+    folder = copy("visp")
+    _yaml_edit(folder / "pose_rPe_2.yaml", change)
+    refused(folder, "pose_rPe_2.yaml", needle)
+
+
+@pytest.mark.parametrize("xml,needle", [
+    ("<root><camera><image_width>abc</image_width></camera></root>", "<image_width>"),
+    ("<root><camera/></root>", "<image_width> missing"),
+    ("<root><cam/></root>", "no <camera>"),
+    ("<root><camera>", "not XML"),
+    ('<?xml version="1.0"?><!DOCTYPE r [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;">]>'
+     "<root>&b;</root>", "DTD")])
+def test_visp_camera_xml_wrong_structure(copy, xml, needle):
+    folder = copy("visp")
+    (folder / "camera.xml").write_text(xml)
+    refused(folder, "camera.xml", needle)
+
+
+def test_visp_two_files_for_one_stop_and_two_prefixes(copy):
+    folder = copy("visp")
+    shutil.copy(folder / "pose_rPe_2.yaml", folder / "pose_rPe_02.yaml")
+    refused(folder, "both the pose of stop 2")
+    (folder / "pose_rPe_02.yaml").rename(folder / "other_pose_rPe_7.yaml")
+    refused(folder, "2 prefixes")
+
+
+@pytest.mark.parametrize("change,needle", [
+    (lambda d: d["samples"][0].update(robot=[1, 2, 3]), "samples[0].robot: expected an object"),
+    (lambda d: d["samples"][0]["robot"]["translation"].update(x="abc"),
+     "samples[0].robot.translation.x: expected a number, got the string"),
+    (lambda d: d["samples"][0]["robot"].pop("rotation") and None,
+     "samples[0].robot: missing 'rotation'"),
+    (lambda d: d["samples"][0]["optical"]["rotation"].update(w=0.0),
+     "samples[0].optical: quaternion norm"),
+    (lambda d: d["parameters"].update(eye_on_hand="yes"), "eye_on_hand: expected true or"),
+    (lambda d: d.update(samples={"a": 1}), "samples: expected a list"),
+    (lambda d: d.update(samples=[]), "samples: expected 1.."),
+    (lambda d: d["samples"].__setitem__(1, 5), "samples[1]: expected an object")])
+def test_easy_handeye_wrong_types(copy, change, needle):
+    folder = copy("easy_handeye")
+    _yaml_edit(folder / "rwhe.samples", change)
+    refused(folder, "rwhe.samples", needle)
+
+
+@pytest.mark.parametrize("layout", ["csv", "rwhe_calib"])
+@pytest.mark.parametrize("row,needle", [("abc def", "not numbers"), ("1 2 3", "3 numbers"),
+                                        ("0x10 " * 16, "not numbers")])
+def test_text_layouts_wrong_rows(copy, layout, row, needle):
+    folder = copy(layout)
+    path = folder / MAIN[layout]
+    path.write_text(path.read_text() + row + "\n")
+    refused(folder, MAIN[layout], f"line {len(path.read_text().splitlines())}", needle)
+
+
+def test_csv_first_row_that_is_no_header_is_not_skipped(copy):
+    """A damaged first pose was taken for a header row of names: a stop went missing."""
+    folder = copy("csv")
+    lines = (folder / "poses.csv").read_text().splitlines()
+    lines[2] = lines[2].replace(",", ",abc,", 1)
+    (folder / "poses.csv").write_text("\n".join(lines) + "\n")
+    refused(folder, "poses.csv", "line 3", "not numbers")
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("key,value,needle", [
+    ("board", [1, 2], "expected an object"), ("mount", 5, "expected a string"),
+    ("mount", "eye-on-head", "is not one of"), ("image_topic", 5, "expected a list"),
+    ("image_topic", ["/a", "/a"], "repeats"), ("tolerance", "abc", "expected a tolerance"),
+    ("base_frame", ["base"], "expected a string"), ("units", "m", "mm"),
+    ("moutn", "eye-to-hand", "unknown setting"), ("stops", 3, "expected a string")])
+def test_settings_wrong_types(copy, layout, key, value, needle):
+    folder = copy(layout)
+    doc = json.loads((folder / "rwhe.json").read_text())
+    doc[key] = value
+    (folder / "rwhe.json").write_text(json.dumps(doc))
+    refused(folder, "rwhe.json", key, needle)
+
+
+@pytest.mark.parametrize("document,needle", [("[1, 2]", "expected an object"),
+                                             ("{", "invalid JSON")])
+def test_settings_document(copy, document, needle):
+    folder = copy("csv")
+    (folder / "rwhe.json").write_text(document)
+    refused(folder, "rwhe.json", needle)
+
+
+def test_bag_image_topic_of_another_type(seeds):
+    refused(seeds["rosbag1"], "'/tf'", "not an image", image_topic="/tf")
+
+
+def test_bag_image_message_with_too_few_bytes(copy):
+    folder = _bag(copy, "rosbag1", _images(data=lambda data: data[:100]))
+    refused(folder, "/cam/image", "100 bytes of data")
+
+
+@pytest.mark.parametrize("fields,needle", [
+    ({"encoding": "bayer_rggb8"}, "not supported"), ({"height": 1}, "image is 512x1 pixels"),
+    ({"width": 100_000, "height": 100_000}, "at most"), ({"step": 3}, "step 3 is shorter")])
+def test_bag_image_encoding_size_and_step(copy, fields, needle):
+    folder = _bag(copy, "rosbag1", _images(**fields))
+    refused(folder, "/cam/image", needle)
+
+
+# -- deep nesting and YAML bombs -----------------------------------------------------
+
+def _billion_laughs(levels=9) -> str:
+    return fuzzing._yaml_bomb(levels)
+
+
+@pytest.mark.parametrize("layout", ["visp", "easy_handeye", "rosbag2"])
+@pytest.mark.parametrize("document,needle", [
+    (_billion_laughs(), "aliases expanded"), ("a: &a [*a]\n", "recursive"),
+    ("[" * 100 + "]" * 100, "nested more than 32 levels"),
+    ("a:\n" + "".join("  " * k + "- \n" for k in range(1, 60)), "nested more than 32"),
+    ("!!python/object/apply:os.system ['echo pwned']\n", "invalid YAML"),
+    ("a: " + "9" * 5000 + "\n", "a value YAML cannot read"),
+    ("a: 1\n---\nb: 2\n", "invalid YAML")])
+def test_yaml_bombs_and_nesting_are_refused_quickly(copy, layout, document, needle):
+    folder = copy(layout)
+    (folder / MAIN[layout]).write_text(document)
+    refused(folder, MAIN[layout], needle, seconds=2.0)
+
+
+def test_benign_yaml_aliases_are_read(copy):
+    """The dumper writes an anchor and aliases for one object used twice: that is fine."""
+    folder = copy("easy_handeye")
+    _yaml_edit(folder / "rwhe.samples", lambda d: d.update(samples=[d["samples"][0]] * 4))
+    assert "*id" in (folder / "rwhe.samples").read_text()
+    assert len(load_dataset(folder).stops) == 4
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_deep_json_in_the_settings(copy, layout):
+    folder = copy(layout)
+    doc = json.loads((folder / "rwhe.json").read_text())
+    (folder / "rwhe.json").write_text(json.dumps(doc)[:-1] + ', "_deep": '
+                                      + "[" * 100_000 + "]" * 100_000 + "}")
+    refused(folder, "rwhe.json", "nested more than", seconds=5.0)
+
+
+# -- truncated and damaged bags ------------------------------------------------------
+
+@pytest.mark.parametrize("layout,name", [("rosbag1", "calib.bag"), ("rosbag2", "bag.db3")])
+@pytest.mark.parametrize("keep", [0.5, 0.9, 100])
+def test_a_truncated_bag(copy, layout, name, keep):
+    folder = copy(layout)
+    path = folder / name
+    size = path.stat().st_size
+    os.truncate(path, int(size * keep) if keep < 1 else keep)
+    refused(folder, "cannot read the bag")
+
+
+def test_a_bag_with_damaged_bytes_names_the_topic(copy):
+    folder = copy("rosbag1")
+    data = bytearray((folder / "calib.bag").read_bytes())
+    at = data.index(b"mono8")
+    data[at - 8:at + 200] = b"\xff" * 208
+    (folder / "calib.bag").write_bytes(bytes(data))
+    message = refused(folder, "calib.bag")
+    assert "topic /cam/image" in message or "cannot read the bag" in message
+
+
+def test_ros2_metadata_naming_files_that_are_not_there(copy):
+    folder = copy("rosbag2")
+    text = (folder / "metadata.yaml").read_text().replace("- bag.db3", "- ../outside.txt")
+    (folder / "metadata.yaml").write_text(text)
+    refused(folder, "outside the dataset folder")
+    (folder / "metadata.yaml").write_text(text.replace("../outside.txt", "missing.db3"))
+    refused(folder, "relative_file_paths[0]", "no such file")
+
+
+# -- the CLI: one line, exit 2, nothing written ----------------------------------------
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("damage", ["utf8", "fifo", "bomb"])
+def test_cli_one_error_line_and_nothing_written(copy, tmp_path, layout, damage):
+    folder = copy(layout)
+    name = MAIN[layout] if damage != "utf8" or layout != "rosbag1" else "rwhe.json"
+    path = folder / name
+    if damage == "utf8":
+        path.write_bytes(path.read_bytes() + b"\n\xff\n")
+    elif damage == "fifo":
+        path.unlink()
+        os.mkfifo(path)
+    else:
+        (folder / "rwhe.json").write_text('{"_a": ' + "[" * 50_000 + "]" * 50_000 + "}")
+    out = tmp_path / "out"
+    out.mkdir()
+    for args in (["calibrate", folder, "-o", out / "result.json", "-q"],
+                 ["convert", folder, out / "converted"]):
+        with fuzzing.time_limit(30):
+            code, _, err = cli(*args)
+        error_line(code, err, Path(name).name if damage != "bomb" else "rwhe.json")
+        assert list(out.iterdir()) == []
+    code, stdout, err = cli("check", folder)
+    assert code == 1 and not err.strip() and "problem" in stdout, (stdout, err)
+
+
+# -- no output onto a file a layout reads ---------------------------------------------
+
+@pytest.mark.parametrize("layout,name", [
+    ("visp", "pose_rPe_2.yaml"), ("visp", "pose_cPo_3.yaml"), ("visp", "camera.xml"),
+    ("visp", "image-1.png"), ("visp", "rwhe.json"), ("rwhe_calib", "RobotPosesVec.txt"),
+    ("rwhe_calib", "im_01.png"), ("easy_handeye", "rwhe.samples"), ("csv", "poses.csv"),
+    ("csv", "images/camera0/new.json"), ("csv", "rwhe.json"), ("rosbag1", "calib.bag"),
+    ("rosbag1", "rwhe.json"), ("rosbag2", "metadata.yaml"), ("rosbag2", "bag.db3"),
+    ("csv", "metadata.yaml"), ("visp", "poses.csv"), ("easy_handeye", "RobotPosesVec.txt")])
+def test_output_onto_a_file_a_layout_reads_is_refused(copy, layout, name):
+    """Including names of other layouts that are not there yet (an output would turn the
+    folder into another layout)."""
+    folder = copy(layout)
+    target = folder / name
+    before = target.read_bytes() if target.exists() else None
+    code, _, err = cli("calibrate", folder, "--method", "c2", "-o", target, "-q")
+    error_line(code, err, "writing it would change the dataset")
+    assert (target.read_bytes() if target.exists() else None) == before
+
+
+def test_output_onto_the_bag_given_as_the_dataset(seeds, tmp_path):
+    bag = Path(shutil.copytree(seeds["rosbag1"], tmp_path / "b")) / "calib.bag"
+    before = bag.read_bytes()
+    code, _, err = cli("calibrate", bag, "--method", "c2", "-o", bag, "-q")
+    error_line(code, err, "writing it would change the dataset")
+    assert bag.read_bytes() == before
+
+
+# -- rwhe check and rwhe convert on every layout --------------------------------------
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_convert_and_check_every_layout(seeds, tmp_path, layout):
+    problem = load_dataset(seeds[layout])
+    code, stdout, err = cli("convert", seeds[layout], tmp_path / "native")
+    assert code == 0, err
+    again = load_dataset(tmp_path / "native")
+    assert len(again.stops) == len(problem.stops) and again.board == problem.board
+    for folder in (seeds[layout], tmp_path / "native"):
+        code, stdout, err = cli("check", folder, "--jobs", "1")
+        assert code in (0, 1) and "Traceback" not in err and not err.strip(), err
+        assert stdout.startswith(f"rwhe check {folder}"), stdout
