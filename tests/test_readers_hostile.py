@@ -466,7 +466,7 @@ def test_ros2_metadata_naming_files_that_are_not_there(copy):
     folder = copy("rosbag2")
     text = (folder / "metadata.yaml").read_text().replace("- bag.db3", "- ../outside.txt")
     (folder / "metadata.yaml").write_text(text)
-    refused(folder, "outside the dataset folder")
+    refused(folder, "relative_file_paths[0]", "not a file name in the bag's folder")
     (folder / "metadata.yaml").write_text(text.replace("../outside.txt", "missing.db3"))
     refused(folder, "relative_file_paths[0]", "no such file")
 
@@ -539,3 +539,219 @@ def test_convert_and_check_every_layout(seeds, tmp_path, layout):
         code, stdout, err = cli("check", folder, "--jobs", "1")
         assert code in (0, 1) and "Traceback" not in err and not err.strip(), err
         assert stdout.startswith(f"rwhe check {folder}"), stdout
+
+
+# -- rotations that are not rotations ------------------------------------------------
+
+def _matrix_rows(copy, layout):
+    """The layout's sample with its poses as row-major 4x4 lines; (folder, path, rows)."""
+    folder = copy(layout)
+    path = folder / MAIN[layout]
+    if layout == "csv":  # from x y z qx qy qz qw rows to 16 numbers, hand_T_base in mm
+        rows = [s.hand_T_base.ravel().tolist() for s in load_dataset(folder).stops]
+        head = ["# hand_T_base mm"]
+    else:
+        rows = [[float(v) for v in line.split()] for line in path.read_text().splitlines()]
+        head = []
+    return folder, path, head, rows
+
+
+@pytest.mark.parametrize("layout", ["csv", "rwhe_calib"])
+@pytest.mark.parametrize("damage,needle", [
+    ("scale", "not orthonormal"), ("shear", "not orthonormal"),
+    ("mirror", "determinant"), ("last-row", "last row"), ("big", "at most 1 in size")])
+def test_matrix_rows_that_are_not_rigid(copy, layout, damage, needle):
+    folder, path, head, rows = _matrix_rows(copy, layout)
+    row = rows[1]
+    if damage == "scale":
+        row[:3] = [1.01 * v for v in row[:3]]
+    elif damage == "shear":
+        row[1] += 0.05
+    elif damage == "mirror":  # a reflection: orthonormal, determinant -1
+        row[0:3], row[4:7], row[8:11] = ([-v for v in row[0:3]], [-v for v in row[4:7]],
+                                         [-v for v in row[8:11]])
+    elif damage == "last-row":
+        row[15] = 2.0
+    else:
+        row[0] = 3.0
+    path.write_text("\n".join(head + [" ".join(map(repr, r)) for r in rows]) + "\n")
+    line = len(head) + 2
+    refused(folder, MAIN[layout], f"line {line}", needle)
+
+
+def test_the_matrix_rows_load_undamaged(copy):
+    for layout in ("csv", "rwhe_calib"):
+        folder, path, head, rows = _matrix_rows(copy, layout)
+        path.write_text("\n".join(head + [" ".join(map(repr, r)) for r in rows]) + "\n")
+        assert len(load_dataset(folder).stops) == len(rows)
+
+
+@pytest.mark.parametrize("layout", ["rosbag1", "easy_handeye", "csv"])
+def test_quaternions_of_another_norm(copy, layout):
+    if layout == "rosbag1":
+        def edit(types, messages):
+            out = []
+            for topic, msgtype, stamp, msg in messages:
+                if topic == "/tf":
+                    tr = msg.transforms[0]
+                    q = tr.transform.rotation
+                    rot = types["geometry_msgs/msg/Quaternion"](x=2 * q.x, y=2 * q.y,
+                                                                 z=2 * q.z, w=2 * q.w)
+                    tr = types["geometry_msgs/msg/TransformStamped"](
+                        header=tr.header, child_frame_id=tr.child_frame_id,
+                        transform=types["geometry_msgs/msg/Transform"](
+                            translation=tr.transform.translation, rotation=rot))
+                    msg = types["tf2_msgs/msg/TFMessage"](transforms=[tr])  # noqa: PLW2901
+                out.append((topic, msgtype, stamp, msg))
+            return out
+        folder = _bag(copy, layout, edit)
+        needle = "tf link1 -> tool0"
+    elif layout == "easy_handeye":
+        folder = copy(layout)
+        _yaml_edit(folder / "rwhe.samples",
+                   lambda d: d["samples"][2]["robot"]["rotation"].update(w=3.0))
+        needle = "samples[2].robot"
+    else:
+        folder = copy(layout)
+        lines = (folder / "poses.csv").read_text().splitlines()
+        fields = lines[3].split(",")
+        fields[6] = repr(float(fields[6]) * 1.5)
+        lines[3] = ",".join(fields)
+        (folder / "poses.csv").write_text("\n".join(lines) + "\n")
+        needle = "line 4"
+    refused(folder, needle, "quaternion", "not a rotation")
+
+
+# -- counts that do not match --------------------------------------------------------
+
+@pytest.mark.parametrize("layout,change,needles", [
+    ("csv", "remove-image", ("images/camera0", "3 images", "has 4 poses")),
+    ("csv", "extra-image", ("images/camera0", "5 images", "has 4 poses")),
+    ("csv", "second-camera-short", ("camera1", "3 images", "has 4 poses")),
+    ("csv", "extra-pose", ("images/camera0", "4 images", "has 5 poses")),
+    ("rwhe_calib", "remove-image", ("3 images", "RobotPosesVec.txt has 4 poses")),
+    ("rwhe_calib", "extra-pose", ("4 images", "RobotPosesVec.txt has 5 poses")),
+    ("visp", "orphan-image", ("image-9.png", "stop 9", "pose_rPe_9.yaml")),
+    ("visp", "orphan-board-pose", ("pose_cPo_9.yaml", "stop 9", "no robot pose")),
+    ("visp", "lost-robot-pose", ("pose_cPo_4.yaml", "stop 4", "no robot pose"))])
+def test_counts_that_do_not_match(copy, layout, change, needles):
+    folder = copy(layout)
+    images = sorted((folder / "images" / "camera0").iterdir()) if layout == "csv" else \
+        sorted(folder.glob("im_*.png"))
+    if change == "remove-image":
+        images[1].unlink()
+    elif change == "extra-image":
+        shutil.copy(images[0], images[0].with_name("zzz.png"))
+    elif change == "second-camera-short":
+        shutil.copytree(folder / "images" / "camera0", folder / "images" / "camera1")
+        sorted((folder / "images" / "camera1").iterdir())[-1].unlink()
+    elif change == "extra-pose":
+        path = folder / MAIN[layout]
+        lines = path.read_text().splitlines()
+        path.write_text("\n".join(lines + [lines[-1]]) + "\n")
+    elif change == "orphan-image":
+        shutil.copy(folder / "image-1.png", folder / "image-9.png")
+    elif change == "orphan-board-pose":
+        shutil.copy(folder / "pose_cPo_3.yaml", folder / "pose_cPo_9.yaml")
+    else:
+        (folder / "pose_rPe_4.yaml").unlink()
+    refused(folder, *needles)
+
+
+# -- numbers as other programs write them --------------------------------------------
+
+def test_visp_numbers_as_cpp_writes_them(copy):
+    """ViSP writes with a C++ stream: 1e-05, which YAML 1.1 (PyYAML) reads as a string."""
+    folder = copy("visp")
+    before = load_dataset(folder).stops[1].hand_T_base
+    lines = (folder / "pose_rPe_2.yaml").read_text().splitlines()
+    assert lines[6].startswith("  - [")
+    lines[6] = "  - [1e-05]"  # tux
+    (folder / "pose_rPe_2.yaml").write_text("\n".join(lines) + "\n")
+    after = load_dataset(folder).stops[1].hand_T_base
+    assert after.shape == (4, 4) and not (after == before).all()
+    for token, needle in (("1e400", "NaN and infinity"), ("inf", "NaN and infinity"),
+                          ("1e5e5", "expected a number, got the string '1e5e5'"),
+                          ("1.5.2", "expected a number")):
+        lines[6] = f"  - [{token}]"
+        (folder / "pose_rPe_2.yaml").write_text("\n".join(lines) + "\n")
+        refused(folder, "pose_rPe_2.yaml", "data[3]", needle)
+
+
+@pytest.mark.parametrize("token", ["1_000", "\u0661\u0662", "infinity", "0x10", "1e5e5"])
+def test_text_numbers_python_would_take(copy, token):
+    """float() takes 1_000 and Arabic-Indic digits; a pose file holds neither."""
+    folder = copy("rwhe_calib")
+    path = folder / MAIN["rwhe_calib"]
+    lines = path.read_text().splitlines()
+    fields = lines[2].split()
+    fields[3] = token
+    lines[2] = " ".join(fields)
+    path.write_text("\n".join(lines) + "\n")
+    refused(folder, MAIN["rwhe_calib"], "line 3")
+
+
+# -- truncated text files ------------------------------------------------------------
+
+@pytest.mark.parametrize("layout", ["visp", "rwhe_calib", "easy_handeye", "csv", "rosbag2"])
+@pytest.mark.parametrize("keep", [0.0, 0.31, 0.5, 0.77, 0.97])
+def test_truncated_text_files(copy, layout, keep):
+    """Cut anywhere: one error naming the file (or, where the file alone says how many
+    stops there are, fewer stops than before - easy_handeye's samples)."""
+    folder = copy(layout)
+    path = folder / MAIN[layout]
+    stops = len(load_dataset(folder).stops)
+    data = path.read_bytes()
+    path.write_bytes(data[:int(len(data) * keep)])
+    start = time.perf_counter()
+    try:
+        with fuzzing.time_limit(10):
+            problem = load_dataset(folder)
+    except CalibrationError as exc:
+        message = str(exc)
+        assert "\n" not in message and (MAIN[layout] in message or
+                                        "has 4 poses" in message), message
+    else:
+        assert layout == "easy_handeye" and 0 < len(problem.stops) < stops
+    assert time.perf_counter() - start < 10
+
+
+# -- file names that are not UTF-8 ---------------------------------------------------
+
+def _rename(path: Path, new: bytes):
+    os.rename(path, os.path.join(os.fsencode(path.parent), new))
+
+
+@pytest.mark.parametrize("case", ["csv-camera", "csv-image", "rwhe_calib-image",
+                                  "visp-prefix", "visp-xml"])
+def test_names_that_are_not_utf8_through_the_cli(copy, tmp_path, case):
+    """OpenCV's imread segfaults on a str with a lone surrogate: through a real process,
+    calibrate ends with exit 0 (the names kept as the OS gave them) or one error line."""
+    import subprocess
+    import sys
+
+    layout = case.partition("-")[0]
+    folder = copy(layout)
+    if case == "csv-camera":
+        _rename(folder / "images" / "camera0", b"camera\xff0")
+    elif case == "csv-image":
+        _rename(folder / "images" / "camera0" / "002.png", b"002\xfe.png")
+    elif case == "rwhe_calib-image":
+        _rename(folder / "im_02.png", b"im_02\xe9.png")
+    elif case == "visp-prefix":
+        for p in list(folder.iterdir()):
+            if p.name.startswith(("pose_", "image-")):
+                _rename(p, b"\xff" + os.fsencode(p.name))
+    else:
+        _rename(folder / "camera.xml", b"camera\xff.xml")
+    out = tmp_path / "out" / "result.json"
+    out.parent.mkdir()
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(folder),
+                           "--method", "c2", "-q", "-o", str(out)], capture_output=True,
+                          timeout=120, env=env)
+    stderr = proc.stderr.decode("utf-8", "replace")
+    assert proc.returncode >= 0, f"killed by signal {-proc.returncode}: {stderr[-300:]}"
+    assert fuzzing.check_outcome(proc.returncode, stderr, out) is None, stderr
+    assert proc.returncode == 0, stderr
+    assert json.loads(out.read_text())["method"] == "c2"

@@ -222,29 +222,55 @@ def matching(folder: Path, patterns) -> list[Path]:
 
 # -- numbers and poses ---------------------------------------------------------------
 
+#: A decimal number as people and programs write it: 12, -0.5, .5, 1e-05, 1.5E+3.  Not
+#: what Python's float() also takes ("1_000", "\u0661\u0662", "infinity", " 1 ").
+_DECIMAL = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+_NOT_FINITE = re.compile(r"[-+]?(?:nan|inf|infinity|\.nan|\.inf)", re.IGNORECASE)
+
+
+def _decimal(token: str) -> float | None:
+    """The value of a decimal number (inf for 1e400), None when ``token`` is not one."""
+    if len(token) > 400 or not _DECIMAL.fullmatch(token):
+        return None
+    return float(token)
+
+
 def text_number(token: str, where, what: str = "a number") -> float:
-    """A finite number written as text (``nan``, ``inf``, ``1e400``, ``0x10`` refused)."""
-    try:
-        value = float(token)
-    except ValueError:
-        checks.fail(where, f"{shown(token[:40])!r} is not {what}")
-    if not math.isfinite(value):
-        checks.fail(where, f"{shown(token[:40])!r} is not {what} (NaN and infinity are not"
-                    " allowed)")
+    """A finite number written as text (``nan``, ``inf``, ``1e400``, ``0x10``, ``1_000``
+    refused, each with what it is)."""
+    value = _decimal(token)
+    if value is None or not math.isfinite(value):
+        why = " (NaN and infinity are not allowed)" if value is not None or \
+            _NOT_FINITE.fullmatch(token) else ""
+        checks.fail(where, f"{shown(token[:40])!r} is not {what}{why}")
     return value
+
+
+def yaml_number(value, where, what: str = "a number") -> float:
+    """A number of a YAML file.  PyYAML reads YAML 1.1, where ``1e-05`` (what a C++
+    stream writes, ViSP's files among them) is a string: such a string is read as the
+    number it spells (:func:`text_number`); anything else goes to :func:`checks.real`."""
+    if isinstance(value, str):
+        token = value.strip()
+        if _decimal(token) is None and not _NOT_FINITE.fullmatch(token):
+            checks.fail(where, f"expected {what}, got {checks.kind(value)}")
+        return text_number(token, where, what)
+    return checks.real(value, where, what=what)
 
 
 def line_numbers(line: str, where, split=None) -> list[float] | None:
     """The numbers of one text line (None when a field is not a number)."""
     fields = [f for f in (split(line) if split else line.split()) if f]
-    try:
-        values = [float(f) for f in fields]
-    except ValueError:
-        return None
-    for f, v in zip(fields, values):
-        if not math.isfinite(v):
-            checks.fail(where, f"{shown(f[:40])!r} is not a number (NaN and infinity are not"
-                        " allowed)")
+    values = []
+    for f in fields:
+        value = _decimal(f)
+        if value is None:
+            if _NOT_FINITE.fullmatch(f):
+                text_number(f, where)  # says NaN and infinity are not allowed
+            return None
+        if not math.isfinite(value):
+            text_number(f, where)
+        values.append(value)
     return values
 
 

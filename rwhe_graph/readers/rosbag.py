@@ -37,7 +37,7 @@ import re
 import shutil
 import tempfile
 from collections import defaultdict
-from pathlib import Path
+from pathlib import Path, PurePath
 
 import numpy as np
 
@@ -90,6 +90,37 @@ def recognises(folder: Path) -> bool:
 
 # -- the bag's files and rosbags' errors ---------------------------------------------
 
+#: The storage plugins and the newest metadata version rosbags reads.
+ROS2_STORAGE = ("sqlite3", "mcap")
+ROS2_VERSION = 9
+
+
+def _metadata(info: dict, where: Where) -> None:
+    """The keys rosbags reads from a ROS 2 bag's metadata (its own message would be
+    "A metadata key is missing", naming neither the file nor the key's place)."""
+    checks.whole(checks.require(info, "version", where), where / "version", 1, ROS2_VERSION,
+                 "a rosbag2 metadata version")
+    checks.choice(checks.require(info, "storage_identifier", where),
+                  where / "storage_identifier", ROS2_STORAGE)
+    for key, sub in (("duration", "nanoseconds"), ("starting_time", "nanoseconds_since_epoch")):
+        entry = checks.obj(checks.require(info, key, where), where / key)
+        checks.whole(checks.require(entry, sub, where / key), where / key / sub, -2**63,
+                     2**63 - 1, "nanoseconds")
+    checks.whole(checks.require(info, "message_count", where), where / "message_count", 0,
+                 2**63 - 1, "a message count")
+    topics = checks.items(checks.require(info, "topics_with_message_count", where),
+                          where / "topics_with_message_count", 100_000, 0, "topics")
+    for k, topic in enumerate(topics):
+        here = where / "topics_with_message_count" / k
+        meta = checks.obj(checks.require(checks.obj(topic, here), "topic_metadata", here),
+                          here / "topic_metadata")
+        for key in ("name", "type", "serialization_format"):
+            checks.text(checks.require(meta, key, here / "topic_metadata"),
+                        here / "topic_metadata" / key, 4096)
+        checks.whole(checks.require(topic, "message_count", here), here / "message_count", 0,
+                     2**63 - 1, "a message count")
+
+
 def _check_files(root: Path, bag: Path) -> None:
     """The files rosbags will open: regular, inside ``root``, MAX_BAG_BYTES in all."""
     if not bag.is_dir():
@@ -107,6 +138,10 @@ def _check_files(root: Path, bag: Path) -> None:
     for k, entry in enumerate(names):
         here = where / "relative_file_paths" / k
         name = checks.text(entry, here, 4096)
+        if PurePath(name).name != name:  # rosbags opens bag/NAME's last part, whatever it says
+            checks.fail(here, f"{shown(name)!r} is not a file name in the bag's folder (rosbags"
+                        f" would read {shown(PurePath(name).name)!r} there); give the storage"
+                        " file's name alone, and keep the file beside metadata.yaml")
         path = bag / name
         if not os.path.lexists(path):
             checks.fail(here, f"{shown(name)!r}: no such file in the bag's folder")
@@ -116,6 +151,7 @@ def _check_files(root: Path, bag: Path) -> None:
         raise CalibrationError(f"{shown(bag)}: {total} bytes of storage files; a bag may have"
                                f" at most {limits.MAX_BAG_BYTES} ({limits.MAX_BAG_BYTES >> 30}"
                                " GiB)")
+    _metadata(info, where)
 
 
 class _Place:

@@ -22,7 +22,10 @@ Validation (:mod:`.common`): every file is a regular file inside the folder, bou
 (YAML 16 MiB, XML 4 MiB) and UTF-8; YAML is read safely without aliases; the XML may
 hold no DTD or entity; every number is finite and in range (translations at most
 1e9 mm, theta-u at most 1e3 rad, focal lengths in [1, 1e6] px, image sides in
-[16, 65535]); stop numbers are unique, and all pose files share one prefix.
+[16, 65535]); numbers PyYAML leaves as text (YAML 1.1 reads ``1e-05``, what C++
+writes, as a string) are read as the numbers they spell; stop numbers are unique, all
+pose files share one prefix, and an image or board pose of a stop without a robot
+pose is refused (the counts do not match).
 """
 
 from __future__ import annotations
@@ -43,13 +46,13 @@ from ..writers import write_text_atomic
 from . import ground_truth
 from .common import (IMAGE_SUFFIXES, SETTINGS_FILE, board_of, layout_file, load_yaml, matching,
                      pose_from_thetau, read_text, scaled, settings, text_number,
-                     write_settings)
+                     write_settings, yaml_number)
 
 NAME = "visp"
 SETTINGS = True
 POSE = re.compile(r"(?P<prefix>.*?)pose_(?P<frame>[rf])Pe_(?P<n>[0-9]+)\.yaml")
-BOARD_POSE = re.compile(r".*pose_cPo_[0-9]+\.yaml")
-IMAGE = re.compile(r".*image-[0-9]+\.(?:" + "|".join(s[1:] for s in sorted(IMAGE_SUFFIXES))
+BOARD_POSE = re.compile(r"(?P<prefix>.*?)pose_cPo_(?P<n>[0-9]+)\.yaml")
+IMAGE = re.compile(r"(?P<prefix>.*?)image-(?P<n>[0-9]+)\.(?:" + "|".join(s[1:] for s in sorted(IMAGE_SUFFIXES))
                    + ")", re.IGNORECASE)
 XML = re.compile(r".*camera.*\.xml")
 CAMERA = "camera0"
@@ -105,7 +108,7 @@ def read_pose_vector(path: Path, root: Path | None = None) -> np.ndarray:
     for k, row in enumerate(data):
         value = checks.items(row, where / "data" / k, 1, 1, "value (a row of 1)")[0] \
             if isinstance(row, list) else row
-        values.append(checks.real(value, where / "data" / k))
+        values.append(yaml_number(value, where / "data" / k))
     return pose_from_thetau(values, where, MM_PER_M)
 
 
@@ -175,11 +178,28 @@ def _image_of(folder: Path, prefix: str, n: int) -> Path | None:
     return None
 
 
+def _orphans(folder: Path, prefix: str, poses: dict[int, Path]) -> None:
+    """An image or a board pose of a stop that has no robot pose: the counts do not match
+    (a pose file lost, or files of another run); CalibrationError naming the first."""
+    for rx, what in ((IMAGE, "image"), (BOARD_POSE, "board pose")):
+        for path in sorted(matching(folder, (rx,))):
+            m = rx.fullmatch(path.name)
+            if m["prefix"] != prefix:
+                continue
+            n = int(m["n"]) if len(m["n"]) <= 9 else -1
+            if n not in poses:
+                raise CalibrationError(
+                    f"{shown(path)}: the {what} of stop {shown(m['n'])}, which has no robot"
+                    f" pose ({shown(prefix)}pose_rPe_{shown(m['n'])}.yaml); {len(poses)} pose"
+                    " files: give each stop its robot pose, or remove the file")
+
+
 def read(folder: Path, **given) -> Problem:
     folder = Path(folder)
     config = settings(folder, given)
     poses = _pose_files(folder)
     prefix = POSE.fullmatch(next(iter(poses.values())).name)["prefix"]
+    _orphans(folder, prefix, poses)
     xmls = sorted(p for p in matching(folder, (XML,)))
     camera = read_camera_xml(xmls[0], folder) if xmls else Camera(CAMERA)
     board = board_of(folder, config, "ViSP")
