@@ -52,8 +52,8 @@ NAME = "visp"
 SETTINGS = True
 POSE = re.compile(r"(?P<prefix>.*?)pose_(?P<frame>[rf])Pe_(?P<n>[0-9]+)\.yaml")
 BOARD_POSE = re.compile(r"(?P<prefix>.*?)pose_cPo_(?P<n>[0-9]+)\.yaml")
-IMAGE = re.compile(r"(?P<prefix>.*?)image-(?P<n>[0-9]+)\.(?:" + "|".join(s[1:] for s in sorted(IMAGE_SUFFIXES))
-                   + ")", re.IGNORECASE)
+IMAGE = re.compile(r"(?P<prefix>.*?)image-(?P<n>[0-9]+)\.(?:"
+                   + "|".join(s[1:] for s in sorted(IMAGE_SUFFIXES)) + ")", re.IGNORECASE)
 XML = re.compile(r".*camera.*\.xml")
 CAMERA = "camera0"
 MM_PER_M = 1000.0
