@@ -722,36 +722,62 @@ def _rename(path: Path, new: bytes):
     os.rename(path, os.path.join(os.fsencode(path.parent), new))
 
 
-@pytest.mark.parametrize("case", ["csv-camera", "csv-image", "rwhe_calib-image",
-                                  "visp-prefix", "visp-xml"])
-def test_names_that_are_not_utf8_through_the_cli(copy, tmp_path, case):
-    """OpenCV's imread segfaults on a str with a lone surrogate: through a real process,
-    calibrate ends with exit 0 (the names kept as the OS gave them) or one error line."""
+NAME_CASES = ["csv-camera", "csv-image", "rwhe_calib-image", "visp-prefix", "visp-xml"]
+
+#: Runs ``rwhe calibrate`` on each folder in this one process (imports once): prints
+#: {case: [exit code, stderr]} as JSON.  C-level output would reach the real stderr.
+_CHILD = """
+import contextlib, io, json, os, sys
+from rwhe_graph.cli import main
+done = {}
+for case, folder, out in json.loads(sys.argv[1]):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(["calibrate", os.fsdecode(os.fsencode(folder)), "--method", "c2",
+                         "-q", "-o", out])
+        except SystemExit as exc:
+            code = exc.code
+    done[case] = [code, err.getvalue()]
+print(json.dumps(done))
+"""
+
+
+def test_names_that_are_not_utf8_through_the_cli(copy, tmp_path):
+    """OpenCV's imread segfaults on a str with a lone surrogate: in a real process,
+    calibrate ends with exit 0 (the names kept as the OS gave them), no signal, nothing
+    on the process's own stderr."""
     import subprocess
     import sys
 
-    layout = case.partition("-")[0]
-    folder = copy(layout)
-    if case == "csv-camera":
-        _rename(folder / "images" / "camera0", b"camera\xff0")
-    elif case == "csv-image":
-        _rename(folder / "images" / "camera0" / "002.png", b"002\xfe.png")
-    elif case == "rwhe_calib-image":
-        _rename(folder / "im_02.png", b"im_02\xe9.png")
-    elif case == "visp-prefix":
-        for p in list(folder.iterdir()):
-            if p.name.startswith(("pose_", "image-")):
-                _rename(p, b"\xff" + os.fsencode(p.name))
-    else:
-        _rename(folder / "camera.xml", b"camera\xff.xml")
-    out = tmp_path / "out" / "result.json"
-    out.parent.mkdir()
+    runs = []
+    for case in NAME_CASES:
+        layout = case.partition("-")[0]
+        folder = copy(layout).rename(tmp_path / case)
+        if case == "csv-camera":
+            _rename(folder / "images" / "camera0", b"camera\xff0")
+        elif case == "csv-image":
+            _rename(folder / "images" / "camera0" / "002.png", b"002\xfe.png")
+        elif case == "rwhe_calib-image":
+            _rename(folder / "im_02.png", b"im_02\xe9.png")
+        elif case == "visp-prefix":
+            for p in list(folder.iterdir()):
+                if p.name.startswith(("pose_", "image-")):
+                    _rename(p, b"\xff" + os.fsencode(p.name))
+        else:
+            _rename(folder / "camera.xml", b"camera\xff.xml")
+        out = tmp_path / f"out-{case}" / "result.json"
+        out.parent.mkdir()
+        runs.append((case, str(folder), str(out)))
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(folder),
-                           "--method", "c2", "-q", "-o", str(out)], capture_output=True,
-                          timeout=120, env=env)
+    proc = subprocess.run([sys.executable, "-c", _CHILD, json.dumps(runs)],
+                          capture_output=True, timeout=300, env=env)
     stderr = proc.stderr.decode("utf-8", "replace")
-    assert proc.returncode >= 0, f"killed by signal {-proc.returncode}: {stderr[-300:]}"
-    assert fuzzing.check_outcome(proc.returncode, stderr, out) is None, stderr
-    assert proc.returncode == 0, stderr
-    assert json.loads(out.read_text())["method"] == "c2"
+    assert proc.returncode == 0, f"exit {proc.returncode} (a signal if < 0): {stderr[-500:]}"
+    assert not stderr.strip(), stderr[-500:]
+    done = json.loads(proc.stdout)
+    for case, _, out in runs:
+        code, err = done[case]
+        assert fuzzing.check_outcome(code, err, Path(out)) is None, (case, err)
+        assert code == 0, (case, err)
+        assert json.loads(Path(out).read_text())["method"] == "c2"
