@@ -47,9 +47,12 @@ MAX_IMAGES = MAX_STOPS
 
 #: Other tools' layouts (readers/visp.py, easy_handeye.py, rosbag.py, common.py): a YAML
 #: file (ViSP's pose files, easy_handeye's samples, a ROS 2 bag's metadata.yaml), its
-#: nesting and its nodes (aliases are refused: a "billion laughs" document is never
-#: expanded); ViSP's camera XML (no DTD, no entities); rwhe.json beside a layout.
+#: nesting and its values, an alias counted as the values it stands for (a "billion
+#: laughs" document is refused, never expanded); ViSP's camera XML (no DTD, no
+#: entities); rwhe.json beside a layout.
 MAX_YAML_BYTES = 16 * 2**20
+#: One line of a text layout of poses (RWHE-Calib's, the CSV): 16 numbers at most.
+MAX_POSE_LINE_CHARS = 4096
 MAX_YAML_DEPTH = 32
 MAX_YAML_NODES = 1_000_000
 MAX_XML_BYTES = 4 * 2**20

@@ -781,3 +781,14 @@ def test_names_that_are_not_utf8_through_the_cli(copy, tmp_path):
         assert fuzzing.check_outcome(code, err, Path(out)) is None, (case, err)
         assert code == 0, (case, err)
         assert json.loads(Path(out).read_text())["method"] == "c2"
+
+
+@pytest.mark.parametrize("layout", ["csv", "rwhe_calib"])
+@pytest.mark.parametrize("body,needle", [("1.5 " * 4_000_000, "characters; a pose line"),
+                                         ("1.5\n" * 4_000_000, "at most 100000 poses")])
+def test_text_layouts_of_huge_lines_are_refused_quickly(copy, layout, body, needle):
+    """16 MB on one line took a quarter of a minute to split into numbers."""
+    folder = copy(layout)
+    head = "# base_T_hand m\n" if layout == "csv" else ""
+    (folder / MAIN[layout]).write_text(head + body)
+    refused(folder, MAIN[layout], needle, seconds=3.0)

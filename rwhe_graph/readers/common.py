@@ -8,9 +8,11 @@ Every file a reader opens goes through :func:`layout_file` / :func:`read_text` /
 ``--allow-outside``, a regular file checked before it is opened, a size bound, UTF-8
 with an error that names the line), and every number and structure through
 :mod:`..checks` (finite, in range per :mod:`..limits`, types named with the key or
-line).  YAML is read with PyYAML's safe loader, bounded in size, nesting and nodes,
-and without aliases: a "billion laughs" document is refused at its first alias
-instead of being expanded.
+line).  YAML is read with PyYAML's safe loader, bounded in size, nesting and values,
+an alias counting as the values it stands for: a "billion laughs" document is
+refused at the alias that crosses the bound instead of being expanded, while an
+anchor and its aliases for one object written twice (what PyYAML's dumper writes)
+are read.
 """
 
 from __future__ import annotations
@@ -71,10 +73,13 @@ def read_text(root: Path, path: Path, limit: int = limits.MAX_TEXT_BYTES,
 
 def lines_of(root: Path, path: Path, what: str = "text file") -> list[str]:
     """The lines of a text file of at most MAX_STOPS + 1000 lines that matter."""
-    lines = read_text(root, path, what=what).splitlines()
-    if len(lines) > limits.MAX_STOPS + 1000:
-        raise CalibrationError(f"{shown(path)}: {len(lines)} lines; at most"
-                               f" {limits.MAX_STOPS} poses (one a line) are accepted")
+    text = read_text(root, path, what=what)
+    count = text.count("\n")  # first: splitting 64 MiB of short lines takes seconds
+    lines = text.splitlines() if count <= limits.MAX_STOPS + 1000 else None
+    if lines is None or len(lines) > limits.MAX_STOPS + 1000:
+        raise CalibrationError(f"{shown(path)}: {count + 1 if lines is None else len(lines)}"
+                               f" lines; at most {limits.MAX_STOPS} poses (one a line) are"
+                               " accepted")
     return lines
 
 
@@ -259,7 +264,13 @@ def yaml_number(value, where, what: str = "a number") -> float:
 
 
 def line_numbers(line: str, where, split=None) -> list[float] | None:
-    """The numbers of one text line (None when a field is not a number)."""
+    """The numbers of one text line (None when a field is not a number); a line longer
+    than MAX_POSE_LINE_CHARS is refused before it is split (a 64 MiB line of numbers
+    would take a minute)."""
+    if len(line) > limits.MAX_POSE_LINE_CHARS:
+        checks.fail(where, f"{len(line)} characters; a pose line holds at most 16 numbers"
+                    f" (at most {limits.MAX_POSE_LINE_CHARS} characters): is this the pose"
+                    " file, with one pose a line?")
     fields = [f for f in (split(line) if split else line.split()) if f]
     values = []
     for f in fields:

@@ -19,7 +19,7 @@ Units: ViSP's metres become millimetres (x 1000).  Camera: ViSP's
 distorted, on normalised coordinates), which is OpenCV's k1.
 
 Validation (:mod:`.common`): every file is a regular file inside the folder, bounded
-(YAML 16 MiB, XML 4 MiB) and UTF-8; YAML is read safely without aliases; the XML may
+(YAML 16 MiB, XML 4 MiB) and UTF-8; YAML is read safely, bounded with aliases expanded; the XML may
 hold no DTD or entity; every number is finite and in range (translations at most
 1e9 mm, theta-u at most 1e3 rad, focal lengths in [1, 1e6] px, image sides in
 [16, 65535]); numbers PyYAML leaves as text (YAML 1.1 reads ``1e-05``, what C++
