@@ -51,12 +51,15 @@ MAX_IMAGES = MAX_STOPS
 #: laughs" document is refused, never expanded); ViSP's camera XML (no DTD, no
 #: entities); rwhe.json beside a layout.
 MAX_YAML_BYTES = 16 * 2**20
-#: One line of a text layout of poses (RWHE-Calib's, the CSV): 16 numbers at most.
-MAX_POSE_LINE_CHARS = 4096
 MAX_YAML_DEPTH = 32
-MAX_YAML_NODES = 1_000_000
+#: Values (keys included) of one YAML document, aliases expanded: a ViSP pose file
+#: has 10, a bag's metadata.yaml ~30 a topic, an easy_handeye sample ~41 (so about
+#: 4,800 samples).  Counting them costs ~5 us each, before anything is built.
+MAX_YAML_NODES = 200_000
 MAX_XML_BYTES = 4 * 2**20
 MAX_SETTINGS_BYTES = 2**20
+#: One line of a text layout of poses (RWHE-Calib's, the CSV): 16 numbers at most.
+MAX_POSE_LINE_CHARS = 4096
 #: A ROS bag (all its files), the tf samples kept from it, and the largest tolerance
 #: between an image's stamp and a tf sample, seconds.
 MAX_BAG_BYTES = 64 * 2**30

@@ -792,3 +792,13 @@ def test_text_layouts_of_huge_lines_are_refused_quickly(copy, layout, body, need
     head = "# base_T_hand m\n" if layout == "csv" else ""
     (folder / MAIN[layout]).write_text(head + body)
     refused(folder, MAIN[layout], needle, seconds=3.0)
+
+
+@pytest.mark.parametrize("document", ["- 1\n" * 400_000, "[" + "1, " * 400_000 + "1]\n"])
+def test_a_yaml_document_of_too_many_values_is_refused_quickly(copy, document):
+    """Composed by PyYAML's pure-Python loader, 1,000,000 values took over a minute; the
+    bound is now counted on libyaml's events, before anything is built."""
+    folder = copy("easy_handeye")
+    (folder / MAIN["easy_handeye"]).write_text(document)
+    refused(folder, MAIN["easy_handeye"], f"more than {limits.MAX_YAML_NODES} values",
+            seconds=5.0)

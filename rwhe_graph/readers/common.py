@@ -89,69 +89,81 @@ class _Refused(Exception):
         self.mark = mark
 
 
-def _bounded_loader():
-    """PyYAML's SafeLoader bounded while it composes, before any value is built: at most
+def _loader():
+    """PyYAML's safe loader, on libyaml when PyYAML has it (a 16 MiB document composed
+    by the pure-Python one takes minutes)."""
+    import yaml
+
+    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _check_events(text: str) -> None:
+    """Bounds checked on the parser's events, before any node is composed: at most
     MAX_YAML_NODES values and MAX_YAML_DEPTH levels *as expanded*, an alias counting as
     the node it stands for (so that a "billion laughs" document of nested aliases is
     refused at the alias that crosses the bound, after a few hundred events, instead of
     being expanded by whoever walks the result); an alias to a node that contains it
-    (a recursive structure) is refused too."""
+    (a recursive structure) is refused too.  This pass over libyaml's events costs
+    about a second at the bound."""
     import yaml
 
-    class BoundedSafeLoader(yaml.SafeLoader):
-        def __init__(self, stream):
-            super().__init__(stream)
-            self._level = 0        # nesting of the node being composed
-            self._deepest = 0      # deepest level reached in the current subtree
-            self._values = 0       # values so far, aliases expanded
-            self._sizes = {}       # anchor -> (values, levels) of its node once composed
-
-        def _count(self, values: int, levels: int, mark):
-            self._values += values
-            self._deepest = max(self._deepest, self._level + levels - 1)
-            if self._values > limits.MAX_YAML_NODES:
-                raise _Refused(mark, f"more than {limits.MAX_YAML_NODES} values (aliases"
-                               " expanded); a document of aliases that stand for billions of"
-                               " values is refused")
-            if self._deepest > limits.MAX_YAML_DEPTH:
-                raise _Refused(mark, f"nested more than {limits.MAX_YAML_DEPTH} levels deep")
-
-        def compose_node(self, parent, index):
-            event = self.peek_event()
-            if isinstance(event, yaml.AliasEvent):
-                if event.anchor in self.anchors and event.anchor not in self._sizes:
-                    raise _Refused(event.start_mark, f"the alias *{event.anchor} stands for a"
-                                   " node that contains it (a recursive structure)")
-                self._level += 1
-                try:
-                    self._count(*self._sizes.get(event.anchor, (1, 1)), event.start_mark)
-                finally:
-                    self._level -= 1
-                return super().compose_node(parent, index)
-            anchor = getattr(event, "anchor", None)
-            before, outer = self._values, self._deepest
-            self._level += 1
-            self._deepest = self._level
-            try:
-                self._count(1, 1, event.start_mark)
-                node = super().compose_node(parent, index)
+    values, depth = 0, 0
+    open_nodes = []   # (anchor, values before it, deepest level inside it so far)
+    sizes = {}        # anchor -> (values, levels) of its node once complete
+    loader = _loader()(text)
+    try:
+        while loader.check_event():
+            event = loader.get_event()
+            if isinstance(event, (yaml.StreamStartEvent, yaml.StreamEndEvent,
+                                  yaml.DocumentStartEvent, yaml.DocumentEndEvent)):
+                continue
+            if isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+                anchor, before, deepest = open_nodes.pop()
                 if anchor is not None:
-                    self._sizes[anchor] = (self._values - before, self._deepest - self._level + 1)
-            finally:
-                self._level -= 1
-                self._deepest = max(outer, self._deepest)
-            return node
-
-    return BoundedSafeLoader
+                    sizes[anchor] = (values - before, deepest - depth + 1)
+                depth -= 1
+                if open_nodes:
+                    a, b, d = open_nodes[-1]
+                    open_nodes[-1] = (a, b, max(d, deepest))
+                continue
+            if isinstance(event, yaml.AliasEvent):
+                if event.anchor not in sizes:
+                    if any(a == event.anchor for a, _, _ in open_nodes):
+                        raise _Refused(event.start_mark, f"the alias *{event.anchor} stands"
+                                       " for a node that contains it (a recursive structure)")
+                    continue  # an undefined alias: the composer says so
+                count, levels = sizes[event.anchor]
+            else:
+                count, levels = 1, 1
+            values += count
+            reach = depth + levels
+            if open_nodes:
+                a, b, d = open_nodes[-1]
+                open_nodes[-1] = (a, b, max(d, reach))
+            if values > limits.MAX_YAML_NODES:
+                raise _Refused(event.start_mark, f"more than {limits.MAX_YAML_NODES} values"
+                               " (aliases expanded); a document of aliases that stand for"
+                               " billions of values is refused")
+            if reach > limits.MAX_YAML_DEPTH:
+                raise _Refused(event.start_mark,
+                               f"nested more than {limits.MAX_YAML_DEPTH} levels deep")
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                depth += 1
+                open_nodes.append((event.anchor, values - 1, depth))
+            elif isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
+                sizes[event.anchor] = (1, 1)
+    finally:
+        loader.dispose()
 
 
 def parse_yaml(text: str, where: str):
-    """A YAML document (one) from text, with the bounds of :func:`_bounded_loader`."""
+    """A YAML document (one) from text, with the bounds of :func:`_check_events`."""
     import yaml
 
     loader = None
     try:
-        loader = _bounded_loader()(text)  # its reader refuses control characters
+        _check_events(text)
+        loader = _loader()(text)  # its reader refuses control characters
         return loader.get_single_data()
     except _Refused as exc:
         line = f" at line {exc.mark.line + 1}" if exc.mark is not None else ""

@@ -18,10 +18,10 @@ marker in the tracking (camera) frame: the paper's A, as is.
 Units: tf's metres become millimetres.  Mount: ``eye_on_hand`` false is eye-to-hand.
 
 Validation (:mod:`.common`): one samples file, a regular UTF-8 YAML file inside the
-folder (16 MiB, 32 levels, 1,000,000 values at most, aliases counted as expanded),
-read with the safe loader; every transform's numbers finite, translations at most
-1e9 mm, quaternions of norm 1 (to 1e-3); ``eye_on_hand`` a boolean; at most 100,000
-samples.
+folder (16 MiB, 32 levels, 200,000 values at most, aliases counted as expanded: about
+4,800 samples), read with the safe loader; every transform's numbers finite,
+translations at most 1e9 mm, quaternions of norm 1 (to 1e-3); ``eye_on_hand`` a
+boolean.
 """
 
 from __future__ import annotations
