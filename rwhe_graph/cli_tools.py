@@ -75,14 +75,42 @@ def cmd_check(args) -> int:
 
 
 def cmd_convert(args) -> int:
-    from .readers import load_dataset, native
+    """OUT is written whole into a temporary folder beside it and published by one rename
+    when everything is written (a failed or killed run leaves no half-converted OUT); with
+    ``--force`` into an existing folder, file by file.  Either way OUT may not be the
+    dataset folder, nor lie inside a folder a layout reads (its image folders), nor be a
+    file a layout reads: the conversion never changes the dataset it reads."""
+    import os
+
+    from .checks import shown
+    from .outputs import OutputPlan
+    from .readers import input_paths, load_dataset, native
 
     out = Path(args.out_dir)
-    if out.exists() and any(out.iterdir()) and not args.force:
-        raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
-    problem = load_dataset(args.dataset, **_settings(args))
-    problem = copy_images(problem, out)
-    native.write(problem, out)
+    if os.path.lexists(out) and not out.is_dir():
+        raise CalibrationError(f"{shown(out)}: exists and is not a folder; choose a new folder")
+    dataset = Path(args.dataset)
+    folder = dataset if dataset.is_dir() else dataset.parent
+    files, dirs = input_paths(dataset)
+    in_place = out.is_dir() and any(out.iterdir())
+    if in_place and not args.force:
+        raise CalibrationError(f"{shown(out)}: not empty; choose a new folder or pass --force")
+    if in_place and out.resolve() == folder.resolve():
+        raise CalibrationError(f"OUT {shown(out)}: is the dataset folder; writing the native"
+                               " layout there would change the dataset: write it elsewhere")
+    with OutputPlan(files, dirs) as plan:
+        if in_place:
+            plan.folder("OUT", out)
+            for path in (out, out / native.FILE, out / "images", out / "internal_images"):
+                plan.refuse_input("OUT", path)
+            target = out
+        else:
+            target = plan.new_folder("OUT", out).temporary
+        problem = load_dataset(args.dataset, **_settings(args))
+        plan.add_inputs(*input_paths(dataset, problem))
+        problem = copy_images(problem, target)
+        native.write(problem, target)
+        plan.publish()
     images = sum(o.image is not None for s in problem.stops for o in s.observations.values())
     print(f"wrote {out / native.FILE}: {len(problem.stops)} stops, {len(problem.cameras)}"
           f" camera(s), {images} images, {problem.board.describe()}")

@@ -311,6 +311,11 @@ class OutputPlan:
         LIVE.discard(out.temporary)
         self.outputs.remove(out)
 
+    def refuse_input(self, flag: str, path) -> None:
+        """CalibrationError if ``path`` is an input of the run or lies in an input folder
+        (for what a command writes outside the plan, ``rwhe convert --force``)."""
+        self._check_not_input(flag, _absolute(path))
+
     def _check_target(self, flag: str, final: Path) -> None:
         try:
             st = os.lstat(final)

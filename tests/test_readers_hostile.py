@@ -802,3 +802,49 @@ def test_a_yaml_document_of_too_many_values_is_refused_quickly(copy, document):
     (folder / MAIN["easy_handeye"]).write_text(document)
     refused(folder, MAIN["easy_handeye"], f"more than {limits.MAX_YAML_NODES} values",
             seconds=5.0)
+
+
+# -- rwhe convert never changes the dataset, never leaves half an OUT ------------------
+
+def _tree(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None)
+            for p in sorted(folder.rglob("*"))}
+
+
+@pytest.mark.parametrize("layout,out,force", [
+    ("csv", "images/camera1", False), ("csv", ".", True), ("csv", "images", True),
+    ("csv", "images/camera0", True), ("visp", ".", True), ("rwhe_calib", ".", True)])
+def test_convert_into_the_dataset_is_refused(copy, layout, out, force):
+    """Into the dataset folder a native dataset.json would turn it into another layout;
+    into an image folder a new camera folder or files would change the stops."""
+    folder = copy(layout)
+    before = _tree(folder)
+    code, _, err = cli("convert", folder, folder / out, *(["--force"] if force else []))
+    error_line(code, err, "OUT", "would change the dataset")
+    assert _tree(folder) == before
+
+
+@pytest.mark.parametrize("layout", ["visp", "rwhe_calib"])
+def test_convert_into_a_new_subfolder_of_a_flat_layout(copy, layout):
+    """A subfolder is no file of these layouts: allowed, and the dataset reads the same."""
+    folder = copy(layout)
+    stops = len(load_dataset(folder).stops)
+    code, _, err = cli("convert", folder, folder / "native")
+    assert code == 0, err
+    assert len(load_dataset(folder).stops) == stops == len(load_dataset(folder / "native").stops)
+
+
+def test_convert_that_fails_midway_leaves_no_half_written_out(copy, tmp_path, monkeypatch):
+    from rwhe_graph.readers import native
+
+    def broken(problem, target):
+        (Path(target) / "dataset.json").write_text("{")  # half of the output
+        raise CalibrationError("disk full (simulated)")
+
+    folder = copy("csv")
+    monkeypatch.setattr(native, "write", broken)
+    out = tmp_path / "converted"
+    code, _, err = cli("convert", folder, out)
+    error_line(code, err, "disk full")
+    assert not out.exists()
+    assert not [p.name for p in tmp_path.iterdir() if "rwhe-tmp" in p.name]
