@@ -7,6 +7,11 @@ CalibrationError; the CLI exits 0, or 2 with one error line that is not an inter
 error, within a timeout, writing its outputs only on success and leaving no temporary.
 
     python benchmarks/fuzz.py [--loader 3000] [--cli 1000] [--subprocess 500] [--seed 0]
+                              [--layouts native|foreign|all]
+
+--layouts foreign fuzzes the samples of other tools' layouts instead (ViSP, RWHE-Calib,
+easy_handeye, CSV, ROS 1 and ROS 2 bags, each written by its writer), with mutations
+of numbers wherever they stand and of YAML structure besides.
 
 --cli runs ``rwhe_graph.cli.main`` in this process (each with a timeout);
 --subprocess runs ``python -m rwhe_graph.cli`` (segfaults, C-level stderr, hangs show).
@@ -55,10 +60,16 @@ def main():
     ap.add_argument("--cli", type=int, default=1000, help="CLI mutations in this process")
     ap.add_argument("--subprocess", type=int, default=500, help="CLI mutations as processes")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
+    ap.add_argument("--layouts", choices=("native", "foreign", "all"), default="native",
+                    help="the native and paper seeds, other tools' layouts, or both")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="rwhe-fuzz-") as name:
         tmp = Path(name)
-        seeds = fuzzing.seeds(tmp / "seeds", with_native_images=True)
+        seeds = {}
+        if args.layouts != "foreign":
+            seeds.update(fuzzing.seeds(tmp / "seeds", with_native_images=True))
+        if args.layouts != "native":
+            seeds.update(fuzzing.foreign_seeds(tmp / "foreign"))
         total_failures = 0
         print(f"{'run':12s} {'mutations':>9s} {'failures':>8s} {'seconds':>8s}  outcomes")
         for kind, count, offset, recording in (("loader", args.loader, 0, 0.0),
