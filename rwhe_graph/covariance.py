@@ -81,7 +81,7 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float) -> np.ndarra
         camera_t = board_t @ R.T + t
         _, d_point, d_k = project_with_jacobians(k, camera_t, k3)
         # camera_T_world Exp(xi): a point moves by R (w x p + v).
-        d_pose = np.concatenate([-np.einsum("mij,jk->mik", d_point @ R, _skews(board_t)),
+        d_pose = np.concatenate([-np.einsum("mij,mjk->mik", d_point @ R, _skews(board_t)),
                                  d_point @ R], axis=2).reshape(-1, 6)
         d_k = d_k.reshape(-1, 9)[:, free]
         Jpp, Jpk, Jkk = d_pose.T @ d_pose, d_pose.T @ d_k, d_k.T @ d_k
