@@ -15,6 +15,8 @@ import numpy as np
 
 from factors.loop import make_loop_factor
 from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
+from factors.reprojection_batch import (make_camera_reprojection_factor,
+                                        make_shared_joint_reprojection_factors)
 from factors.rotation import make_rotation_factor
 
 from .errors import CalibrationError
@@ -159,6 +161,26 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
                                            im.points, im.corners, k3=k3, **kwargs))
 
 
+def add_camera_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
+                                    images: list[ImageCorners],
+                                    calibrations: list[tuple[gtsam.Cal3DS2, float]],
+                                    pixel_sigmas: list[float], refine_intrinsics: bool = False,
+                                    keys: Keys = KEYS) -> None:
+    """As :func:`add_reprojection_factors` (the same cost), with one factor per camera over
+    all its images (:func:`factors.reprojection_batch.make_camera_reprojection_factor`):
+    one vectorised evaluation per camera instead of one Python call per image."""
+    for d in sorted({im.camera for im in images}):
+        mine = [im for im in images if im.camera == d]
+        cal, k3 = calibrations[d]
+        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        rows = 2 * sum(len(im.corners) for im in mine)
+        graph.add(make_camera_reprojection_factor(
+            gtsam.noiseModel.Isotropic.Sigma(rows, pixel_sigmas[d]), keys.x, keys.z(d),
+            [im.B for im in mine], [im.points for im in mine], [im.corners for im in mine],
+            k3=k3, **kwargs))
+
+
 def robust(noise: gtsam.noiseModel.Base, kernel: str | None, threshold: float):
     """``noise`` wrapped in a robust kernel ("huber", "cauchy"; None / "none": as is).
 
@@ -178,13 +200,20 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
                                    calibrations: list[tuple[gtsam.Cal3DS2, float]],
                                    pixel_sigmas: list[float], refine_intrinsics: bool = False,
                                    keys: Keys = KEYS, kernel: str | None = None,
-                                   threshold: float = 3.0) -> None:
+                                   threshold: float = 3.0, shared: bool = False) -> None:
     """One reprojection factor per image on (X, Z_d, B_i) [and K_d]: the joint method's.
 
     As :func:`add_reprojection_factors`, with each image's robot pose the Pose3 variable
     ``keys.b(image.stop)``; ``kernel`` / ``threshold`` make each factor robust.
+    ``shared``: each camera's factors share one vectorised evaluation of all its images
+    (:func:`factors.reprojection_batch.make_shared_joint_reprojection_factors`; the same
+    factors, added in the same order, at a fraction of the Python cost).
     """
     noises = {}
+    if shared:
+        _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
+                                  keys, kernel, threshold)
+        return
     for im in images:
         cal, k3 = calibrations[im.camera]
         kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
@@ -197,6 +226,30 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
         graph.add(make_joint_reprojection_factor(noises[size], keys.x, keys.z(im.camera),
                                                  keys.b(im.stop), im.points, im.corners, k3=k3,
                                                  **kwargs))
+
+
+def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
+                              keys, kernel, threshold) -> None:
+    noises: dict = {}
+    made: dict = {}
+    for d in sorted({im.camera for im in images}):
+        mine = [im for im in images if im.camera == d]
+        cal, k3 = calibrations[d]
+        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        models = []
+        for im in mine:
+            size = (d, len(im.corners))
+            if size not in noises:
+                noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
+                                                                       pixel_sigmas[d]),
+                                      kernel, threshold)
+            models.append(noises[size])
+        made[d] = iter(make_shared_joint_reprojection_factors(
+            models, keys.x, keys.z(d), [keys.b(im.stop) for im in mine],
+            [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs))
+    for im in images:  # in the order given, as the per-image builder adds them
+        graph.add(next(made[im.camera]))
 
 
 def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray],

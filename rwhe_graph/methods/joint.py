@@ -138,7 +138,7 @@ class JointGraph:
         graph, groups = gtsam.NonlinearFactorGraph(), []
         kept = [im for im in self.images if (im.stop, im.camera) not in flags.images]
         sigmas = [p / np.sqrt(w) if w > 0 else np.inf for p, w in zip(noise.pixel, self.weights)]
-        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine)
+        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine, shared=True)
         groups += [[(("pixel", im.camera), slice(None))] for im in kept]
         priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
         add_robot_priors(graph, priors, noise.rotation, noise.translation, self.inp.problem.mount,

@@ -1,0 +1,428 @@
+"""Reprojection of many images in one vectorised pass: one factor per camera, or per-image
+factors that share the pass.
+
+The residual and Jacobians are those of :func:`factors.reprojection.reprojection_residual`
+(same chain ``Z_d B_i X^-1``, same lens model, same cheirality rule), computed for every
+corner of every image at once, so that the Python cost of a linearisation does not grow
+with the number of images:
+
+- :func:`make_camera_reprojection_factor`: one ``CustomFactor`` on (X, Z_d) [and K_d]
+  holding all images of one camera whose robot poses are fixed (rp1 / rp2).  Its error is
+  the per-image factors' errors one after the other, so a graph of it is the graph of
+  those factors.
+- :func:`make_shared_joint_reprojection_factors`: one factor per image on (X, Z_d, B_i)
+  [and K_d], as :func:`factors.make_joint_reprojection_factor` makes, whose callbacks
+  share one evaluation of all images.  The first callback at new values evaluates every
+  image; the others find their rows there.  A factor uses those rows only if the values of
+  its own variables are bit for bit the ones they were computed from, so each factor's
+  error is a function of its own variables, whatever order gtsam calls them in.
+
+Rows: image by image (images with fewer corners first, otherwise in the order given: with
+whole boards, the order given), each image's corners in order, u then v (as the per-image
+factor); :meth:`ImageStack.image_rows` says where an image's rows are.
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+from .reprojection import (CALIBRATION_READERS, CheiralityError, _reader_for,
+                           intrinsics_vector)
+
+
+class ImageStack:
+    """The constant data of many images: their board points and detected corners.
+
+    Inside, the images are ordered by their corner counts (stable), so that images of
+    equal count form runs that one batched product handles; :meth:`image_rows` says where
+    an image's rows are.
+
+    Parameters
+    ----------
+    world_t_corners : list of (m_i, 3) arrays - each image's board points, board frame
+    corners_px : list of (m_i, 2) arrays - the detected points, pixels
+    """
+
+    def __init__(self, world_t_corners, corners_px):
+        points = [np.asarray(p, float).reshape(-1, 3) for p in world_t_corners]
+        pixels = [np.asarray(c, float).reshape(-1, 2) for c in corners_px]
+        if len(points) != len(pixels) or not points:
+            raise ValueError("give the board points and the corners of one or more images")
+        if any(len(p) != len(c) for p, c in zip(points, pixels)):
+            raise ValueError("each image needs as many corners as board points")
+        counts = np.array([len(p) for p in points])
+        self.n_images = len(points)
+        #: images in the internal order, and each image's place in it
+        self.order = np.argsort(counts, kind="stable")
+        self.place = np.empty(self.n_images, int)
+        self.place[self.order] = np.arange(self.n_images)
+        self.counts = counts[self.order]
+        #: first corner of each image, internal order (n + 1,)
+        self.offsets = np.r_[0, np.cumsum(self.counts)]
+        self.points = np.concatenate([points[i] for i in self.order])
+        self.corners = np.concatenate([pixels[i] for i in self.order])
+        #: runs of equal count: (first image, images, corners each), internal order
+        starts = np.flatnonzero(np.r_[True, self.counts[1:] != self.counts[:-1]])
+        ends = np.r_[starts[1:], self.n_images]
+        self.runs = [(int(a), int(b - a), int(self.counts[a])) for a, b in zip(starts, ends)]
+        self.behind_image = np.repeat(np.arange(self.n_images), self.counts)
+
+    @property
+    def rows(self) -> int:
+        return 2 * len(self.points)
+
+    def image_rows(self, i: int) -> slice:
+        """The residual rows of image ``i`` (given order)."""
+        j = self.place[i]
+        return slice(2 * int(self.offsets[j]), 2 * int(self.offsets[j + 1]))
+
+    def per_image(self, i: int, rows: np.ndarray) -> np.ndarray:
+        """(n_i, ...) rows of image ``i`` out of per-corner rows in the internal order."""
+        j = self.place[i]
+        return rows[self.offsets[j]:self.offsets[j + 1]]
+
+    def rotate(self, per_image: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """``rows[r] @ per_image[image of r]`` for (M, d) or (2M, d) ``rows`` (per corner,
+        or per residual row) and (n, d, d) matrices (internal order), one batched product
+        per run of images of equal count."""
+        d = per_image.shape[-1]
+        per_corner = len(rows) // len(self.points)
+        if len(self.runs) == 1:
+            return (rows.reshape(self.n_images, -1, d) @ per_image).reshape(rows.shape)
+        out = np.empty_like(rows)
+        for first, n, _ in self.runs:
+            a = per_corner * self.offsets[first]
+            b = per_corner * self.offsets[first + n]
+            out[a:b] = (rows[a:b].reshape(n, -1, d) @ per_image[first:first + n]) \
+                .reshape(rows[a:b].shape)
+        return out
+
+    def repeat(self, per_image: np.ndarray) -> np.ndarray:
+        """(M, ...) each image's value for each of its corners (internal order)."""
+        return np.repeat(per_image, self.counts, axis=0)
+
+
+def _adjoints(poses: np.ndarray) -> np.ndarray:
+    """(n, 6, 6) gtsam adjoint maps [[R, 0], [[t]x R, R]] of (n, 4, 4) poses."""
+    R, t = poses[:, :3, :3], poses[:, :3, 3]
+    out = np.zeros((len(poses), 6, 6))
+    out[:, :3, :3] = R
+    out[:, 3:, 3:] = R
+    skew = np.zeros((len(poses), 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
+    out[:, 3:, :3] = skew @ R
+    return out
+
+
+def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack, k3=0.0,
+                   jacobians=False, intrinsics=False):
+    """Every image's ``x_ij - project(K, Z B_i X^-1 P_j)`` at once.
+
+    Parameters
+    ----------
+    world_T_base, camera_T_hand : (4, 4) X and Z (dataset units)
+    k : (9,) intrinsics [fx, fy, s, u0, v0, k1, k2, p1, p2]; k3 : OpenCV's k3 (fixed)
+    hand_T_bases : (n, 4, 4) each image's robot pose B_i, in the stack's internal order
+        (``given[stack.order]``)
+    stack : the images' points and corners
+    jacobians : also the Jacobians; intrinsics : with them, d/dk as well
+
+    Returns
+    -------
+    residual (2M,); with ``jacobians`` d/dX (2M, 6), d/dZ (2M, 6), d/dk (2M, 9) or None;
+    and always the points behind the camera per image (n,) (their residual is 2 fx, their
+    Jacobian rows 0: the per-image factor's "penalize" rule).  Rows and counts are in the
+    stack's internal order (:meth:`ImageStack.image_rows`).
+
+    The Jacobians come from the one of a perturbation of each image's chain
+    ``C_i = Z B_i X^-1`` in the camera frame, J_c: Z Exp(xi) B X^-1 = Exp(Ad_Z xi) C and
+    Z B (X Exp(xi))^-1 = Exp(-Ad_ZB xi) C, so d/dZ = J_c Ad_Z and d/dX = -J_c Ad_(Z B_i).
+    """
+    camera_T_world = camera_T_hand @ np.asarray(hand_T_bases) @ _inverse(world_T_base)
+    R_c = np.ascontiguousarray(camera_T_world[:, :3, :3].transpose(0, 2, 1))
+    cam = stack.rotate(R_c, stack.points) + stack.repeat(camera_T_world[:, :3, 3])
+    fx, fy, s, u0, v0, k1, k2, p1, p2 = k
+    X, Y, Z = cam.T
+    behind = Z <= 0
+    any_behind = bool(behind.any())
+    x, y = X / Z, Y / Z
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    g = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
+    xd = x * g + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * g + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    residual = np.empty((len(x), 2))
+    np.subtract(stack.corners[:, 0], fx * xd + s * yd + u0, out=residual[:, 0])
+    np.subtract(stack.corners[:, 1], fy * yd + v0, out=residual[:, 1])
+    if any_behind:
+        residual[behind] = 2.0 * fx
+    behind_counts = np.bincount(stack.behind_image[behind], minlength=stack.n_images) \
+        if any_behind else np.zeros(stack.n_images, int)
+    residual = residual.reshape(-1)
+    if not jacobians:
+        return residual, behind_counts
+    m = len(x)
+    dg = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
+    dxd_dx = g + dg * xx + 2 * p1 * y + 6 * p2 * x
+    dxd_dy = dg * xy + 2 * p1 * x + 2 * p2 * y  # = dyd_dx for this lens model
+    dyd_dy = g + dg * yy + 6 * p1 * y + 2 * p2 * x
+    inv_z = 1 / Z
+    # A pixel row's derivative by the normalised point (x, y) is (a, b); by the camera
+    # point p = Z (x, y, 1) it is (a, b, -(a x + b y)) / Z.  The residual's by a left
+    # perturbation of the camera (p -> p + w x p + v) is [cross(d, p), -d] for that
+    # row d, whose rotation part reduces to the entries below (Z cancels).
+    J_c = np.empty((m, 2, 6))
+    for row, (a, b) in enumerate(((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy),
+                                  (fy * dxd_dy, fy * dyd_dy))):
+        J_c[:, row, 0] = b + b * yy + a * xy
+        J_c[:, row, 1] = -(a + a * xx + b * xy)
+        J_c[:, row, 2] = a * y - b * x
+        J_c[:, row, 3] = -a * inv_z
+        J_c[:, row, 4] = -b * inv_z
+        J_c[:, row, 5] = (a * x + b * y) * inv_z
+    if any_behind:
+        J_c[behind] = 0.0
+    J_c = J_c.reshape(-1, 6)
+    d_z = J_c @ _adjoints(camera_T_hand[None])[0]
+    d_b = stack.rotate(_adjoints(camera_T_hand @ np.asarray(hand_T_bases)), J_c)
+    d_k = None
+    if intrinsics:
+        d_k = np.zeros((m, 2, 9))
+        d_k[:, 0, 0], d_k[:, 0, 2], d_k[:, 0, 3] = -xd, -yd, -1.0
+        d_k[:, 1, 1], d_k[:, 1, 4] = -yd, -1.0
+        r4 = r2 * r2
+        for j, (dx, dy) in enumerate(((x * r2, y * r2), (x * r4, y * r4),
+                                      (2 * xy, r2 + 2 * yy), (r2 + 2 * xx, 2 * xy))):
+            d_k[:, 0, 5 + j] = -(fx * dx + s * dy)
+            d_k[:, 1, 5 + j] = -(fy * dy)
+        if any_behind:
+            d_k[behind] = 0.0
+        d_k = d_k.reshape(-1, 9)
+    return residual, np.negative(d_b, out=d_b), d_z, d_k, behind_counts
+
+
+def _inverse(a_T_b: np.ndarray) -> np.ndarray:
+    b_T_a = np.eye(4)
+    b_T_a[:3, :3] = a_T_b[:3, :3].T
+    b_T_a[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
+    return b_T_a
+
+
+def _check_calibration(calibration, key_calibration, cheirality):
+    if (calibration is None) == (key_calibration is None):
+        raise ValueError("pass exactly one of calibration (fixed) or key_calibration (variable)")
+    if cheirality not in ("penalize", "raise"):
+        raise ValueError(f"cheirality must be 'penalize' or 'raise', got {cheirality!r}")
+
+
+class _Intrinsics:
+    """Reads a camera's intrinsics vector from Values (or holds fixed ones)."""
+
+    def __init__(self, calibration, key_calibration, calibration_type):
+        self.key = key_calibration
+        self.fixed = None if calibration is None else intrinsics_vector(calibration)
+        self.reader = None if calibration_type is None else CALIBRATION_READERS[calibration_type]
+
+    def read(self, values):
+        """(k (9,), dim of the variable: 0 when fixed)."""
+        if self.fixed is not None:
+            return self.fixed, 0
+        if self.reader is None:
+            self.reader = _reader_for(values, self.key)
+        calibration = self.reader(values, self.key)
+        return intrinsics_vector(calibration), calibration.dim()
+
+
+def _raise_behind(count: int) -> None:
+    raise CheiralityError(f"{int(count)} board points lie behind the camera")
+
+
+def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, hand_T_bases,
+                                    world_t_corners, corners_px, calibration=None,
+                                    key_calibration=None, k3: float = 0.0,
+                                    calibration_type=None,
+                                    cheirality: str = "penalize") -> gtsam.CustomFactor:
+    """All images of one camera, robot poses fixed, in one factor on (X, Z) [and K].
+
+    Parameters
+    ----------
+    noise : gtsam noise model of dimension 2 * (all corners) (pixels), e.g. isotropic
+    key_world_T_base, key_camera_T_hand : keys of the Pose3 variables X and Z
+    hand_T_bases : list of (4, 4) - each image's robot pose B_i (dataset units)
+    world_t_corners : list of (m_i, 3) - each image's board points, board frame
+    corners_px : list of (m_i, 2) - each image's detected points, pixels
+    calibration, key_calibration, k3, calibration_type, cheirality : as for
+        :func:`factors.make_reprojection_factor`
+
+    The error is the per-image factors' errors one after the other (image, corner, u/v).
+    """
+    _check_calibration(calibration, key_calibration, cheirality)
+    stack = ImageStack(world_t_corners, corners_px)
+    robot = np.array([np.asarray(b, float) for b in hand_T_bases])
+    if robot.shape != (stack.n_images, 4, 4):
+        raise ValueError("give one (4, 4) robot pose per image")
+    robot = robot[stack.order]
+    intrinsics = _Intrinsics(calibration, key_calibration, calibration_type)
+    keys = [key_world_T_base, key_camera_T_hand] + \
+        ([key_calibration] if key_calibration is not None else [])
+
+    def error(this, values, H):
+        world_T_base = values.atPose3(keys[0]).matrix()
+        camera_T_hand = values.atPose3(keys[1]).matrix()
+        k, dim = intrinsics.read(values)
+        out = stack_residual(world_T_base, camera_T_hand, k, robot, stack, k3,
+                             jacobians=H is not None, intrinsics=dim > 0)
+        behind = out[-1]
+        if cheirality == "raise" and behind.any():
+            _raise_behind(behind.sum())
+        if H is None:
+            return out[0]
+        residual, d_x, d_z, d_k, _ = out
+        H[0] = d_x
+        H[1] = d_z
+        if dim:
+            H[2] = d_k[:, :dim]
+        return residual
+
+    return gtsam.CustomFactor(noise, keys, error)
+
+
+class _SharedPass:
+    """The last evaluation of every image of one camera, and the inputs it came from."""
+
+    #: A miss refreshes every image only if at least this share of the factors used the
+    #: last refresh; otherwise the factor is evaluated alone (a caller that visits a few
+    #: factors at changing values, as an incremental solver may, stays O(1) per factor).
+    MIN_SHARE = 0.25
+
+    def __init__(self, stack, key_world_T_base, key_camera_T_hand, keys_hand_T_base,
+                 intrinsics, k3, cheirality):
+        self.stack = stack
+        self.cheirality = cheirality
+        self.key_x, self.key_z = key_world_T_base, key_camera_T_hand
+        #: the robot pose keys in the stack's internal order
+        self.keys_b = [keys_hand_T_base[i] for i in stack.order]
+        self.intrinsics = intrinsics
+        self.k3 = k3
+        self.inputs = None  # per image: bytes of (X, Z, B_i, k)
+        self.out = None
+        self.jacobians = False
+        self.uses = 0
+
+    def inputs_of(self, world_T_base, camera_T_hand, hand_T_base, k) -> bytes:
+        return world_T_base.tobytes() + camera_T_hand.tobytes() + hand_T_base.tobytes() \
+            + k.tobytes()
+
+    def evaluate(self, i, values, H, world_T_base, camera_T_hand, hand_T_base, k, dim):
+        """(residual rows, d/dX, d/dZ, d/dk or None, behind count) of image ``i``."""
+        key = self.inputs_of(world_T_base, camera_T_hand, hand_T_base, k)
+        jac = H is not None
+        if self.inputs is not None and self.inputs[i] == key and (self.jacobians or not jac):
+            self.uses += 1
+            return self._rows(i, jac)
+        if self.inputs is None or self.uses >= self.MIN_SHARE * self.stack.n_images:
+            self._refresh(values, jac, dim)
+            if self.inputs[i] == key:
+                self.uses = 1
+                return self._rows(i, jac)
+        return self._alone(i, jac, world_T_base, camera_T_hand, hand_T_base, k, dim)
+
+    def _refresh(self, values, jac, dim):
+        world_T_base = values.atPose3(self.key_x).matrix()
+        camera_T_hand = values.atPose3(self.key_z).matrix()
+        k, _ = self.intrinsics.read(values)
+        robot = np.array([values.atPose3(b).matrix() for b in self.keys_b])
+        self.out = stack_residual(world_T_base, camera_T_hand, k, robot, self.stack, self.k3,
+                                  jacobians=jac, intrinsics=jac and dim > 0)
+        self.jacobians = jac
+        common = world_T_base.tobytes() + camera_T_hand.tobytes()
+        tail = k.tobytes()
+        inputs = [common + b.tobytes() + tail for b in robot]
+        self.inputs = [inputs[j] for j in self.stack.place]
+        self.uses = 0
+
+    def _rows(self, i, jac):
+        rows = self.stack.image_rows(i)
+        behind = self.out[-1][self.stack.place[i]]
+        if not jac:
+            return self.out[0][rows], None, None, None, behind
+        residual, d_x, d_z, d_k, _ = self.out
+        return (residual[rows], d_x[rows], d_z[rows], None if d_k is None else d_k[rows],
+                behind)
+
+    def _alone(self, i, jac, world_T_base, camera_T_hand, hand_T_base, k, dim):
+        one = ImageStack([self.stack.per_image(i, self.stack.points)],
+                         [self.stack.per_image(i, self.stack.corners)])
+        out = stack_residual(world_T_base, camera_T_hand, k, hand_T_base[None], one, self.k3,
+                             jacobians=jac, intrinsics=jac and dim > 0)
+        if not jac:
+            return out[0], None, None, None, out[-1][0]
+        return out[0], out[1], out[2], out[3], out[-1][0]
+
+
+def make_shared_joint_reprojection_factors(noises, key_world_T_base, key_camera_T_hand,
+                                           keys_hand_T_base, world_t_corners, corners_px,
+                                           calibration=None, key_calibration=None,
+                                           k3: float = 0.0, calibration_type=None,
+                                           cheirality: str = "penalize"
+                                           ) -> list[gtsam.CustomFactor]:
+    """One factor per image of one camera on (X, Z, B_i) [and K], evaluated together.
+
+    Parameters
+    ----------
+    noises : one noise model per image (dimension 2 m_i), or one for all
+    key_world_T_base, key_camera_T_hand : keys of X and of this camera's Z
+    keys_hand_T_base : per image, the key of its stop's Pose3 B_i
+    world_t_corners, corners_px : per image, (m_i, 3) board points and (m_i, 2) pixels
+    calibration, key_calibration, k3, calibration_type, cheirality : as for
+        :func:`factors.make_joint_reprojection_factor`
+
+    Each factor is the one :func:`factors.make_joint_reprojection_factor` makes for its
+    image (the same error and Jacobians); see the module docstring for how they share.
+    """
+    _check_calibration(calibration, key_calibration, cheirality)
+    stack = ImageStack(world_t_corners, corners_px)
+    keys_b = [int(b) for b in keys_hand_T_base]
+    if len(keys_b) != stack.n_images:
+        raise ValueError("give one robot pose key per image")
+    if not isinstance(noises, (list, tuple)):
+        noises = [noises] * stack.n_images
+    intrinsics = _Intrinsics(calibration, key_calibration, calibration_type)
+    shared = _SharedPass(stack, key_world_T_base, key_camera_T_hand, keys_b, intrinsics, k3,
+                         cheirality)
+    factors = []
+    for i, key_b in enumerate(keys_b):
+        keys = [key_world_T_base, key_camera_T_hand, key_b] + \
+            ([key_calibration] if key_calibration is not None else [])
+        factors.append(gtsam.CustomFactor(noises[i], keys, _shared_error(shared, i, keys)))
+    return factors
+
+
+def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
+    variable_k = len(keys) == 4
+
+    def error(this, values, H):
+        world_T_base = values.atPose3(keys[0]).matrix()
+        camera_T_hand = values.atPose3(keys[1]).matrix()
+        hand_T_base = values.atPose3(keys[2]).matrix()
+        k, dim = shared.intrinsics.read(values)
+        residual, d_x, d_z, d_k, behind = shared.evaluate(i, values, H, world_T_base,
+                                                          camera_T_hand, hand_T_base, k, dim)
+        if behind and shared.cheirality == "raise":
+            _raise_behind(behind)
+        if H is not None:
+            H[0] = d_x
+            H[1] = d_z
+            # B Exp(xi) moves a point in the hand frame exactly as X Exp(-xi) does.
+            H[2] = -d_x
+            if variable_k and dim:
+                H[3] = d_k[:, :dim]
+        return residual
+
+    return error
+
+
+__all__ = ["ImageStack", "stack_residual", "make_camera_reprojection_factor",
+           "make_shared_joint_reprojection_factors"]

@@ -1,0 +1,186 @@
+"""The vectorised reprojection (one factor per camera, per-image factors sharing a pass)
+against the per-image factor it must equal."""
+
+import gtsam
+import numpy as np
+import pytest
+
+from factor_checks import check_factor_jacobians
+from factors.reprojection import (CheiralityError, intrinsics_vector,
+                                  make_joint_reprojection_factor, make_reprojection_factor,
+                                  reprojection_residual)
+from factors.reprojection_batch import (ImageStack, make_camera_reprojection_factor,
+                                        make_shared_joint_reprojection_factors, stack_residual)
+
+CAL = gtsam.Cal3DS2(600.0, 605.0, 0.3, 320.0, 240.0, -0.12, 0.05, 1e-3, -2e-3)
+
+
+def _images(rng, n=7, partial=True, behind=None):
+    """X, Z and n images: (board points, noisy pixels, B_i); image ``behind`` has its board
+    behind the camera."""
+    world_T_base = gtsam.Pose3.Expmap(np.r_[rng.normal(size=3), rng.normal(scale=300, size=3)])
+    camera_T_hand = gtsam.Pose3.Expmap(np.r_[rng.normal(size=3), rng.normal(scale=50, size=3)])
+    images = []
+    for i in range(n):
+        m = int(rng.integers(12, 40)) if partial and i % 2 else 40
+        points = np.c_[rng.uniform(0, 200, (m, 2)), np.zeros(m)]
+        depth = -300.0 if i == behind else 500.0
+        camera_T_world = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(scale=0.3, size=3)),
+                                     np.array([-100.0, -80.0, depth]))
+        hand_T_base = camera_T_hand.inverse() * camera_T_world * world_T_base
+        pixels = rng.normal(scale=2.0, size=(m, 2)) + 300
+        images.append((points, pixels, hand_T_base))
+    return world_T_base, camera_T_hand, images
+
+
+@pytest.mark.parametrize("partial", [False, True])
+@pytest.mark.parametrize("k3", [0.0, 0.02])
+def test_stack_equals_each_image(rng, partial, k3):
+    for _ in range(3):
+        x, z, images = _images(rng, partial=partial, behind=3)
+        stack = ImageStack([im[0] for im in images], [im[1] for im in images])
+        robot = np.array([im[2].matrix() for im in images])[stack.order]
+        k = intrinsics_vector(CAL)
+        out = stack_residual(x.matrix(), z.matrix(), k, robot, stack, k3, jacobians=True,
+                             intrinsics=True)
+        only, behind = stack_residual(x.matrix(), z.matrix(), k, robot, stack, k3)
+        np.testing.assert_array_equal(only, out[0])
+        assert behind[stack.place[3]] > 0 and behind.sum() == behind[stack.place[3]]
+        for i, (points, pixels, b) in enumerate(images):
+            ref = reprojection_residual(x.matrix(), z.matrix(), k, b.matrix(), points, pixels,
+                                        k3, jacobians=True)
+            rows = stack.image_rows(i)
+            for got, want in zip(out[:4], ref):
+                np.testing.assert_allclose(got[rows], want, rtol=0,
+                                           atol=1e-12 * max(1.0, np.abs(want).max()))
+
+
+def _values(x, z, robot=(), cal=None):
+    values = gtsam.Values()
+    values.insert(1, x)
+    values.insert(2, z)
+    for i, b in enumerate(robot):
+        values.insert(10 + i, b)
+    if cal is not None:
+        values.insert(3, cal)
+    return values
+
+
+@pytest.mark.parametrize("variable", [False, True])
+def test_camera_factor_is_the_sum_of_image_factors(rng, variable):
+    x, z, images = _images(rng)
+    rows = 2 * sum(len(im[0]) for im in images)
+    kwargs = {"key_calibration": 3, "calibration_type": gtsam.Cal3DS2} if variable \
+        else {"calibration": CAL}
+    factor = make_camera_reprojection_factor(
+        gtsam.noiseModel.Isotropic.Sigma(rows, 0.7), 1, 2, [im[2].matrix() for im in images],
+        [im[0] for im in images], [im[1] for im in images], k3=0.01, **kwargs)
+    graph = gtsam.NonlinearFactorGraph()
+    for points, pixels, b in images:
+        graph.add(make_reprojection_factor(gtsam.noiseModel.Isotropic.Sigma(2 * len(points), 0.7),
+                                           1, 2, b.matrix(), points, pixels, k3=0.01, **kwargs))
+    values = _values(x, z, cal=CAL if variable else None)
+    assert factor.dim() == rows
+    np.testing.assert_allclose(factor.error(values), graph.error(values), rtol=1e-12)
+    ordering = gtsam.Ordering()
+    for key in (1, 2) + ((3,) if variable else ()):
+        ordering.push_back(key)
+    one = gtsam.GaussianFactorGraph()
+    one.push_back(factor.linearize(values))
+    np.testing.assert_allclose(one.hessian(ordering)[0],
+                               graph.linearize(values).hessian(ordering)[0], rtol=1e-10,
+                               atol=1e-9)
+    check_factor_jacobians(factor, values, delta=1e-6, rtol=1e-5)
+
+
+def test_camera_factor_cheirality(rng):
+    x, z, images = _images(rng, behind=2)
+    args = (gtsam.noiseModel.Isotropic.Sigma(2 * sum(len(im[0]) for im in images), 1.0), 1, 2,
+            [im[2].matrix() for im in images], [im[0] for im in images],
+            [im[1] for im in images])
+    values = _values(x, z)
+    error = make_camera_reprojection_factor(*args, calibration=CAL).unwhitenedError(values)
+    assert np.sum(error == 2 * CAL.fx()) >= 2 * len(images[2][0])
+    with pytest.raises(CheiralityError, match="behind the camera"):
+        make_camera_reprojection_factor(*args, calibration=CAL,
+                                        cheirality="raise").unwhitenedError(values)
+    with pytest.raises(ValueError):
+        make_camera_reprojection_factor(*args)
+
+
+@pytest.mark.parametrize("variable", [False, True])
+def test_shared_factors_equal_the_image_factors_in_any_order(rng, variable):
+    """Each shared factor linearises as the per-image joint factor does, whichever factor
+    gtsam asks first and at whichever values: a factor's error depends on its variables
+    only."""
+    x, z, images = _images(rng, behind=4)
+    kwargs = {"key_calibration": 3, "calibration_type": gtsam.Cal3DS2} if variable \
+        else {"calibration": CAL}
+    noises = [gtsam.noiseModel.Isotropic.Sigma(2 * len(im[0]), 0.5) for im in images]
+    shared = make_shared_joint_reprojection_factors(
+        noises, 1, 2, [10 + i for i in range(len(images))], [im[0] for im in images],
+        [im[1] for im in images], k3=0.01, **kwargs)
+    alone = [make_joint_reprojection_factor(noise, 1, 2, 10 + i, im[0], im[1], k3=0.01,
+                                            **kwargs)
+             for i, (noise, im) in enumerate(zip(noises, images))]
+    base = _values(x, z, [im[2] for im in images], CAL if variable else None)
+    moved = base.retract(_delta(rng, base))
+    order = rng.permutation(len(images))
+    for values in (base, moved, base):
+        for i in order:
+            for f in (shared[i], alone[i]):
+                assert f.keys() == alone[i].keys()
+            np.testing.assert_allclose(shared[i].unwhitenedError(values),
+                                       alone[i].unwhitenedError(values), atol=1e-9)
+            A, b = shared[i].linearize(values).jacobian()
+            A0, b0 = alone[i].linearize(values).jacobian()
+            np.testing.assert_allclose(A, A0, atol=1e-9)
+            np.testing.assert_allclose(b, b0, atol=1e-9)
+        # Values that change under one factor only: the others keep their rows.
+        changed = gtsam.Values(values)
+        changed.update(10 + int(order[0]), values.atPose3(10 + int(order[0])).retract(
+            np.full(6, 1e-3)))
+        np.testing.assert_allclose(shared[order[0]].unwhitenedError(changed),
+                                   alone[order[0]].unwhitenedError(changed), atol=1e-9)
+        np.testing.assert_allclose(shared[order[1]].unwhitenedError(changed),
+                                   alone[order[1]].unwhitenedError(changed), atol=1e-9)
+    check_factor_jacobians(shared[1], base, delta=1e-6, rtol=1e-5)
+
+
+def _delta(rng, values):
+    delta = gtsam.VectorValues()
+    for key in values.keys():
+        dim = 9 if key == 3 else 6
+        delta.insert(key, rng.normal(scale=1e-3, size=dim))
+    return delta
+
+
+def test_shared_factors_solve_as_the_image_factors(rng):
+    """The same graph either way: LM ends at the same values."""
+    x, z, images = _images(rng, n=10, partial=True)
+    truth = _values(x, z, [im[2] for im in images])
+    k = intrinsics_vector(CAL)
+    pixels = [-reprojection_residual(x.matrix(), z.matrix(), k, b.matrix(), p,
+                                     np.zeros((len(p), 2))).reshape(-1, 2)
+              + rng.normal(scale=0.3, size=(len(p), 2)) for p, _, b in images]
+    graphs = []
+    for shared in (False, True):
+        graph = gtsam.NonlinearFactorGraph()
+        noises = [gtsam.noiseModel.Isotropic.Sigma(2 * len(im[0]), 0.3) for im in images]
+        if shared:
+            for f in make_shared_joint_reprojection_factors(
+                    noises, 1, 2, [10 + i for i in range(len(images))],
+                    [im[0] for im in images], pixels, calibration=CAL):
+                graph.add(f)
+        else:
+            for i, (im, px) in enumerate(zip(images, pixels)):
+                graph.add(make_joint_reprojection_factor(noises[i], 1, 2, 10 + i, im[0], px,
+                                                         calibration=CAL))
+        for i, (_, _, b) in enumerate(images):
+            graph.add(gtsam.PriorFactorPose3(10 + i, b, gtsam.noiseModel.Isotropic.Sigma(6, 1e-3)))
+        graphs.append(graph)
+    start = truth.retract(_delta(np.random.default_rng(5), truth))
+    results = [gtsam.LevenbergMarquardtOptimizer(g, start).optimize() for g in graphs]
+    for key in (1, 2, 10, 15):
+        np.testing.assert_allclose(results[0].atPose3(key).matrix(),
+                                   results[1].atPose3(key).matrix(), atol=1e-8)
