@@ -106,10 +106,11 @@ class Mount:
         (dataset units) on each translation axis.  When B is hand_T_base that error is
         a left perturbation of B, so it reaches gtsam's right tangent through Ad(B^-1).
         """
-        scale = np.diag(1.0 / np.r_[[rotation_sigma] * 3, [translation_sigma] * 3])
+        scale = 1.0 / np.array([rotation_sigma] * 3 + [translation_sigma] * 3)
         if self.B[0] == "hand":
-            return scale @ gtsam.Pose3(B).AdjointMap()
-        return scale
+            # Row scaling: the same numbers as diag(scale) @ Ad, without a 6x6 product.
+            return scale[:, None] * gtsam.Pose3(B).AdjointMap()
+        return np.diag(scale)
 
     def named_x(self, X: np.ndarray) -> np.ndarray:
         """X as the result names it (``x_name``)."""

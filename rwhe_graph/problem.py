@@ -12,6 +12,7 @@ number.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -135,6 +136,21 @@ class Problem:
         if not isinstance(self.board, Target):
             raise CalibrationError(f"{where}: board must be a calibration target, got"
                                    f" {type(self.board).__name__}")
+        names = self._checked_cameras()
+        if len(self.stops) < MIN_STOPS:
+            raise CalibrationError(
+                f"{where}: {len(self.stops)} robot stops; at least {MIN_STOPS} are needed"
+                " (more, with varied rotations, for a good calibration)")
+        if len(self.stops) > limits.MAX_STOPS:
+            raise CalibrationError(f"{where}: {len(self.stops)} robot stops; at most"
+                                   f" {limits.MAX_STOPS} are accepted")
+        object.__setattr__(self, "stops", [self._checked_stop(i, s, names)
+                                           for i, s in enumerate(self.stops)])
+        self._check_ground_truth()
+
+    def _checked_cameras(self) -> list[str]:
+        """Checks the cameras (and keeps a list of them); returns their names."""
+        where = self.source
         if not self.cameras:
             raise CalibrationError(f"{where}: no cameras")
         if len(self.cameras) > limits.MAX_CAMERAS:
@@ -147,17 +163,8 @@ class Problem:
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise CalibrationError(f"{where}: camera names repeat: {names}")
-        if len(self.stops) < MIN_STOPS:
-            raise CalibrationError(
-                f"{where}: {len(self.stops)} robot stops; at least {MIN_STOPS} are needed"
-                " (more, with varied rotations, for a good calibration)")
-        if len(self.stops) > limits.MAX_STOPS:
-            raise CalibrationError(f"{where}: {len(self.stops)} robot stops; at most"
-                                   f" {limits.MAX_STOPS} are accepted")
         object.__setattr__(self, "cameras", list(self.cameras))
-        object.__setattr__(self, "stops", [self._checked_stop(i, s, names)
-                                           for i, s in enumerate(self.stops)])
-        self._check_ground_truth()
+        return names
 
     def _check_ground_truth(self) -> None:
         """Counts of ``ground_truth`` against the cameras and stops (the reader checked the
@@ -245,6 +252,15 @@ class Problem:
         return self.cameras[self.camera_names.index(name)]
 
     def replace(self, **changes) -> Problem:
+        if set(changes) == {"cameras"} and self.camera_names == [
+                getattr(c, "name", None) for c in changes["cameras"]]:
+            # New intrinsics for the same cameras: the stops were validated against these
+            # names and this board, and validating them again would change no number
+            # (module docstring); only the cameras are checked.
+            new = copy.copy(self)
+            object.__setattr__(new, "cameras", changes["cameras"])
+            new._checked_cameras()
+            return new
         return dataclasses.replace(self, **changes)
 
     def pose_stops(self, camera: str) -> list[int]:
