@@ -48,6 +48,7 @@ from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_sk
 from ..covariance import intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
 from ..information import covariances, linearise, redundancy
+from ..information import standardised as standardised_all
 from ..keys import KEYS
 from ..measurements import require_stops
 from ..solvers import levenberg_marquardt
@@ -220,9 +221,8 @@ def update_noise(noise: NoiseLevels, stats: dict, floors,
                        noise.pixel_estimated), change
 
 
-#: A residual is tested only where the data can see it: its factor's redundancy
-#: (tr Q / rows) must reach this; below, the factor is all but determined by itself.
-MIN_TESTABLE_REDUNDANCY = 0.1
+#: A residual is tested only where the data can see it (MIN_TESTABLE_REDUNDANCY, in
+#: :mod:`..information`: its factor's redundancy tr Q / rows must reach it).
 #: Flags on more than this share of the stops (or images) mean the noise model does not
 #: fit the data, not that they are outliers: nothing is dropped, and the result warns.
 MAX_FLAGGED_SHARE = 0.3
@@ -231,16 +231,9 @@ MAX_FLAGGED_SHARE = 0.3
 def standardised(f, cov, used: bool) -> float | None:
     """Baarda's statistic of one linearised factor ``f``: e^T Q^-1 e with Q = I - A Sigma
     A^T for a factor in the solution, I + A Sigma A^T for one left out (its predicted
-    residual); None when a factor in the solution has too little redundancy to test."""
-    A = np.hstack(f.blocks)
-    spread = A @ cov.joint(f.keys) @ A.T
-    Q = np.eye(len(f.b)) + (-spread if used else spread)
-    if used and np.trace(Q) / len(f.b) < MIN_TESTABLE_REDUNDANCY:
-        return None
-    try:
-        return float(f.b @ np.linalg.solve(Q, f.b))
-    except np.linalg.LinAlgError:
-        return None
+    residual); None when a factor in the solution has too little redundancy to test
+    (below MIN_TESTABLE_REDUNDANCY).  (Every factor at once: information.standardised.)"""
+    return standardised_all([f], cov, [used])[0]
 
 
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
@@ -253,8 +246,12 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
     names = joint.inp.problem.camera_names
     out = Flags()
     tail = chi2_sf(PRIOR_BOUND, 6)
+    tested = rows[:len(kept) + len(priors)]
+    statistics = standardised_all(tested, cov, [(im.stop, im.camera) not in flags.images
+                                                for im in kept]
+                                  + [i not in flags.stops for i in priors])
     for k, i in enumerate(priors):
-        T = standardised(rows[len(kept) + k], cov, used=i not in flags.stops)
+        T = statistics[len(kept) + k]
         if T is not None and T > PRIOR_BOUND:
             out.stops.add(i)
             out.evidence.append({"stop": i, "test": "the robot's pose against the images",
@@ -264,7 +261,7 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
     for k, im in enumerate(kept):
         dof = 2 * len(im.corners)
         bound = chi2_isf(tail, dof)
-        T = standardised(rows[k], cov, used=(im.stop, im.camera) not in flags.images)
+        T = statistics[k]
         if T is not None and T > bound and im.stop not in out.stops:
             out.images.add((im.stop, im.camera))
             out.evidence.append({"stop": im.stop, "camera": names[im.camera],
