@@ -14,6 +14,7 @@ import gtsam
 import numpy as np
 
 from factors.loop import make_loop_factor
+from factors.loop_batch import make_stacked_loop_factor, make_stacked_rotation_factor, stacked_noise
 from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
 from factors.reprojection_batch import (make_camera_reprojection_factor,
                                         make_shared_joint_reprojection_factors)
@@ -93,7 +94,8 @@ def loop_noise_models(kind: str, weights: list[float],
 
 
 def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
-                     noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS) -> None:
+                     noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS,
+                     per_camera: bool = False) -> None:
     """One ``kind`` factor per loop on (X, Z_d), with camera d's noise model.
 
     Parameters
@@ -105,21 +107,44 @@ def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[L
     noise_models : {camera d: noise model} of matching dimension (12, 12 or 6), e.g.
         :func:`loop_noise_models`
     keys : where X (``keys.x``, Pose3) and Z_d (``keys.z(d)``, Pose3) live
+    per_camera : one factor per camera over all its loops instead
+        (:func:`factors.loop_batch.make_stacked_loop_factor`): the same cost, evaluated
+        for all loops at once
     """
+    if per_camera:
+        for d, (As, Bs) in _per_camera(loops).items():
+            graph.add(make_stacked_loop_factor(kind, stacked_noise(noise_models[d], len(As)),
+                                               keys.x, keys.z(d), As, Bs))
+        return
     for loop in loops:
         graph.add(make_loop_factor(kind, noise_models[loop.camera], keys.x, keys.z(loop.camera),
                                    loop.A, loop.B))
 
 
+def _per_camera(loops: list[Loop]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{camera: ((n, 4, 4) A_i, (n, 4, 4) B_i)} in the loops' order."""
+    cameras = sorted({lp.camera for lp in loops})
+    return {d: (np.array([lp.A for lp in loops if lp.camera == d]),
+                np.array([lp.B for lp in loops if lp.camera == d])) for d in cameras}
+
+
 def add_rotation_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
-                         weights: list[float], keys: Keys = KEYS) -> None:
+                         weights: list[float], keys: Keys = KEYS,
+                         per_camera: bool = False) -> None:
     """The separable methods' first stage: c1 / c2 rotation factors on Rot3 variables.
 
     ``keys.x`` and ``keys.z(d)`` must hold Rot3 (the rotations of X and Z_d; see
     :func:`rotation_values`); camera d's 9 residuals get sigma 1 / sqrt(weights[d]).
+    ``per_camera``: one factor per camera over all its loops (the same cost).
     """
     noises = {d: gtsam.noiseModel.Isotropic.Sigma(9, 1.0 / np.sqrt(w))
               for d, w in enumerate(weights) if w > 0}
+    if per_camera:
+        for d, (As, Bs) in _per_camera(loops).items():
+            graph.add(make_stacked_rotation_factor(kind, stacked_noise(noises[d], len(As)),
+                                                   keys.x, keys.z(d), As[:, :3, :3],
+                                                   Bs[:, :3, :3]))
+        return
     for lp in loops:
         graph.add(make_rotation_factor(kind, noises[lp.camera], keys.x, keys.z(lp.camera),
                                        lp.A[:3, :3], lp.B[:3, :3]))
@@ -142,13 +167,19 @@ def calibration_of(K: np.ndarray, dist: np.ndarray | None):
 def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[ImageCorners],
                              calibrations: list[tuple[gtsam.Cal3DS2, float]],
                              pixel_sigmas: list[float], refine_intrinsics: bool = False,
-                             keys: Keys = KEYS) -> None:
+                             keys: Keys = KEYS, per_camera: bool = False) -> None:
     """One reprojection factor per image on (X, Z_d) [and K_d when refined].
 
     ``calibrations``: per camera (Cal3DS2, fixed k3), e.g. from :func:`calibration_of`;
     ``pixel_sigmas``: per camera, the corner noise in pixels (divide by sqrt(w_d) to
-    weight cameras).
+    weight cameras).  ``per_camera``: one factor per camera over all its images instead
+    (:func:`factors.reprojection_batch.make_camera_reprojection_factor`): the same cost,
+    one vectorised evaluation per camera instead of one Python call per image.
     """
+    if per_camera:
+        _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
+                                         refine_intrinsics, keys)
+        return
     noises = {}  # by (camera, corners in view)
     for im in images:
         cal, k3 = calibrations[im.camera]
@@ -161,14 +192,8 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
                                            im.points, im.corners, k3=k3, **kwargs))
 
 
-def add_camera_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
-                                    images: list[ImageCorners],
-                                    calibrations: list[tuple[gtsam.Cal3DS2, float]],
-                                    pixel_sigmas: list[float], refine_intrinsics: bool = False,
-                                    keys: Keys = KEYS) -> None:
-    """As :func:`add_reprojection_factors` (the same cost), with one factor per camera over
-    all its images (:func:`factors.reprojection_batch.make_camera_reprojection_factor`):
-    one vectorised evaluation per camera instead of one Python call per image."""
+def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
+                                     refine_intrinsics, keys) -> None:
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
         cal, k3 = calibrations[d]

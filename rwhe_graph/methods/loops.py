@@ -33,7 +33,7 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
     add_loop_factors(graph, kind, inp.loops, loop_noise_models(kind, inp.loop_weights(),
-                                                               **sigmas))
+                                                               **sigmas), per_camera=True)
     history: list = []
     record = inp.record_history if record_history is None else record_history
     report = levenberg_marquardt(graph, pose_values(X0, Zs0),

@@ -8,7 +8,7 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import add_camera_reprojection_factors, add_intrinsics, calibration_of, pose_values
+from ..builders import add_intrinsics, add_reprojection_factors, calibration_of, pose_values
 from ..covariance import pose_covariances
 from ..keys import KEYS
 from ..measurements import require_stops
@@ -29,7 +29,8 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
     initial = pose_values(X0, Zs0)
     calibrations = [calibration_of(c.K, c.dist) for c in inp.problem.cameras]
     sigmas = [PIXEL_SIGMA / np.sqrt(w) if w > 0 else np.inf for w in inp.image_weights()]
-    add_camera_reprojection_factors(graph, inp.images, calibrations, sigmas, refine_intrinsics)
+    add_reprojection_factors(graph, inp.images, calibrations, sigmas, refine_intrinsics,
+                             per_camera=True)
     extra = add_intrinsics(graph, initial, calibrations) if refine_intrinsics else []
     history: list = []
     report = levenberg_marquardt(graph, initial, on_iteration=history_recorder(history, n)

@@ -29,7 +29,7 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     weights = inp.loop_weights()
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
-    add_rotation_factors(graph, kind, inp.loops, weights)
+    add_rotation_factors(graph, kind, inp.loops, weights, per_camera=True)
     history: list = []
     report = levenberg_marquardt(
         graph, rotation_values(X0, Zs0),
@@ -42,7 +42,8 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     if inp.covariance:
         # The covariance of the simultaneous c1/c2 cost at the separable solution.
         loop_graph = gtsam.NonlinearFactorGraph()
-        add_loop_factors(loop_graph, kind, inp.loops, loop_noise_models(kind, weights))
+        add_loop_factors(loop_graph, kind, inp.loops, loop_noise_models(kind, weights),
+                         per_camera=True)
         cov = pose_covariances(loop_graph, pose_values(X, Zs),
                                [KEYS.x] + [KEYS.z(d) for d in range(n)], 12 * len(inp.loops))
     return Solution(X, Zs, stages={f"{kind}-separable": elapsed}, iterations=report.iterations,
