@@ -2,6 +2,13 @@
 
 Batch Levenberg-Marquardt today (gtsam's, with its iteration hook recording the
 path for the viewer); the builders in :mod:`.builders` do not care which solver runs.
+
+gtsam's optimizer hands each ``CustomFactor`` callback Values that Python has never
+seen, and pybind11 copies them for every call: on a graph with a variable per stop (the
+joint method) a pass over the factors costs O(N^2).  :func:`levenberg_marquardt` with
+``python_loop`` runs the same algorithm (gtsam's LM: its damping, lambda schedule, model
+fidelity and convergence tests) from Python over Values that Python owns, so that the
+callbacks see them without a copy; the linear algebra is still gtsam's.
 """
 
 from __future__ import annotations
@@ -10,6 +17,7 @@ import time
 from dataclasses import dataclass
 
 import gtsam
+import numpy as np
 
 
 @dataclass
@@ -34,7 +42,7 @@ def lm_params(max_iterations: int = 200) -> gtsam.LevenbergMarquardtParams:
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
                         params: gtsam.LevenbergMarquardtParams | None = None,
-                        on_iteration=None) -> SolveReport:
+                        on_iteration=None, python_loop: bool = False) -> SolveReport:
     """gtsam's Levenberg-Marquardt on any graph.
 
     Parameters
@@ -44,12 +52,16 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
         error tolerance 1e-12); its ``iterationHook`` is set here
     on_iteration : optional ``(iteration, values, error)`` callback; it sees the start
         (iteration 0) and every iteration after it
+    python_loop : drive the iterations from Python (module docstring): for graphs with
+        many variables and ``CustomFactor`` s; the same steps, in linear time
 
     Returns
     -------
     SolveReport - values, iterations, initial and final error, seconds
     """
     params = params or lm_params()
+    if python_loop:
+        return _python_levenberg_marquardt(graph, initial, params, on_iteration)
     t0 = time.perf_counter()
     errors: list[float] = []
     optimizer = None
@@ -72,3 +84,92 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
             on_iteration(0, initial, errors[0])
     return SolveReport(values, optimizer.iterations(), errors[0], optimizer.error(),
                        time.perf_counter() - t0)
+
+
+#: gtsam's LevenbergMarquardtParams defaults that its Python binding does not expose.
+MIN_MODEL_FIDELITY = 1e-3
+
+
+def _damped(linear: gtsam.GaussianFactorGraph, dims: list[tuple[int, int]],
+            lam: float) -> gtsam.GaussianFactorGraph:
+    """gtsam's damped system: a prior sqrt(lambda) I on every variable."""
+    damped = gtsam.GaussianFactorGraph()
+    damped.push_back(linear)
+    sigma = 1.0 / np.sqrt(lam)
+    models = {}
+    for key, dim in dims:
+        if dim not in models:
+            models[dim] = (np.eye(dim), np.zeros(dim),
+                           gtsam.noiseModel.Isotropic.Sigma(dim, sigma))
+        A, b, model = models[dim]
+        damped.push_back(gtsam.JacobianFactor(key, A, b, model))
+    return damped
+
+
+def _python_levenberg_marquardt(graph, initial, params, on_iteration) -> SolveReport:
+    """gtsam's LevenbergMarquardtOptimizer (non-diagonal damping, fixed lambda factor)
+    step for step, the loop in Python (see the module docstring for why)."""
+    if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
+        raise ValueError("python_loop supports gtsam's default damping only")
+    t0 = time.perf_counter()
+    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+    values = gtsam.Values(initial)
+    zero = values.zeroVectors()
+    dims = [(key, zero.at(key).size) for key in values.keys()]
+    error = graph.error(values)
+    lam, factor = params.getlambdaInitial(), params.getlambdaFactor()
+    upper, lower = params.getlambdaUpperBound(), params.getlambdaLowerBound()
+    rel_tol, abs_tol, err_tol = (params.getRelativeErrorTol(), params.getAbsoluteErrorTol(),
+                                 params.getErrorTol())
+    first_error = error
+    iterations = 0
+    if on_iteration:
+        on_iteration(0, values, error)
+    if error <= err_tol or params.getMaxIterations() == 0:
+        return SolveReport(values, 0, error, error, time.perf_counter() - t0)
+    while True:
+        before = error
+        linear = graph.linearize(values)
+        old_linear = linear.error(zero)
+        while True:  # tryLambda until it returns true
+            success, stop = False, False
+            try:
+                delta = _damped(linear, dims, lam).optimize(ordering)
+                solved = True
+            except RuntimeError:
+                solved = False
+            if solved:
+                linear_change = old_linear - linear.error(delta)
+                if linear_change >= 0:
+                    new_values = values.retract(delta)
+                    new_error = graph.error(new_values)
+                    change = error - new_error
+                    if linear_change > np.finfo(float).eps * old_linear:
+                        fidelity = change / linear_change
+                        success = fidelity > MIN_MODEL_FIDELITY
+                    if abs(change) < rel_tol * error:
+                        stop = True
+            if success:
+                values, error = new_values, new_error
+                lam = max(lower, lam / factor)
+                iterations += 1
+                break
+            if stop:
+                break
+            lam *= factor
+            if lam >= upper:
+                break
+        if on_iteration:
+            on_iteration(iterations, values, error)
+        if not (iterations < params.getMaxIterations() and np.isfinite(before)) or \
+                _converged(rel_tol, abs_tol, err_tol, before, error):
+            break
+    return SolveReport(values, iterations, first_error, error, time.perf_counter() - t0)
+
+
+def _converged(rel_tol, abs_tol, err_tol, before, after) -> bool:
+    """gtsam's checkConvergence."""
+    if after <= err_tol:
+        return True
+    decrease = before - after
+    return decrease / before <= rel_tol or decrease <= abs_tol

@@ -379,8 +379,9 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             graph, groups, _, _ = joint.build(noise, kernel if robust_stage else None,
                                               threshold, flags)
             history.clear()
+            # A variable per stop: the Python loop keeps the callbacks linear in the stops.
             report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
-                history, joint.n) if inp.record_history else None)
+                history, joint.n) if inp.record_history else None, python_loop=True)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(graph, values)
             noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,
