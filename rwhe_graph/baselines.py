@@ -86,28 +86,55 @@ def consistent_quaternions(camera_T_worlds, hand_T_bases, with_x=False):
     """Quaternions a_i, b_i of R_A, R_B with signs such that a_i x = z b_i can hold
     (and, ``with_x``, the relative-motion estimate x of R_X).
 
-    Every pair of stops gives ``(L(c_ij) - R(d_ij)) x = 0``; the pairs are summed into
-    one 4x4 normal matrix, one stop at a time, so memory stays linear in the stops (the
-    stacked system of all pairs grows with their square: 240 GiB for a full SVD at 300
-    stops).  x is its eigenvector of the least eigenvalue.
+    Every pair of stops gives ``(L(c_ij) - R(d_ij)) x = 0`` with c_ij = a_j^* a_i and
+    d_ij = b_j^* b_i, each sign-flipped to w >= 0; x is the eigenvector of the least
+    eigenvalue of the pairs' summed 4x4 normal matrix.  That sum is formed in O(N) time
+    and memory: with M_i = L(a_i) R(b_i)^T a pair contributes 2 I - s_ij (M_i^T M_j +
+    M_j^T M_i), s_ij = sgn(a_i . a_j) sgn(b_i . b_j) (the two flips), and where s_ij =
+    e_i e_j for per-stop signs e the pairs sum to N^2 I - S^T S, S = sum_i e_i M_i.  The
+    pairs whose sign does not factor so (relative rotations near 180 degrees, where noise
+    decides the flip) are found by sign products in blocks of stops and corrected one by
+    one: the same matrix as summing every pair, without a pass per pair.
     """
     a = np.array([rotation_to_quaternion(m[:3, :3]) for m in camera_T_worlds])
     b = np.array([rotation_to_quaternion(m[:3, :3]) for m in hand_T_bases])
-    normal = np.zeros((4, 4))
-    for i in range(len(a) - 1):
-        # Quaternions of A_j^-1 A_i and B_j^-1 B_i for every j > i, w >= 0.
-        c = _quat_mul_many(quat_conj(a[i + 1:]), np.broadcast_to(a[i], a[i + 1:].shape))
-        d = _quat_mul_many(quat_conj(b[i + 1:]), np.broadcast_to(b[i], b[i + 1:].shape))
-        c *= np.where(c[:, :1] < 0, -1.0, 1.0)
-        d *= np.where(d[:, :1] < 0, -1.0, 1.0)
-        rows = _quat_left_many(c) - _quat_right_many(d)
-        normal += np.einsum("pki,pkj->ij", rows, rows)
-    x = np.linalg.eigh(normal)[1][:, 0]
+    x = np.linalg.eigh(_pair_normal(a, b))[1][:, 0]
     z = quat_mul(quat_mul(a[0], x), quat_conj(b[0]))
     for i in range(len(b)):
         if np.dot(quat_mul(a[i], x), quat_mul(z, b[i])) < 0:
             b[i] = -b[i]
     return (a, b, x) if with_x else (a, b)
+
+
+def _sign(v: np.ndarray) -> np.ndarray:
+    """The flip of a quaternion whose w is ``v``: -1 where v < 0, else 1."""
+    return np.where(v < 0, -1.0, 1.0)
+
+
+#: Stops per block of the pairwise sign check (bounds its (block, N) arrays).
+PAIR_BLOCK = 512
+
+
+def _pair_normal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """sum over stop pairs i < j of (L(c_ij) - R(d_ij))^T (L(c_ij) - R(d_ij)); see
+    :func:`consistent_quaternions`."""
+    n = len(a)
+    M = _quat_left_many(a) @ _quat_right_many(b).transpose(0, 2, 1)
+    # w of a_j^* a_i is a_i . a_j (and the same for b)
+    e = _sign(a @ a[0]) * _sign(b @ b[0])
+    S = np.einsum("k,kij->ij", e, M)
+    cross = S.T @ S - np.einsum("kji,kjl->il", M, M)  # sum over i != j of e_i e_j M_i^T M_j
+    normal = n * (n - 1) * np.eye(4) - cross
+    for start in range(0, n, PAIR_BLOCK):
+        rows = np.arange(start, min(start + PAIR_BLOCK, n))
+        s = _sign(a[rows] @ a.T) * _sign(b[rows] @ b.T)
+        wrong = (s != e[rows, None] * e[None, :]) & (np.arange(n)[None, :] > rows[:, None])
+        i, j = np.nonzero(wrong)
+        if i.size:
+            i = rows[i]
+            P = np.einsum("pki,pkj->ij", M[i] * e[i, None, None], M[j] * e[j, None, None])
+            normal += 2 * (P + P.T)
+    return normal
 
 
 def separable_translations(camera_T_worlds, hand_T_bases, world_R_base, camera_R_hand):
@@ -225,9 +252,12 @@ def hirsh(camera_T_worlds, hand_T_bases, iterations: int = 2000, tolerance: floa
     _, _, x = consistent_quaternions(A, B, with_x=True)
     world_T_base = make_pose(quaternion_to_rotation(x), np.zeros(3))
     camera_T_hand = np.eye(4)
+    # Batched over the stops: each iteration is a few (n, 4, 4) products, no Python loop.
+    A_inv = np.array([invert(a) for a in A])
+    B_inv = np.array([invert(b) for b in B])
     for _ in range(iterations):
-        new_z = average_poses([a @ world_T_base @ invert(b) for a, b in zip(A, B)])
-        new_x = average_poses([invert(a) @ new_z @ b for a, b in zip(A, B)])
+        new_z = average_poses(A @ world_T_base @ B_inv)
+        new_x = average_poses(A_inv @ new_z @ B)
         change = np.abs(new_x - world_T_base).max() + np.abs(new_z - camera_T_hand).max()
         world_T_base, camera_T_hand = new_x, new_z
         if change < tolerance * max(1.0, np.abs(A[:, :3, 3]).max()):
