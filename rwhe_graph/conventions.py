@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from .errors import CalibrationError
-from .geometry import invert, rotation_angle_deg
+from .geometry import invert
 from .init import opencv_robot_world_hand_eye
 from .problem import Problem
 from .readers.common import natural_key
@@ -76,10 +76,11 @@ def _loops(problem: Problem, inverted: bool = False, order: dict | None = None):
     out = []
     for d, name in enumerate(problem.camera_names):
         stops = problem.pose_stops(name)
+        seen = set(stops)  # membership in O(1): a list search made this O(N^2)
         remap = (order or {}).get(name, {})
         for i in stops:
             j = remap.get(i, i)
-            if j not in stops:
+            if j not in seen:
                 continue
             hand_T_base = problem.stops[i].hand_T_base
             B = mount.robot_pose(invert(hand_T_base) if inverted else hand_T_base)
@@ -118,13 +119,28 @@ def loop_errors(problem: Problem, inverted: bool = False, order: dict | None = N
     if solved is None:
         return None
     X, Zs = solved
-    out = []
-    for d, i, a, b in loops:
-        if Zs[d] is None:
-            continue
-        error = invert(a @ X) @ Zs[d] @ b
-        out.append((d, i, rotation_angle_deg(error[:3, :3]), float(np.linalg.norm(error[:3, 3]))))
-    return out
+    kept = [(d, i, a, b) for d, i, a, b in loops if Zs[d] is not None]
+    if not kept:
+        return []
+    # All loops at once: (A X)^-1 Z_d B per loop, its angle as rotation_angle_deg takes it.
+    A = np.array([a for _, _, a, _ in kept])
+    B = np.array([b for _, _, _, b in kept])
+    Z = np.array([Zs[d] for d, _, _, _ in kept])
+    AX = A @ X
+    R_t = AX[:, :3, :3].transpose(0, 2, 1)
+    inverse = np.zeros_like(AX)
+    inverse[:, :3, :3] = R_t
+    inverse[:, :3, 3] = -(R_t @ AX[:, :3, 3:])[..., 0]
+    inverse[:, 3, 3] = 1.0
+    error = inverse @ Z @ B
+    R = error[:, :3, :3]
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    sin = np.linalg.norm(np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                                   R[:, 1, 0] - R[:, 0, 1]], axis=1), axis=1) / 2.0
+    angles = np.degrees(np.arctan2(sin, cos))
+    distances = np.linalg.norm(error[:, :3, 3], axis=1)
+    return [(d, i, float(r), float(t))
+            for (d, i, _, _), r, t in zip(kept, angles, distances)]
 
 
 def _median_deg(errors) -> float:
