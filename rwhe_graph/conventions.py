@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from .errors import CalibrationError
-from .geometry import invert
+from .geometry import invert, rotation_angle_deg
 from .init import opencv_robot_world_hand_eye
 from .problem import Problem
 from .readers.common import natural_key
@@ -402,14 +402,26 @@ def stop_residuals(problem: Problem, inverted: bool = False) -> Finding | None:
         return Finding("stops", OK, f"every stop fits the loop within {bound:.2g} deg (median"
                        f" {median:.2g} deg)")
     swaps = []
+    # Each candidate swap is tested against one solution from the stops that fit (O(1) a
+    # pair); re-solving per pair cost O(N) each, O(N^3) when the outliers grow with N.
+    loops = {(d, i): (a, b) for d, i, a, b in _loops(problem, inverted)}
+    outlying = set(bad)
+    fitting = [(d, i, a, b) for (d, i), (a, b) in loops.items() if (d, i) not in outlying]
+    reference = _solve(fitting, len(problem.cameras))
     for k, (d, i) in enumerate(bad):
         for d2, j in bad[k + 1:]:
             if d2 != d:
                 continue
             name = problem.camera_names[d]
-            swapped = loop_errors(problem, inverted, order={name: {i: j, j: i}})
-            fixed = {s: r for c, s, r, _ in swapped if c == d and s in (i, j)}
-            if len(fixed) == 2 and max(fixed.values()) <= bound:
+            if reference is not None and reference[1][d] is not None:
+                X, Z = reference[0], reference[1][d]
+                fixed = [rotation_angle_deg((invert(loops[d, m][0] @ X) @ Z
+                                             @ loops[d, r][1])[:3, :3])
+                         for m, r in ((j, i), (i, j))]
+            else:
+                swapped = loop_errors(problem, inverted, order={name: {i: j, j: i}})
+                fixed = [r for c, s, r, _ in swapped if c == d and s in (i, j)]
+            if len(fixed) == 2 and max(fixed) <= bound:
                 swaps.append((name, i, j))
     if swaps:
         listed = ", ".join(f"{i} and {j} (camera {name})" for name, i, j in swaps)
