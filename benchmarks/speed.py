@@ -8,7 +8,20 @@ scipy.optimize.least_squares(method="lm", numerical Jacobian) over X and Z_d as
 rotation vectors + translations, OpenCV's projectPoints, fixed intrinsics, from
 the same c2 start on the same detections.
 
-    python benchmarks/speed.py [--repeat 3]
+Then the floor of rp1 (``--floor``, corner-level problems at N = 30, 100, 300 stops and
+100 x 3 cameras, 1 thread): the graph's rp1 LM stage against, on the same problem, start
+(c2) and weights, with the same vectorised residual and analytic Jacobians
+(``factors.reprojection_batch.stack_residual``):
+
+- a plain numpy Levenberg-Marquardt on SE(3) (normal equations, gtsam's lambda schedule,
+  the same stop rule: relative cost decrease below 1e-12);
+- scipy ``least_squares(method="lm")`` with that analytic Jacobian (X = X0 Exp(xi), the
+  Jacobian times gtsam's ExpmapDerivative), ftol = xtol = 1e-12;
+
+and ``joint``'s solve beside rp1's, and ``calibrate()``'s wall time (detection excluded:
+the problem is detected beforehand) over its solve for rp1 and joint.  Best of --repeat.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/speed.py [--repeat 3] [--floor-only]
 """
 
 import argparse
@@ -81,10 +94,155 @@ def gt_error(problem, x, zs):
             max(np.linalg.norm(a[:3, 3] - b[:3, 3]) for a, b in pairs))
 
 
+class Rp1System:
+    """rp1's whitened residual and Jacobian over (X, Z_d), numpy only."""
+
+    def __init__(self, problem, start):
+        from factors.reprojection import intrinsics_vector
+        from factors.reprojection_batch import ImageStack
+        from rwhe_graph.builders import calibration_of
+        from rwhe_graph.methods.reprojection import PIXEL_SIGMA
+
+        inp = MethodInput(problem, loops_of(problem), start, covariance=False)
+        self.n = inp.n_cameras
+        self.cameras = []
+        for d, w in enumerate(inp.image_weights()):
+            mine = [im for im in inp.images if im.camera == d]
+            cal, k3 = calibration_of(problem.cameras[d].K, problem.cameras[d].dist)
+            stack = ImageStack([im.points for im in mine], [im.corners for im in mine])
+            robot = np.array([im.B for im in mine])[stack.order]
+            self.cameras.append((stack, robot, intrinsics_vector(cal), k3,
+                                 np.sqrt(w) / PIXEL_SIGMA))
+
+    def evaluate(self, X, Zs, jacobians=True):
+        from factors.reprojection_batch import stack_residual
+
+        parts, blocks = [], []
+        for d, (stack, robot, k, k3, scale) in enumerate(self.cameras):
+            out = stack_residual(X, Zs[d], k, robot, stack, k3, jacobians=jacobians)
+            parts.append(out[0] * scale)
+            if jacobians:
+                J = np.zeros((len(out[0]), 6 + 6 * self.n))
+                J[:, :6], J[:, 6 + 6 * d:12 + 6 * d] = out[1] * scale, out[2] * scale
+                blocks.append(J)
+        r = np.concatenate(parts)
+        return (r, np.vstack(blocks)) if jacobians else r
+
+
+def _retract(poses, delta):
+    import gtsam
+
+    return [gtsam.Pose3(P).retract(delta[6 * k:6 * k + 6]).matrix() for k, P in enumerate(poses)]
+
+
+def numpy_lm(system, X, Zs, max_iterations=100):
+    """Levenberg-Marquardt on the normal equations, right perturbations, lambda x/ 10."""
+    poses = [X] + list(Zs)
+    r, J = system.evaluate(poses[0], poses[1:])
+    cost, lam = 0.5 * r @ r, 1e-5
+    for _ in range(max_iterations):
+        H, g = J.T @ J, J.T @ r
+        while True:
+            delta = np.linalg.solve(H + lam * np.eye(len(g)), -g)
+            trial = _retract(poses, delta)
+            r_new = system.evaluate(trial[0], trial[1:], jacobians=False)
+            new = 0.5 * r_new @ r_new
+            if new < cost or lam > 1e5:
+                break
+            lam *= 10
+        if new >= cost:
+            break
+        done = (cost - new) / cost < 1e-12
+        poses, cost, lam = trial, new, lam / 10
+        if done:
+            break
+        r, J = system.evaluate(poses[0], poses[1:])
+    return poses, cost
+
+
+def scipy_analytic(system, X, Zs):
+    import gtsam
+    from scipy.optimize import least_squares
+
+    anchor = [X] + list(Zs)
+
+    def poses_of(p):
+        return _retract(anchor, p)
+
+    def fun(p):
+        poses = poses_of(p)
+        return system.evaluate(poses[0], poses[1:], jacobians=False)
+
+    def jac(p):
+        poses = poses_of(p)
+        _, J = system.evaluate(poses[0], poses[1:])
+        for k in range(len(anchor)):
+            J[:, 6 * k:6 * k + 6] = J[:, 6 * k:6 * k + 6] @ gtsam.Pose3.ExpmapDerivative(
+                p[6 * k:6 * k + 6])
+        return J
+
+    sol = least_squares(fun, np.zeros(6 * len(anchor)), jac=jac, method="lm", ftol=1e-12,
+                        xtol=1e-12)
+    return poses_of(sol.x), 0.5 * sol.fun @ sol.fun
+
+
+def _best(fn, repeat):
+    best = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        elapsed = time.perf_counter() - t0
+        if best is None or elapsed < best[0]:
+            best = (elapsed, out)
+    return best
+
+
+FLOOR_PROBLEMS = [(30, 1), (100, 1), (300, 1), (100, 3)]
+
+
+def floor(repeat: int):
+    """The rp1 floor table (module docstring)."""
+    from rwhe_graph.simulate import corner_problem
+
+    print()
+    print("rp1's LM stage against the same residual and Jacobians in other solvers (ms);"
+          " joint's solve; calibrate() wall over its solve")
+    print("| N | rp1 LM | numpy LM | scipy analytic | rp1 / numpy | scipy / rp1 | joint solve"
+          " | joint / rp1 | rp1 wall / solve | joint wall / solve | d cost numpy, scipy |")
+    print("|---" * 11 + "|")
+    for stops, cameras in FLOOR_PROBLEMS:
+        problem = corner_problem(cameras, seed=1, n_stops=stops, robot_rotation_noise_deg=0.03,
+                                 robot_translation_noise_mm=0.2)
+        loops = loops_of(problem)
+        start = closed_form_start(loops_per_camera(loops, cameras))
+        c2 = solve_loops("c2", MethodInput(problem, loops, start, covariance=False))
+        system = Rp1System(problem, start)
+        rp1 = min((calibrate(problem, "rp1") for _ in range(repeat)),
+                  key=lambda r: r.timing.solve_stages["rp1"])
+        joint = min((calibrate(problem, "joint") for _ in range(max(1, repeat - 1))),
+                    key=lambda r: r.timing.solve)
+        t_rp1 = rp1.timing.solve_stages["rp1"]
+        t_np, (_, cost_np) = _best(lambda s=system, c=c2: numpy_lm(s, c.X, c.Zs), repeat)
+        t_sp, (_, cost_sp) = _best(lambda s=system, c=c2: scipy_analytic(s, c.X, c.Zs), repeat)
+        r_graph = system.evaluate(rp1.X, rp1.Z, jacobians=False)
+        cost_graph = 0.5 * r_graph @ r_graph
+        label = f"{stops}" + (f" x {cameras} cams" if cameras > 1 else "")
+        print(f"| {label} | {t_rp1 * 1e3:.1f} | {t_np * 1e3:.1f} | {t_sp * 1e3:.1f} |"
+              f" {t_rp1 / t_np:.2f} | {t_sp / t_rp1:.2f} | {joint.timing.solve * 1e3:.0f} |"
+              f" {joint.timing.solve / t_rp1:.1f} | {rp1.timing.total / rp1.timing.solve:.2f} |"
+              f" {joint.timing.total / joint.timing.solve:.2f} |"
+              f" {(cost_np - cost_graph) / cost_graph:.1e},"
+              f" {(cost_sp - cost_graph) / cost_graph:.1e} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="best of N runs")
+    ap.add_argument("--floor-only", action="store_true", help="only the rp1 floor table")
     args = ap.parse_args()
+    if args.floor_only:
+        floor(args.repeat)
+        return
     print(f"{'problem':9s} {'method':14s} {'solve ms':>9s} {'stages ms':>28s} {'rmse px':>8s}"
           f" {'rot deg':>8s} {'trans mm':>9s}")
     for name, size in PROBLEMS.items():
@@ -112,6 +270,7 @@ def main():
         rot, trans = gt_error(problem, x, zs)
         print(f"{name:9s} {'scipy-rp1':14s} {elapsed * 1e3:9.1f} {'(LM, numerical J)':>28s}"
               f" {rms:8.4f} {rot:8.4f} {trans:9.3f}")
+    floor(args.repeat)
 
 
 if __name__ == "__main__":
