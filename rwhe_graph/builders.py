@@ -14,7 +14,10 @@ import gtsam
 import numpy as np
 
 from factors.loop import make_loop_factor
+from factors.loop_batch import make_stacked_loop_factor, make_stacked_rotation_factor, stacked_noise
 from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
+from factors.reprojection_batch import (ImageStack, make_camera_reprojection_factor,
+                                        make_shared_joint_reprojection_factors)
 from factors.rotation import make_rotation_factor
 
 from .errors import CalibrationError
@@ -33,11 +36,13 @@ class Loop:
     camera : int - camera index d
     A : (4, 4) array - the board's pose in the camera (eye-in-hand camera_T_world), PnP
     B : (4, 4) array - the robot's pose (eye-in-hand hand_T_base)
+    stop : int - the stop's index (loops of one stop share its robot pose error)
     """
 
     camera: int
     A: np.ndarray
     B: np.ndarray
+    stop: int = 0
 
 
 @dataclass(frozen=True)
@@ -91,7 +96,8 @@ def loop_noise_models(kind: str, weights: list[float],
 
 
 def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
-                     noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS) -> None:
+                     noise_models: dict[int, gtsam.noiseModel.Base], keys: Keys = KEYS,
+                     per_camera: bool = False) -> None:
     """One ``kind`` factor per loop on (X, Z_d), with camera d's noise model.
 
     Parameters
@@ -103,21 +109,54 @@ def add_loop_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[L
     noise_models : {camera d: noise model} of matching dimension (12, 12 or 6), e.g.
         :func:`loop_noise_models`
     keys : where X (``keys.x``, Pose3) and Z_d (``keys.z(d)``, Pose3) live
+    per_camera : one factor per camera over all its loops instead
+        (:func:`factors.loop_batch.make_stacked_loop_factor`): the same cost, evaluated
+        for all loops at once
     """
+    if per_camera:
+        for d, (As, Bs) in _per_camera(loops).items():
+            graph.add(make_stacked_loop_factor(kind, stacked_noise(noise_models[d], len(As)),
+                                               keys.x, keys.z(d), As, Bs))
+        return
     for loop in loops:
         graph.add(make_loop_factor(kind, noise_models[loop.camera], keys.x, keys.z(loop.camera),
                                    loop.A, loop.B))
 
 
+def _per_camera(loops: list[Loop]) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{camera: ((n, 4, 4) A_i, (n, 4, 4) B_i)} in the loops' order."""
+    cameras = sorted({lp.camera for lp in loops})
+    return {d: (np.array([lp.A for lp in loops if lp.camera == d]),
+                np.array([lp.B for lp in loops if lp.camera == d])) for d in cameras}
+
+
+def loop_row_stops(loops: list[Loop], rows_per_loop: int, per_camera: bool = False
+                   ) -> list[np.ndarray]:
+    """Per factor that :func:`add_loop_factors` / :func:`add_rotation_factors` add (in
+    order), the stop of each of its residual rows (for clustered covariances)."""
+    if per_camera:
+        return [np.repeat([lp.stop for lp in loops if lp.camera == d], rows_per_loop)
+                for d in sorted({lp.camera for lp in loops})]
+    return [np.full(rows_per_loop, lp.stop) for lp in loops]
+
+
 def add_rotation_factors(graph: gtsam.NonlinearFactorGraph, kind: str, loops: list[Loop],
-                         weights: list[float], keys: Keys = KEYS) -> None:
+                         weights: list[float], keys: Keys = KEYS,
+                         per_camera: bool = False) -> None:
     """The separable methods' first stage: c1 / c2 rotation factors on Rot3 variables.
 
     ``keys.x`` and ``keys.z(d)`` must hold Rot3 (the rotations of X and Z_d; see
     :func:`rotation_values`); camera d's 9 residuals get sigma 1 / sqrt(weights[d]).
+    ``per_camera``: one factor per camera over all its loops (the same cost).
     """
     noises = {d: gtsam.noiseModel.Isotropic.Sigma(9, 1.0 / np.sqrt(w))
               for d, w in enumerate(weights) if w > 0}
+    if per_camera:
+        for d, (As, Bs) in _per_camera(loops).items():
+            graph.add(make_stacked_rotation_factor(kind, stacked_noise(noises[d], len(As)),
+                                                   keys.x, keys.z(d), As[:, :3, :3],
+                                                   Bs[:, :3, :3]))
+        return
     for lp in loops:
         graph.add(make_rotation_factor(kind, noises[lp.camera], keys.x, keys.z(lp.camera),
                                        lp.A[:3, :3], lp.B[:3, :3]))
@@ -140,13 +179,19 @@ def calibration_of(K: np.ndarray, dist: np.ndarray | None):
 def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[ImageCorners],
                              calibrations: list[tuple[gtsam.Cal3DS2, float]],
                              pixel_sigmas: list[float], refine_intrinsics: bool = False,
-                             keys: Keys = KEYS) -> None:
+                             keys: Keys = KEYS, per_camera: bool = False) -> None:
     """One reprojection factor per image on (X, Z_d) [and K_d when refined].
 
     ``calibrations``: per camera (Cal3DS2, fixed k3), e.g. from :func:`calibration_of`;
     ``pixel_sigmas``: per camera, the corner noise in pixels (divide by sqrt(w_d) to
-    weight cameras).
+    weight cameras).  ``per_camera``: one factor per camera over all its images instead
+    (:func:`factors.reprojection_batch.make_camera_reprojection_factor`): the same cost,
+    one vectorised evaluation per camera instead of one Python call per image.
     """
+    if per_camera:
+        _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
+                                         refine_intrinsics, keys)
+        return
     noises = {}  # by (camera, corners in view)
     for im in images:
         cal, k3 = calibrations[im.camera]
@@ -157,6 +202,37 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
             noises[size] = gtsam.noiseModel.Isotropic.Sigma(2 * size[1], pixel_sigmas[im.camera])
         graph.add(make_reprojection_factor(noises[size], keys.x, keys.z(im.camera), im.B,
                                            im.points, im.corners, k3=k3, **kwargs))
+
+
+def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
+                                     refine_intrinsics, keys) -> None:
+    for d in sorted({im.camera for im in images}):
+        mine = [im for im in images if im.camera == d]
+        cal, k3 = calibrations[d]
+        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        rows = 2 * sum(len(im.corners) for im in mine)
+        graph.add(make_camera_reprojection_factor(
+            gtsam.noiseModel.Isotropic.Sigma(rows, pixel_sigmas[d]), keys.x, keys.z(d),
+            [im.B for im in mine], [im.points for im in mine], [im.corners for im in mine],
+            k3=k3, **kwargs))
+
+
+def reprojection_row_stops(images: list[ImageCorners], per_camera: bool = False
+                           ) -> list[np.ndarray]:
+    """Per factor that :func:`add_reprojection_factors` adds (in order), the stop of each
+    of its residual rows (for clustered covariances)."""
+    if not per_camera:
+        return [np.full(2 * len(im.corners), im.stop) for im in images]
+    out = []
+    for d in sorted({im.camera for im in images}):
+        mine = [im for im in images if im.camera == d]
+        stack = ImageStack([im.points for im in mine], [im.corners for im in mine])
+        labels = np.empty(stack.rows, int)
+        for i, im in enumerate(mine):
+            labels[stack.image_rows(i)] = im.stop
+        out.append(labels)
+    return out
 
 
 def robust(noise: gtsam.noiseModel.Base, kernel: str | None, threshold: float):
@@ -178,13 +254,20 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
                                    calibrations: list[tuple[gtsam.Cal3DS2, float]],
                                    pixel_sigmas: list[float], refine_intrinsics: bool = False,
                                    keys: Keys = KEYS, kernel: str | None = None,
-                                   threshold: float = 3.0) -> None:
+                                   threshold: float = 3.0, shared: bool = False) -> None:
     """One reprojection factor per image on (X, Z_d, B_i) [and K_d]: the joint method's.
 
     As :func:`add_reprojection_factors`, with each image's robot pose the Pose3 variable
     ``keys.b(image.stop)``; ``kernel`` / ``threshold`` make each factor robust.
+    ``shared``: each camera's factors share one vectorised evaluation of all its images
+    (:func:`factors.reprojection_batch.make_shared_joint_reprojection_factors`; the same
+    factors, added in the same order, at a fraction of the Python cost).
     """
     noises = {}
+    if shared:
+        _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
+                                  keys, kernel, threshold)
+        return
     for im in images:
         cal, k3 = calibrations[im.camera]
         kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
@@ -197,6 +280,30 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
         graph.add(make_joint_reprojection_factor(noises[size], keys.x, keys.z(im.camera),
                                                  keys.b(im.stop), im.points, im.corners, k3=k3,
                                                  **kwargs))
+
+
+def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
+                              keys, kernel, threshold) -> None:
+    noises: dict = {}
+    made: dict = {}
+    for d in sorted({im.camera for im in images}):
+        mine = [im for im in images if im.camera == d]
+        cal, k3 = calibrations[d]
+        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
+                  if refine_intrinsics else {"calibration": cal})
+        models = []
+        for im in mine:
+            size = (d, len(im.corners))
+            if size not in noises:
+                noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
+                                                                       pixel_sigmas[d]),
+                                      kernel, threshold)
+            models.append(noises[size])
+        made[d] = iter(make_shared_joint_reprojection_factors(
+            models, keys.x, keys.z(d), [keys.b(im.stop) for im in mine],
+            [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs))
+    for im in images:  # in the order given, as the per-image builder adds them
+        graph.add(next(made[im.camera]))
 
 
 def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray],

@@ -76,10 +76,11 @@ def _loops(problem: Problem, inverted: bool = False, order: dict | None = None):
     out = []
     for d, name in enumerate(problem.camera_names):
         stops = problem.pose_stops(name)
+        seen = set(stops)  # membership in O(1): a list search made this O(N^2)
         remap = (order or {}).get(name, {})
         for i in stops:
             j = remap.get(i, i)
-            if j not in stops:
+            if j not in seen:
                 continue
             hand_T_base = problem.stops[i].hand_T_base
             B = mount.robot_pose(invert(hand_T_base) if inverted else hand_T_base)
@@ -118,13 +119,28 @@ def loop_errors(problem: Problem, inverted: bool = False, order: dict | None = N
     if solved is None:
         return None
     X, Zs = solved
-    out = []
-    for d, i, a, b in loops:
-        if Zs[d] is None:
-            continue
-        error = invert(a @ X) @ Zs[d] @ b
-        out.append((d, i, rotation_angle_deg(error[:3, :3]), float(np.linalg.norm(error[:3, 3]))))
-    return out
+    kept = [(d, i, a, b) for d, i, a, b in loops if Zs[d] is not None]
+    if not kept:
+        return []
+    # All loops at once: (A X)^-1 Z_d B per loop, its angle as rotation_angle_deg takes it.
+    A = np.array([a for _, _, a, _ in kept])
+    B = np.array([b for _, _, _, b in kept])
+    Z = np.array([Zs[d] for d, _, _, _ in kept])
+    AX = A @ X
+    R_t = AX[:, :3, :3].transpose(0, 2, 1)
+    inverse = np.zeros_like(AX)
+    inverse[:, :3, :3] = R_t
+    inverse[:, :3, 3] = -(R_t @ AX[:, :3, 3:])[..., 0]
+    inverse[:, 3, 3] = 1.0
+    error = inverse @ Z @ B
+    R = error[:, :3, :3]
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    sin = np.linalg.norm(np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                                   R[:, 1, 0] - R[:, 0, 1]], axis=1), axis=1) / 2.0
+    angles = np.degrees(np.arctan2(sin, cos))
+    distances = np.linalg.norm(error[:, :3, 3], axis=1)
+    return [(d, i, float(r), float(t))
+            for (d, i, _, _), r, t in zip(kept, angles, distances)]
 
 
 def _median_deg(errors) -> float:
@@ -386,14 +402,26 @@ def stop_residuals(problem: Problem, inverted: bool = False) -> Finding | None:
         return Finding("stops", OK, f"every stop fits the loop within {bound:.2g} deg (median"
                        f" {median:.2g} deg)")
     swaps = []
+    # Each candidate swap is tested against one solution from the stops that fit (O(1) a
+    # pair); re-solving per pair cost O(N) each, O(N^3) when the outliers grow with N.
+    loops = {(d, i): (a, b) for d, i, a, b in _loops(problem, inverted)}
+    outlying = set(bad)
+    fitting = [(d, i, a, b) for (d, i), (a, b) in loops.items() if (d, i) not in outlying]
+    reference = _solve(fitting, len(problem.cameras))
     for k, (d, i) in enumerate(bad):
         for d2, j in bad[k + 1:]:
             if d2 != d:
                 continue
             name = problem.camera_names[d]
-            swapped = loop_errors(problem, inverted, order={name: {i: j, j: i}})
-            fixed = {s: r for c, s, r, _ in swapped if c == d and s in (i, j)}
-            if len(fixed) == 2 and max(fixed.values()) <= bound:
+            if reference is not None and reference[1][d] is not None:
+                X, Z = reference[0], reference[1][d]
+                fixed = [rotation_angle_deg((invert(loops[d, m][0] @ X) @ Z
+                                             @ loops[d, r][1])[:3, :3])
+                         for m, r in ((j, i), (i, j))]
+            else:
+                swapped = loop_errors(problem, inverted, order={name: {i: j, j: i}})
+                fixed = [r for c, s, r, _ in swapped if c == d and s in (i, j)]
+            if len(fixed) == 2 and max(fixed) <= bound:
                 swaps.append((name, i, j))
     if swaps:
         listed = ", ".join(f"{i} and {j} (camera {name})" for name, i, j in swaps)

@@ -17,7 +17,7 @@ LOOP_ROWS = {"c1": ([0, 1, 2, 4, 5, 6, 8, 9, 10], [3, 7, 11]),
 
 def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int = 0,
                      groups: tuple[list[int], list[int]] | None = None,
-                     clustered: bool = False) -> dict:
+                     clusters: list[np.ndarray] | None = None) -> dict:
     """Marginal 6x6 covariances ([rot rad, trans] tangent) of ``keys``, scaled by the
     residual variance ``2 * error / (residual_dim - parameters)``.
 
@@ -29,10 +29,13 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
     paper's, only its uncertainty is told right).  ``variance_components`` then holds
     s_rotation and s_translation.
 
-    ``clustered``: every factor's residuals may share an error (an image's corners share
-    its stop's robot pose error): the cluster-robust sandwich H^-1 (sum_f J_f^T r_f r_f^T
-    J_f) H^-1 x (G - 1) / G over the G factors, each residual jackknifed (CR3): it holds
-    whatever that shared error is.
+    ``clusters``: per factor (the first ``len(clusters)`` of the graph), the cluster of each
+    residual row (a stop: its images share its robot pose error; factors beyond get one
+    cluster each): the cluster-robust sandwich H^-1 (sum_c J_c^T r_c r_c^T J_c) H^-1 x
+    (G - 1) / G over the G clusters, each residual jackknifed (CR3): it holds whatever
+    that shared error is.  The blocks are the larger of it and the model-based ones.
+
+    ``groups`` are rows of one loop; a factor stacking several loops repeats them.
 
     Computed from the dense Gauss-Newton Hessian with an eigen-decomposition
     rather than gtsam.Marginals: mm translations next to radian rotations make the
@@ -73,22 +76,21 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
     covariance = (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
     if groups is not None:
         return _grouped(graph, values, all_keys, keys, covariance, groups, variance)
-    if clustered:
-        return _clustered(graph, values, all_keys, keys, covariance, variance)
+    if clusters is not None:
+        return _clustered(graph, values, all_keys, keys, covariance, variance, clusters)
     blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
     return {"variance_scale": variance, "blocks": blocks,
             "basis": "information inverse x residual variance (one noise level)"}
 
 
-def _clustered(graph, values, all_keys, keys, h_inverse, variance) -> dict:
-    """The cluster-robust sandwich, one cluster a factor (see pose_covariances)."""
+def _clustered(graph, values, all_keys, keys, h_inverse, variance, labels) -> dict:
+    """The cluster-robust sandwich over row clusters (see pose_covariances)."""
     column, n = {}, 0
     for key in all_keys:
         column[key] = n
         n += _dim(values, key)
-    meat = np.zeros((n, n))
+    parts: dict = {}  # cluster -> [J rows, b rows]
     linear = graph.linearize(values)
-    clusters = 0
     for f in range(linear.size()):
         factor = linear.at(f)
         A, b = factor.jacobian()
@@ -100,6 +102,16 @@ def _clustered(graph, values, all_keys, keys, h_inverse, variance) -> dict:
             dim = _dim(values, key)
             J[:, column[key]:column[key] + dim] = A[:, c:c + dim]
             c += dim
+        if f < len(labels):
+            for label in np.unique(labels[f]):
+                rows = labels[f] == label
+                parts.setdefault(int(label), []).append((J[rows], b[rows]))
+        else:
+            parts[("factor", f)] = [(J, b)]
+    meat = np.zeros((n, n))
+    for pieces in parts.values():
+        J = np.vstack([p[0] for p in pieces])
+        b = np.concatenate([p[1] for p in pieces])
         # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
         # clusters (20 stops) leave the plain sandwich far too small.
         leverage = J @ h_inverse @ J.T
@@ -109,19 +121,19 @@ def _clustered(graph, values, all_keys, keys, h_inverse, variance) -> dict:
             pass
         g = J.T @ b
         meat += np.outer(g, g)
-        clusters += 1
+    clusters = len(parts)
     covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
     offsets = [column[k] for k in keys]
     # A dozen clusters estimate the sandwich poorly where the model holds (no shared
     # error): take, direction by direction, the larger of it and the model-based one.
-    blocks = [_larger(h_inverse[o:o + 6, o:o + 6] * variance, covariance[o:o + 6, o:o + 6])
+    blocks = [larger(h_inverse[o:o + 6, o:o + 6] * variance, covariance[o:o + 6, o:o + 6])
               for o in offsets]
     return {"variance_scale": variance, "blocks": blocks,
             "basis": "larger of the model-based and the cluster-robust sandwich"
-                     " (one cluster an image, CR3)"}
+                     " (one cluster a stop, CR3)"}
 
 
-def _larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest covariance at least ``a`` and ``b`` along the eigen-directions of
     ``b`` whitened by ``a``: a^1/2 V max(W, 1) V^T a^1/2 with b = a^1/2 V W V^T a^1/2."""
     try:
@@ -141,6 +153,7 @@ def _grouped(graph, values, all_keys, keys, h_inverse, groups, variance) -> dict
         column[key] = 6 * len(column)
     n = 6 * len(all_keys)
     parts = {name: [np.zeros((n, n)), 0.0, 0] for name in ("rotation", "translation")}
+    period = len(groups[0]) + len(groups[1])
     linear = graph.linearize(values)
     for f in range(linear.size()):
         factor = linear.at(f)
@@ -148,7 +161,8 @@ def _grouped(graph, values, all_keys, keys, h_inverse, groups, variance) -> dict
         J = np.zeros((A.shape[0], n))
         for k, key in enumerate(factor.keys()):
             J[:, column[key]:column[key] + 6] = A[:, 6 * k:6 * k + 6]
-        for name, rows in zip(("rotation", "translation"), groups):
+        for name, group in zip(("rotation", "translation"), groups):
+            rows = np.flatnonzero(np.isin(np.arange(len(b)) % period, group))
             info, _, _ = parts[name]
             info += J[rows].T @ J[rows]
             parts[name][1] += float(b[rows] @ b[rows])

@@ -17,7 +17,7 @@ def robot_poses(problem: Problem) -> list[np.ndarray]:
 def loops_of(problem: Problem) -> list[Loop]:
     """One loop (A_i, B_i) per camera and stop where the camera has a board pose."""
     robot = robot_poses(problem)
-    return [Loop(d, problem.stops[i].observations[name].camera_T_world, robot[i])
+    return [Loop(d, problem.stops[i].observations[name].camera_T_world, robot[i], i)
             for d, name in enumerate(problem.camera_names) for i in problem.pose_stops(name)]
 
 

@@ -48,6 +48,7 @@ from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_sk
 from ..covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
 from ..information import covariances, linearise, redundancy
+from ..information import standardised as standardised_all
 from ..keys import KEYS
 from ..measurements import require_stops
 from ..solvers import levenberg_marquardt
@@ -136,7 +137,7 @@ class JointGraph:
         graph, groups = gtsam.NonlinearFactorGraph(), []
         kept = [im for im in self.images if (im.stop, im.camera) not in flags.images]
         sigmas = [p / np.sqrt(w) if w > 0 else np.inf for p, w in zip(noise.pixel, self.weights)]
-        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine)
+        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine, shared=True)
         groups += [[(("pixel", im.camera), slice(None))] for im in kept]
         priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
         add_robot_priors(graph, priors, noise.rotation, noise.translation, self.inp.problem.mount,
@@ -218,9 +219,8 @@ def update_noise(noise: NoiseLevels, stats: dict, floors,
                        noise.pixel_estimated), change
 
 
-#: A residual is tested only where the data can see it: its factor's redundancy
-#: (tr Q / rows) must reach this; below, the factor is all but determined by itself.
-MIN_TESTABLE_REDUNDANCY = 0.1
+#: A residual is tested only where the data can see it (MIN_TESTABLE_REDUNDANCY, in
+#: :mod:`..information`: its factor's redundancy tr Q / rows must reach it).
 #: Flags on more than this share of the stops (or images) mean the noise model does not
 #: fit the data, not that they are outliers: nothing is dropped, and the result warns.
 MAX_FLAGGED_SHARE = 0.3
@@ -232,16 +232,9 @@ MIN_OUTLIER_RMS_PX = 0.25
 def standardised(f, cov, used: bool) -> float | None:
     """Baarda's statistic of one linearised factor ``f``: e^T Q^-1 e with Q = I - A Sigma
     A^T for a factor in the solution, I + A Sigma A^T for one left out (its predicted
-    residual); None when a factor in the solution has too little redundancy to test."""
-    A = np.hstack(f.blocks)
-    spread = A @ cov.joint(f.keys) @ A.T
-    Q = np.eye(len(f.b)) + (-spread if used else spread)
-    if used and np.trace(Q) / len(f.b) < MIN_TESTABLE_REDUNDANCY:
-        return None
-    try:
-        return float(f.b @ np.linalg.solve(Q, f.b))
-    except np.linalg.LinAlgError:
-        return None
+    residual); None when a factor in the solution has too little redundancy to test
+    (below MIN_TESTABLE_REDUNDANCY).  (Every factor at once: information.standardised.)"""
+    return standardised_all([f], cov, [used])[0]
 
 
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
@@ -254,8 +247,12 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
     names = joint.inp.problem.camera_names
     out = Flags()
     tail = chi2_sf(PRIOR_BOUND, 6)
+    tested = rows[:len(kept) + len(priors)]
+    statistics = standardised_all(tested, cov, [(im.stop, im.camera) not in flags.images
+                                                for im in kept]
+                                  + [i not in flags.stops for i in priors])
     for k, i in enumerate(priors):
-        T = standardised(rows[len(kept) + k], cov, used=i not in flags.stops)
+        T = statistics[len(kept) + k]
         if T is not None and T > PRIOR_BOUND:
             out.stops.add(i)
             out.evidence.append({"stop": i, "test": "the robot's pose against the images",
@@ -265,7 +262,7 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
     for k, im in enumerate(kept):
         dof = 2 * len(im.corners)
         bound = chi2_isf(tail, dof)
-        T = standardised(rows[k], cov, used=(im.stop, im.camera) not in flags.images)
+        T = statistics[k]
         # Significant is not enough: at an estimated 0.03 px, rendering and detection bias
         # make clean images "fail" at 0.05-0.1 px (datasets/sample); a wrong board misses
         # by pixels.
@@ -389,8 +386,9 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             graph, groups, _, _ = joint.build(noise, kernel if robust_stage else None,
                                               threshold, flags)
             history.clear()
+            # A variable per stop: the Python loop keeps the callbacks linear in the stops.
             report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
-                history, joint.n) if inp.record_history else None)
+                history, joint.n) if inp.record_history else None, python_loop=True)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(graph, values)
             noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,

@@ -8,8 +8,8 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import add_rotation_factors
-from ..builders import rotation_values
+from ..builders import add_rotation_factors, loop_row_stops, rotation_values
+from ..covariance import larger
 from ..geometry import make_pose
 from ..keys import KEYS
 from ..solvers import levenberg_marquardt
@@ -28,7 +28,7 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     weights = inp.loop_weights()
     t0 = time.perf_counter()
     graph = gtsam.NonlinearFactorGraph()
-    add_rotation_factors(graph, kind, inp.loops, weights)
+    add_rotation_factors(graph, kind, inp.loops, weights, per_camera=True)
     history: list = []
     report = levenberg_marquardt(
         graph, rotation_values(X0, Zs0),
@@ -78,6 +78,11 @@ def separable_covariance(kind: str, inp: MethodInput, graph, rotations, weights)
     eps = 1e-6
     G = np.column_stack([(tau(eps * e)[0] - tau(-eps * e)[0]) / (2 * eps) for e in np.eye(p_r)])
     C = np.block([[C_delta, C_delta @ G.T], [G @ C_delta, C_tau_given + G @ C_delta @ G.T]])
+    # The same two stages with each stop's residuals as they are (a stop's loops share its
+    # robot pose error; rotation entries are not independent): the per-stop sandwich.
+    C_stops = _stop_sandwich(
+        (J, b, np.concatenate(loop_row_stops(inp.loops, 9, per_camera=True)), H),
+        (A, rhs - A @ t0, np.repeat([lp.stop for lp in inp.loops], 3), A.T @ A), G)
 
     def poses(theta):
         delta, t = theta[:p_r], theta[p_r:]
@@ -95,10 +100,37 @@ def separable_covariance(kind: str, inp: MethodInput, graph, rotations, weights)
     scale = np.r_[np.full(p_r, 1e-6), np.full(len(t0), 1e-6 * max(1.0, np.abs(t0).max()))]
     F = np.column_stack([(tangent(theta0 + h * e) - tangent(theta0 - h * e)) / (2 * h)
                          for h, e in zip(scale, np.eye(len(theta0)))])
-    full = F @ C @ F.T
+    full, stops = F @ C @ F.T, F @ C_stops @ F.T
+    blocks = [larger(full[k:k + 6, k:k + 6], stops[k:k + 6, k:k + 6])
+              for k in range(0, 6 * len(keys), 6)]
     return {"variance_scale": s_t, "variance_components": {"rotation": s_r, "translation": s_t},
-            "blocks": [full[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k in range(len(keys))],
-            "basis": "two stages, the rotation's error carried into the translation"}
+            "blocks": blocks,
+            "basis": "two stages, the rotation's error carried into the translation; the larger"
+                     " of the model-based and the per-stop sandwich (CR3)"}
+
+
+def _stop_sandwich(rotation, translation, G) -> np.ndarray:
+    """Covariance of (delta, tau) from each stop's influence on both stages, jackknifed:
+    stage k gives (J, residual b, row stops, J^T J); tau's error is its own stage's plus
+    G times delta's."""
+    J1, b1, stops1, H1 = rotation
+    J2, r2, stops2, H2 = translation
+    H1_inv, H2_inv = np.linalg.pinv(H1), np.linalg.pinv(H2)
+    labels = np.union1d(stops1, stops2)
+    influence = np.zeros((len(labels), H1.shape[0] + H2.shape[0]))
+    for row, stop in enumerate(labels):
+        g = []
+        for J, b, stops, H_inv in ((J1, b1, stops1, H1_inv), (J2, r2, stops2, H2_inv)):
+            rows = stops == stop
+            Jc, bc = J[rows], b[rows]
+            try:
+                bc = np.linalg.solve(np.eye(len(bc)) - Jc @ H_inv @ Jc.T, bc)
+            except np.linalg.LinAlgError:
+                pass
+            g.append(H_inv @ (Jc.T @ bc))
+        influence[row] = np.r_[g[0], g[1] + G @ g[0]]
+    n = len(labels)
+    return influence.T @ influence * (n - 1) / max(n, 1)
 
 
 def _inverse(matrix, what):
