@@ -194,13 +194,9 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
         return
     noises = {}  # by (camera, corners in view)
     for im in images:
-        cal, k3 = calibrations[im.camera]
-        kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
-                  if refine_intrinsics else {"calibration": cal})
-        size = (im.camera, len(im.corners))
-        if size not in noises:
-            noises[size] = gtsam.noiseModel.Isotropic.Sigma(2 * size[1], pixel_sigmas[im.camera])
-        graph.add(make_reprojection_factor(noises[size], keys.x, keys.z(im.camera), im.B,
+        kwargs, k3 = _calibration(calibrations, im.camera, refine_intrinsics, keys)
+        graph.add(make_reprojection_factor(_image_noise(noises, im, pixel_sigmas), keys.x,
+                                           keys.z(im.camera), im.B,
                                            im.points, im.corners, k3=k3, **kwargs))
 
 
@@ -208,9 +204,7 @@ def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
                                      refine_intrinsics, keys) -> None:
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
-        cal, k3 = calibrations[d]
-        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
-                  if refine_intrinsics else {"calibration": cal})
+        kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
         rows = 2 * sum(len(im.corners) for im in mine)
         graph.add(make_camera_reprojection_factor(
             gtsam.noiseModel.Isotropic.Sigma(rows, pixel_sigmas[d]), keys.x, keys.z(d),
@@ -233,6 +227,26 @@ def reprojection_row_stops(images: list[ImageCorners], per_camera: bool = False
             labels[stack.image_rows(i)] = im.stop
         out.append(labels)
     return out
+
+
+def _calibration(calibrations, d: int, refine_intrinsics: bool, keys: Keys):
+    """A reprojection factor's intrinsics arguments for camera d (its key when refined,
+    its fixed Cal3DS2 otherwise) and the fixed k3."""
+    cal, k3 = calibrations[d]
+    if refine_intrinsics:
+        return {"key_calibration": keys.k(d), "calibration_type": type(cal)}, k3
+    return {"calibration": cal}, k3
+
+
+def _image_noise(noises: dict, im: ImageCorners, pixel_sigmas, kernel: str | None = None,
+                 threshold: float = 3.0):
+    """One isotropic pixel noise model per (camera, corners in view), made once."""
+    size = (im.camera, len(im.corners))
+    if size not in noises:
+        noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
+                                                               pixel_sigmas[im.camera]),
+                              kernel, threshold)
+    return noises[size]
 
 
 def robust(noise: gtsam.noiseModel.Base, kernel: str | None, threshold: float):
@@ -269,15 +283,10 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
                                   keys, kernel, threshold)
         return
     for im in images:
-        cal, k3 = calibrations[im.camera]
-        kwargs = ({"key_calibration": keys.k(im.camera), "calibration_type": type(cal)}
-                  if refine_intrinsics else {"calibration": cal})
-        size = (im.camera, len(im.corners))
-        if size not in noises:
-            noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
-                                                                   pixel_sigmas[im.camera]),
-                                  kernel, threshold)
-        graph.add(make_joint_reprojection_factor(noises[size], keys.x, keys.z(im.camera),
+        kwargs, k3 = _calibration(calibrations, im.camera, refine_intrinsics, keys)
+        graph.add(make_joint_reprojection_factor(_image_noise(noises, im, pixel_sigmas, kernel,
+                                                              threshold), keys.x,
+                                                 keys.z(im.camera),
                                                  keys.b(im.stop), im.points, im.corners, k3=k3,
                                                  **kwargs))
 
@@ -288,17 +297,10 @@ def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_
     made: dict = {}
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
-        cal, k3 = calibrations[d]
-        kwargs = ({"key_calibration": keys.k(d), "calibration_type": type(cal)}
-                  if refine_intrinsics else {"calibration": cal})
+        kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
         models = []
         for im in mine:
-            size = (d, len(im.corners))
-            if size not in noises:
-                noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
-                                                                       pixel_sigmas[d]),
-                                      kernel, threshold)
-            models.append(noises[size])
+            models.append(_image_noise(noises, im, pixel_sigmas, kernel, threshold))
         made[d] = iter(make_shared_joint_reprojection_factors(
             models, keys.x, keys.z(d), [keys.b(im.stop) for im in mine],
             [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs))
