@@ -30,9 +30,11 @@ def _nees(method, seeds):
     return np.array(values)
 
 
-# 95% shares of X and Z over these seeds: c2 0.95, rp1 0.83, rp2 0.79; model-based
-# pixel-only sigmas of rp1 / rp2 cover almost none of them (rp2: 0 of 20, median 170).
-@pytest.mark.parametrize("method,least", [("c2", 0.75), ("rp1", 0.6), ("rp2", 0.6)])
+# 95% shares of X and Z over these seeds: c2 0.95, c2-separable 0.95, rp1 0.83, rp2 0.79;
+# model-based pixel-only sigmas of rp1 / rp2 cover almost none of them (rp2: 0 of 20,
+# median 170), c2-separable's two stages without the per-stop sandwich 0.75 (median 8.4).
+@pytest.mark.parametrize("method,least", [("c2", 0.75), ("c2-separable", 0.8), ("rp1", 0.6),
+                                          ("rp2", 0.6)])
 def test_sigmas_cover_the_truth_under_robot_noise(method, least):
     nees = _nees(method, range(7000, 7010))
     inside = np.mean(nees <= chi2_quantile(0.95, 6))
