@@ -3,8 +3,13 @@ import os
 import tempfile
 from pathlib import Path
 
-import numpy as np
-import pytest
+# Small dense problems: BLAS threads only fight over a shared machine's cores (some runs
+# were 10-30x slower with them); set before numpy loads, inherited by subprocesses.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 # rerun must never reach the network: its analytics are off by configuration, in a
 # config folder of the test run's own that every subprocess inherits.
