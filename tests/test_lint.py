@@ -23,3 +23,19 @@ def test_only_frames_branches_on_the_mount():
                  for n, line in enumerate(path.read_text().splitlines(), 1)
                  if pattern.search(line)]
     assert not offenders, offenders
+
+
+def test_every_subpackage_is_packaged():
+    """The wheel holds every package folder (an explicit list once left out methods/,
+    readers/ and targets/: an installed, not editable, copy failed on import)."""
+    import fnmatch
+    import tomllib
+
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    patterns = config["tool"]["setuptools"]["packages"]["find"]["include"]
+    folders = [p.parent.relative_to(ROOT) for top in ("rwhe_graph", "factors")
+               for p in (ROOT / top).rglob("__init__.py")]
+    assert len(folders) >= 5
+    for folder in folders:
+        name = ".".join(folder.parts)
+        assert any(fnmatch.fnmatch(name, pattern) for pattern in patterns), name
