@@ -398,6 +398,7 @@ def cmd_compare(args) -> int:
 
 def cmd_experiment(args) -> int:
     from .experiment import PLOT_KEYS, plot_name
+    from .jobs import runner
     from .outputs import OutputPlan
 
     if args.plots and args.output_dir is None:
@@ -409,7 +410,7 @@ def cmd_experiment(args) -> int:
             raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'"
                                    ) from None
     sink = _sink(args)  # before minutes of trials, not after
-    with OutputPlan() as plan:
+    with runner(args.workers, args.scheduler) as jobs, OutputPlan() as plan:
         out = plan.folder("--output-dir", args.output_dir, create=True) \
             if args.output_dir else None
         trials = plan.file("--output-dir", out / "shah_trials.csv") if out else None
@@ -418,28 +419,37 @@ def cmd_experiment(args) -> int:
         for name in figures:
             figures[name] = plan.file("--plots", out / name)
         sink = _planned_sink(plan, sink)
-        _experiment(args, sink, trials, figures)
+        failed = _experiment(args, sink, trials, figures, jobs)
         plan.publish()
     if trials is not None:
         _say(args, sink, f"wrote {trials.path}")
     if figures:
         _say(args, sink, "wrote " + ", ".join(figures))
     _wrote(args, sink)
-    return 0
+    if failed:
+        print(f"rwhe: {failed} trial(s) failed; their rows hold the error", file=sys.stderr)
+    return 1 if failed else 0
 
 
-def _experiment(args, sink, trials, figures) -> None:
+def _experiment(args, sink, trials, figures, jobs) -> int:
+    """Run the trials on ``jobs`` (a Runner) and write the outputs; returns the failed trials."""
     import numpy as np
 
     from . import experiment
+    from .search import ProgressBar
     from .writers import csv_text
 
-    def progress(done, total):
-        if not args.quiet and (done == total or done % max(1, total // 20) == 0):
-            print(f"  {done}/{total} trials", file=sys.stderr)
+    failed = []
+
+    def on_failure(job, error):
+        dataset, eta, trial = job[:3]
+        failed.append(job)
+        print(f"rwhe: trial failed: dataset {dataset}, eta {eta:g}, trial {trial}: {error}",
+              file=sys.stderr)
 
     rows = experiment.run(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials,
-                          n_stops=args.stops, workers=args.workers, progress=progress)
+                          n_stops=args.stops, jobs_runner=jobs, on_failure=on_failure,
+                          progress=None if args.quiet else ProgressBar("trials"))
     if trials is not None:
         trials.write_text(csv_text(rows, list(experiment.FIELDS)))
     stats = experiment.summary(rows)
@@ -457,6 +467,7 @@ def _experiment(args, sink, trials, figures) -> None:
     if sink:
         from .viz import log_experiment
         log_experiment(rows, sink)
+    return len(failed)
 
 
 # -- the parser ----------------------------------------------------------------------
@@ -507,6 +518,13 @@ def _add_common_solve(parser) -> None:
     parser.add_argument("--mount", choices=MOUNTS,
                         help="override the dataset's mount: eye-in-hand (cameras on the hand)"
                         " or eye-to-hand (cameras fixed, board on the hand)")
+
+
+def _add_scheduler(parser, what: str) -> None:
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help=f"run the {what} on the Dask cluster at ADDRESS (tcp://host:8786;"
+                        " its workers must import rwhe_graph); default: a local cluster (or,"
+                        " without pip install 'rwhe-graph[dask]', a process pool)")
 
 
 def _add_allow_outside(parser) -> None:
@@ -661,7 +679,9 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     exp.add_argument("--stops", type=_bounded(int, MIN_STOPS, 10_000, "a whole number"),
                      default=25, help="robot stops per trial")
     exp.add_argument("--workers", type=_bounded(int, 1, 256, "a whole number"), default=None,
-                     help="processes (default: all cores)")
+                     help="worker processes of the local cluster (default: all cores; 1 runs"
+                     " the trials in this process)")
+    _add_scheduler(exp, "trials")
     exp.add_argument("--plots", action="store_true", help="draw PNG figures (needs matplotlib)")
     exp.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     _add_recording(exp, recording_flags_for == "experiment", "the error curves")

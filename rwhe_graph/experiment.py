@@ -2,18 +2,20 @@
 
 Simulated Dataset I (translations in (0, 1)) and II (in (0, 1000)); 25 stops;
 eta over 19 evenly spaced values in (0, 0.25]; 10 trials each; every
-comparison method and the c1/c2 methods.  Trials run in parallel processes.
+comparison method and the c1/c2 methods.  Trials are independent jobs, run on Dask
+(a local cluster, or one at ``scheduler``) or a process pool (:mod:`rwhe_graph.jobs`);
+rows come in trial order whatever the order the trials finish in.
 """
 
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from .calibrate import calibrate
 from .errors import CalibrationError
+from .jobs import Failed, runner
 from .methods import METHODS as REGISTRY
 from .simulate import shah_protocol
 
@@ -52,23 +54,44 @@ def run_trial(args) -> list[dict]:
     return rows
 
 
-def run(datasets=("I", "II"), n_eta: int = 19, trials: int = 10, n_stops: int = 25,
-        methods=METHODS, workers: int | None = None, progress=None) -> list[dict]:
-    jobs = [(d, float(e), t, n_stops, tuple(methods)) for d in datasets for e in etas(n_eta)
+def trial_jobs(datasets=("I", "II"), n_eta: int = 19, trials: int = 10, n_stops: int = 25,
+               methods=METHODS) -> list[tuple]:
+    """The experiment's independent jobs (arguments of :func:`run_trial`), in row order."""
+    return [(d, float(e), t, n_stops, tuple(methods)) for d in datasets for e in etas(n_eta)
             for t in range(trials)]
-    workers = workers or os.cpu_count() or 1
+
+
+def failed_rows(job, error: str) -> list[dict]:
+    """The rows of a trial whose job raised: one per method, with the error."""
+    dataset, eta, trial, _n_stops, methods = job
+    return [{"dataset": dataset, "eta": eta, "trial": trial, "method": m,
+             "error": f"trial failed: {error}"} for m in methods]
+
+
+def run(datasets=("I", "II"), n_eta: int = 19, trials: int = 10, n_stops: int = 25,
+        methods=METHODS, workers: int | None = None, progress=None, scheduler: str | None = None,
+        backend: str | None = None, jobs_runner=None, on_failure=None) -> list[dict]:
+    """Every trial's rows, in trial order (the same rows serially and in parallel).
+
+    ``workers`` / ``scheduler`` / ``backend`` choose where the trials run (see
+    :func:`rwhe_graph.jobs.runner`), or ``jobs_runner`` is an open :class:`~.jobs.Runner`.
+    A trial that raises gives rows with ``error`` "trial failed: ..." for each method
+    and calls ``on_failure(job, error)``; the other trials are kept.
+    """
+    jobs = trial_jobs(datasets, n_eta, trials, n_stops, methods)
+    if jobs_runner is None:
+        with runner(workers, scheduler, backend) as jobs_runner:
+            outcomes = jobs_runner.map(run_trial, jobs, progress)
+    else:
+        outcomes = jobs_runner.map(run_trial, jobs, progress)
     rows: list[dict] = []
-    if workers == 1:
-        for k, job in enumerate(jobs):
-            rows += run_trial(job)
-            if progress:
-                progress(k + 1, len(jobs))
-        return rows
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for k, trial_rows in enumerate(pool.map(run_trial, jobs, chunksize=4)):
-            rows += trial_rows
-            if progress:
-                progress(k + 1, len(jobs))
+    for job, outcome in zip(jobs, outcomes):
+        if isinstance(outcome, Failed):
+            rows += failed_rows(job, outcome.error)
+            if on_failure:
+                on_failure(job, outcome.error)
+        else:
+            rows += outcome
     return rows
 
 
