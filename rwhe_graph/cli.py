@@ -396,6 +396,68 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_calibrate_many(args) -> int:
+    from .fleet import DatasetJob, calibrate_one, csv_rows, dataset_folders, error_row, \
+        format_table
+    from .jobs import Failed, runner
+    from .outputs import OutputPlan
+    from .readers import input_paths
+    from .search import ProgressBar
+    from .writers import csv_text, json_text
+
+    own = _method_options(args)
+    folders = dataset_folders(args.root, exclude=[args.output_dir])
+    with runner(args.jobs, args.scheduler) as jobs, OutputPlan() as plan:
+        for folder in folders:  # nothing is written into a dataset folder
+            files, dirs = input_paths(folder)
+            plan.add_inputs(files, [folder, *dirs])
+        out = plan.folder("--output-dir", args.output_dir, create=True)
+        names = [os.fsdecode(f.name) for f in folders]
+        results = []
+        for name in names:
+            sub_folder = plan.folder("--output-dir", out / name, create=True)
+            results.append(plan.file("--output-dir", sub_folder / "result.json"))
+        summary_csv = plan.file("--output-dir", out / "summary.csv")
+        summary_json = plan.file("--output-dir", out / "summary.json")
+        todo = [DatasetJob(name, os.fspath(folder), None if args.method == "auto" else
+                           args.method, own, args.start, not args.no_weights, args.distortion,
+                           args.mount, args.allow_outside, None if jobs.kind == "serial" else 1)
+                for name, folder in zip(names, folders)]
+        outcomes = jobs.map(calibrate_one, todo,
+                            progress=None if args.quiet else ProgressBar("datasets"))
+        rows = []
+        for job, result_file, got in zip(todo, results, outcomes):
+            outcome = got if not isinstance(got, Failed) else {
+                "status": "error", "error": f"job failed: {got.error}",
+                "row": error_row(job, f"job failed: {got.error}"), "warnings": []}
+            if args.debug:
+                for line in outcome["warnings"]:
+                    print(f"rwhe: warning: {job.name}: {line}", file=sys.stderr)
+            row = dict(outcome["row"])
+            if outcome["status"] == "ok":
+                plan.add_inputs(outcome["inputs"])
+                result_file.write_text(outcome["document"])
+                row["result"] = f"{job.name}/result.json"
+            else:
+                plan.drop(result_file)
+                row["result"] = None
+                print(f"rwhe: {job.name}: {outcome['error']}", file=sys.stderr)
+            rows.append(row)
+        flat, fields = csv_rows(rows)
+        summary_csv.write_text(csv_text(flat, fields))
+        summary_json.write_text(json_text({"root": os.fsdecode(os.path.abspath(args.root)),
+                                           "method": args.method, "datasets": rows}))
+        plan.publish()
+    failed = sum(r["status"] != "ok" for r in rows)
+    if not args.quiet:
+        print(format_table(rows))
+        print(f"wrote {len(rows) - failed} result(s), {summary_csv.path} and {summary_json.path}")
+    if failed:
+        print(f"rwhe: {failed} of {len(rows)} dataset(s) failed (see {summary_csv.path})",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_experiment(args) -> int:
     from .experiment import PLOT_KEYS, plot_name
     from .jobs import runner
@@ -520,6 +582,29 @@ def _add_common_solve(parser) -> None:
                         " or eye-to-hand (cameras fixed, board on the hand)")
 
 
+def _add_method_options(parser) -> None:
+    """Every method's own options (``--geodesic-sigmas``, ``--robot-noise``, ...)."""
+    from .methods import METHODS
+
+    seen = set()
+    for m in METHODS.values():
+        for option in m.options:
+            if option.name in seen:
+                continue
+            seen.add(option.name)
+            if option.type is bool:
+                parser.add_argument(option.flag, dest=option.name, default=None,
+                                    action=argparse.BooleanOptionalAction, help=option.help)
+                continue
+            default = option.default
+            if option.nargs and default is not None:
+                default = " ".join(str(v) for v in default)
+            shown = "" if default is None else f" (default {default})"
+            parser.add_argument(option.flag, dest=option.name, type=option.type,
+                                nargs=option.nargs, metavar=option.metavar, default=None,
+                                help=option.help + shown)
+
+
 def _add_scheduler(parser, what: str) -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help=f"run the {what} on the Dask cluster at ADDRESS (tcp://host:8786;"
@@ -567,22 +652,7 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
     cal.add_argument("--no-weights", action="store_true",
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
-    seen = set()
-    for m in METHODS.values():
-        for option in m.options:
-            if option.name in seen:
-                continue
-            seen.add(option.name)
-            if option.type is bool:
-                cal.add_argument(option.flag, dest=option.name, default=None,
-                                 action=argparse.BooleanOptionalAction, help=option.help)
-                continue
-            default = option.default
-            if option.nargs and default is not None:
-                default = " ".join(str(v) for v in default)
-            shown = "" if default is None else f" (default {default})"
-            cal.add_argument(option.flag, dest=option.name, type=option.type, nargs=option.nargs,
-                             metavar=option.metavar, default=None, help=option.help + shown)
+    _add_method_options(cal)
     cal.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="processes that search the images (default: every core)")
     cal.add_argument("--online", action="store_true",
@@ -600,6 +670,34 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     cal.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_recording(cal, recording_flags_for == "calibrate", "the calibration")
     cal.set_defaults(func=cmd_calibrate)
+
+    many = sub.add_parser("calibrate-many", help="calibrate every dataset folder in a folder",
+                          formatter_class=raw,
+                          description="Every dataset folder directly under DIR (a fleet of"
+                          " robot cells), calibrated as `rwhe calibrate` would, in parallel"
+                          " (Dask, or a process pool): OUT/<name>/result.json for each that"
+                          " succeeds, and OUT/summary.csv and OUT/summary.json for all (status,"
+                          " the error line, method, rrmse per camera, e_R2, e_t, time). Exit"
+                          " status 1 if any dataset failed.", epilog=_methods_epilog())
+    many.add_argument("root", metavar="DIR", help="folder holding one dataset folder per cell")
+    many.add_argument("--output-dir", metavar="OUT", required=True,
+                      help="write <name>/result.json per dataset and summary.csv,"
+                      " summary.json here; made if missing")
+    many.add_argument("--method", default="auto", choices=["auto", *METHODS], metavar="METHOD",
+                      help="as for rwhe calibrate (default auto)")
+    _add_common_solve(many)
+    _add_allow_outside(many)
+    many.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
+                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
+    many.add_argument("--no-weights", action="store_true",
+                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
+    _add_method_options(many)
+    many.add_argument("--jobs", type=_bounded(int, 1, 256, "a whole number"), default=None,
+                      metavar="N", help="datasets calibrated at once: worker processes of the"
+                      " local cluster (default: every core; 1 runs them in this process)")
+    _add_scheduler(many, "datasets")
+    many.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    many.set_defaults(func=cmd_calibrate_many)
 
     sug = sub.add_parser("suggest", help="rank candidate robot stops by what they would add",
                          description="Calibrate the stops so far (the joint method), then rank"

@@ -307,10 +307,16 @@ class OutputPlan:
         return out
 
     def drop(self, out: Output) -> None:
-        """Give up one planned output (the run found nothing to write there)."""
+        """Give up one planned output (the run found nothing to write there); its folder
+        goes too if this plan made it and nothing else is planned there."""
         _remove(out.temporary)
         LIVE.discard(out.temporary)
         self.outputs.remove(out)
+        folder = out.path.parent
+        if folder in self._created and not any(o.path.parent == folder for o in self.outputs):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+                self._created.remove(folder)
 
     def refuse_input(self, flag: str, path) -> None:
         """CalibrationError if ``path`` is an input of the run or lies in an input folder
