@@ -29,7 +29,7 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
-    size = dict(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials)
+    size = {"datasets": args.datasets, "n_eta": args.n_eta, "trials": args.trials}
     n_jobs = len(experiment.trial_jobs(**size))
     table = []
 
