@@ -396,8 +396,71 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def cmd_calibrate_many(args) -> int:
+    from .fleet import DatasetJob, calibrate_one, csv_rows, dataset_folders, error_row, \
+        format_table
+    from .jobs import Failed, runner
+    from .outputs import OutputPlan
+    from .readers import input_paths
+    from .search import ProgressBar
+    from .writers import csv_text, json_text
+
+    own = _method_options(args)
+    folders = dataset_folders(args.root, exclude=[args.output_dir])
+    with runner(args.jobs, args.scheduler) as jobs, OutputPlan() as plan:
+        for folder in folders:  # nothing is written into a dataset folder
+            files, dirs = input_paths(folder)
+            plan.add_inputs(files, [folder, *dirs])
+        out = plan.folder("--output-dir", args.output_dir, create=True)
+        names = [os.fsdecode(f.name) for f in folders]
+        results = []
+        for name in names:
+            sub_folder = plan.folder("--output-dir", out / name, create=True)
+            results.append(plan.file("--output-dir", sub_folder / "result.json"))
+        summary_csv = plan.file("--output-dir", out / "summary.csv")
+        summary_json = plan.file("--output-dir", out / "summary.json")
+        todo = [DatasetJob(name, os.fspath(folder), None if args.method == "auto" else
+                           args.method, own, args.start, not args.no_weights, args.distortion,
+                           args.mount, args.allow_outside, None if jobs.kind == "serial" else 1)
+                for name, folder in zip(names, folders)]
+        outcomes = jobs.map(calibrate_one, todo,
+                            progress=None if args.quiet else ProgressBar("datasets"))
+        rows = []
+        for job, result_file, got in zip(todo, results, outcomes):
+            outcome = got if not isinstance(got, Failed) else {
+                "status": "error", "error": f"job failed: {got.error}",
+                "row": error_row(job, f"job failed: {got.error}"), "warnings": []}
+            if args.debug:
+                for line in outcome["warnings"]:
+                    print(f"rwhe: warning: {job.name}: {line}", file=sys.stderr)
+            row = dict(outcome["row"])
+            if outcome["status"] == "ok":
+                plan.add_inputs(outcome["inputs"])
+                result_file.write_text(outcome["document"])
+                row["result"] = f"{job.name}/result.json"
+            else:
+                plan.drop(result_file)
+                row["result"] = None
+                print(f"rwhe: {job.name}: {outcome['error']}", file=sys.stderr)
+            rows.append(row)
+        flat, fields = csv_rows(rows)
+        summary_csv.write_text(csv_text(flat, fields))
+        summary_json.write_text(json_text({"root": os.fsdecode(os.path.abspath(args.root)),
+                                           "method": args.method, "datasets": rows}))
+        plan.publish()
+    failed = sum(r["status"] != "ok" for r in rows)
+    if not args.quiet:
+        print(format_table(rows))
+        print(f"wrote {len(rows) - failed} result(s), {summary_csv.path} and {summary_json.path}")
+    if failed:
+        print(f"rwhe: {failed} of {len(rows)} dataset(s) failed (see {summary_csv.path})",
+              file=sys.stderr)
+    return 1 if failed else 0
+
+
 def cmd_experiment(args) -> int:
     from .experiment import PLOT_KEYS, plot_name
+    from .jobs import runner
     from .outputs import OutputPlan
 
     if args.plots and args.output_dir is None:
@@ -409,7 +472,7 @@ def cmd_experiment(args) -> int:
             raise CalibrationError("--plots needs matplotlib: pip install 'rwhe-graph[plots]'"
                                    ) from None
     sink = _sink(args)  # before minutes of trials, not after
-    with OutputPlan() as plan:
+    with runner(args.workers, args.scheduler) as jobs, OutputPlan() as plan:
         out = plan.folder("--output-dir", args.output_dir, create=True) \
             if args.output_dir else None
         trials = plan.file("--output-dir", out / "shah_trials.csv") if out else None
@@ -418,28 +481,37 @@ def cmd_experiment(args) -> int:
         for name in figures:
             figures[name] = plan.file("--plots", out / name)
         sink = _planned_sink(plan, sink)
-        _experiment(args, sink, trials, figures)
+        failed = _experiment(args, sink, trials, figures, jobs)
         plan.publish()
     if trials is not None:
         _say(args, sink, f"wrote {trials.path}")
     if figures:
         _say(args, sink, "wrote " + ", ".join(figures))
     _wrote(args, sink)
-    return 0
+    if failed:
+        print(f"rwhe: {failed} trial(s) failed; their rows hold the error", file=sys.stderr)
+    return 1 if failed else 0
 
 
-def _experiment(args, sink, trials, figures) -> None:
+def _experiment(args, sink, trials, figures, jobs) -> int:
+    """Run the trials on ``jobs`` (a Runner) and write the outputs; returns the failed trials."""
     import numpy as np
 
     from . import experiment
+    from .search import ProgressBar
     from .writers import csv_text
 
-    def progress(done, total):
-        if not args.quiet and (done == total or done % max(1, total // 20) == 0):
-            print(f"  {done}/{total} trials", file=sys.stderr)
+    failed = []
+
+    def on_failure(job, error):
+        dataset, eta, trial = job[:3]
+        failed.append(job)
+        print(f"rwhe: trial failed: dataset {dataset}, eta {eta:g}, trial {trial}: {error}",
+              file=sys.stderr)
 
     rows = experiment.run(datasets=args.datasets, n_eta=args.n_eta, trials=args.trials,
-                          n_stops=args.stops, workers=args.workers, progress=progress)
+                          n_stops=args.stops, jobs_runner=jobs, on_failure=on_failure,
+                          progress=None if args.quiet else ProgressBar("trials"))
     if trials is not None:
         trials.write_text(csv_text(rows, list(experiment.FIELDS)))
     stats = experiment.summary(rows)
@@ -457,6 +529,7 @@ def _experiment(args, sink, trials, figures) -> None:
     if sink:
         from .viz import log_experiment
         log_experiment(rows, sink)
+    return len(failed)
 
 
 # -- the parser ----------------------------------------------------------------------
@@ -509,6 +582,36 @@ def _add_common_solve(parser) -> None:
                         " or eye-to-hand (cameras fixed, board on the hand)")
 
 
+def _add_method_options(parser) -> None:
+    """Every method's own options (``--geodesic-sigmas``, ``--robot-noise``, ...)."""
+    from .methods import METHODS
+
+    seen = set()
+    for m in METHODS.values():
+        for option in m.options:
+            if option.name in seen:
+                continue
+            seen.add(option.name)
+            if option.type is bool:
+                parser.add_argument(option.flag, dest=option.name, default=None,
+                                    action=argparse.BooleanOptionalAction, help=option.help)
+                continue
+            default = option.default
+            if option.nargs and default is not None:
+                default = " ".join(str(v) for v in default)
+            shown = "" if default is None else f" (default {default})"
+            parser.add_argument(option.flag, dest=option.name, type=option.type,
+                                nargs=option.nargs, metavar=option.metavar, default=None,
+                                help=option.help + shown)
+
+
+def _add_scheduler(parser, what: str) -> None:
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help=f"run the {what} on the Dask cluster at ADDRESS (tcp://host:8786;"
+                        " its workers must import rwhe_graph); default: a local cluster (or,"
+                        " without pip install 'rwhe-graph[dask]', a process pool)")
+
+
 def _add_allow_outside(parser) -> None:
     parser.add_argument("--allow-outside", action="store_true",
                         help="read images and other files the dataset names outside its folder"
@@ -549,22 +652,7 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
     cal.add_argument("--no-weights", action="store_true",
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
-    seen = set()
-    for m in METHODS.values():
-        for option in m.options:
-            if option.name in seen:
-                continue
-            seen.add(option.name)
-            if option.type is bool:
-                cal.add_argument(option.flag, dest=option.name, default=None,
-                                 action=argparse.BooleanOptionalAction, help=option.help)
-                continue
-            default = option.default
-            if option.nargs and default is not None:
-                default = " ".join(str(v) for v in default)
-            shown = "" if default is None else f" (default {default})"
-            cal.add_argument(option.flag, dest=option.name, type=option.type, nargs=option.nargs,
-                             metavar=option.metavar, default=None, help=option.help + shown)
+    _add_method_options(cal)
     cal.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="processes that search the images (default: every core)")
     cal.add_argument("--online", action="store_true",
@@ -582,6 +670,34 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     cal.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
     _add_recording(cal, recording_flags_for == "calibrate", "the calibration")
     cal.set_defaults(func=cmd_calibrate)
+
+    many = sub.add_parser("calibrate-many", help="calibrate every dataset folder in a folder",
+                          formatter_class=raw,
+                          description="Every dataset folder directly under DIR (a fleet of"
+                          " robot cells), calibrated as `rwhe calibrate` would, in parallel"
+                          " (Dask, or a process pool): OUT/<name>/result.json for each that"
+                          " succeeds, and OUT/summary.csv and OUT/summary.json for all (status,"
+                          " the error line, method, rrmse per camera, e_R2, e_t, time). Exit"
+                          " status 1 if any dataset failed.", epilog=_methods_epilog())
+    many.add_argument("root", metavar="DIR", help="folder holding one dataset folder per cell")
+    many.add_argument("--output-dir", metavar="OUT", required=True,
+                      help="write <name>/result.json per dataset and summary.csv,"
+                      " summary.json here; made if missing")
+    many.add_argument("--method", default="auto", choices=["auto", *METHODS], metavar="METHOD",
+                      help="as for rwhe calibrate (default auto)")
+    _add_common_solve(many)
+    _add_allow_outside(many)
+    many.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
+                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
+    many.add_argument("--no-weights", action="store_true",
+                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
+    _add_method_options(many)
+    many.add_argument("--jobs", type=_bounded(int, 1, 256, "a whole number"), default=None,
+                      metavar="N", help="datasets calibrated at once: worker processes of the"
+                      " local cluster (default: every core; 1 runs them in this process)")
+    _add_scheduler(many, "datasets")
+    many.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
+    many.set_defaults(func=cmd_calibrate_many)
 
     sug = sub.add_parser("suggest", help="rank candidate robot stops by what they would add",
                          description="Calibrate the stops so far (the joint method), then rank"
@@ -661,7 +777,9 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     exp.add_argument("--stops", type=_bounded(int, MIN_STOPS, 10_000, "a whole number"),
                      default=25, help="robot stops per trial")
     exp.add_argument("--workers", type=_bounded(int, 1, 256, "a whole number"), default=None,
-                     help="processes (default: all cores)")
+                     help="worker processes of the local cluster (default: all cores; 1 runs"
+                     " the trials in this process)")
+    _add_scheduler(exp, "trials")
     exp.add_argument("--plots", action="store_true", help="draw PNG figures (needs matplotlib)")
     exp.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     _add_recording(exp, recording_flags_for == "experiment", "the error curves")
