@@ -91,7 +91,9 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if method is not None:
         own = method_options(method, options)
     t_start = time.perf_counter()
+    clock = _StageClock()
     problem = dataset if isinstance(dataset, Problem) else load_dataset(dataset)
+    clock.lap("load")
     if method is None:
         method = default_method(problem)
         own = method_options(method, options)
@@ -99,17 +101,21 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     report = None
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
+    clock.lap("detection")
     warnings = check_motions(problem)
     if checks:
         warnings += preflight(problem)
     require_stops(problem)
+    clock.lap("checks")
     loops = loops_of(problem)
     if entry.uses_start:
         start_values = starting_point(loops, len(problem.cameras), start)
     else:
         start, start_values = None, None
     inp = MethodInput(problem, loops, start_values, weights, own, record_history, covariance)
+    clock.lap("start")
     solution = entry.solve(inp)
+    clock.lap("solve")
     estimated = any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras)
     if solution.covariance is not None:
         cov_doc = solution.covariance
@@ -124,14 +130,17 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
             solution.warnings += lost
         else:
             cov_doc.setdefault("intrinsics", "held exact")
+    clock.lap("intrinsics_uncertainty")
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             Camera(c.name, c.image_size, cal.K(),
                    np.r_[cal.k(), c.dist[4:] if c.dist is not None else []], "refined")
             for c, cal in zip(problem.cameras, solution.calibrations)])
     metrics, triangulated = evaluate(problem, solution.X, solution.Zs, solution.robot_poses)
+    clock.lap("metrics")
     warnings += solution.warnings
     outliers = solution.outliers if solution.outliers is not None else screen(problem, metrics)
+    clock.lap("outliers")
     if outliers.get("warning"):
         warnings.append(outliers["warning"])
     cov = None
@@ -142,14 +151,29 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
                          solution.covariance.get("basis", ""),
                          solution.covariance.get("intrinsics", ""))
         warnings += weak_directions(cov.blocks, problem.board.scale, problem.units)
+    clock.lap("covariance")
+    # The Result's own construction is timed up to here only; it builds nothing costly.
     timing = Timing(detection=report.detection_s if report else 0.0,
                     intrinsics=report.intrinsics_s if report else 0.0,
                     solve=solution.solve_s, total=time.perf_counter() - t_start,
-                    solve_stages=dict(solution.stages))
+                    solve_stages=dict(solution.stages), stages=clock.stages)
     return Result(method, problem, solution.X, solution.Zs, metrics, cov, timing,
                   OptimizerReport(solution.iterations, solution.initial_error,
                                   solution.final_error, solution.history),
                   report, start, triangulated, warnings, solution.noise, outliers)
+
+
+class _StageClock:
+    """Wall seconds of each of calibrate()'s stages, in the order they ran."""
+
+    def __init__(self):
+        self.stages: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.stages[name] = now - self._last
+        self._last = now
 
 
 __all__ = ["COMMON_OPTIONS", "STARTS", "calibrate", "method_options"]

@@ -24,7 +24,7 @@ from . import checks, limits
 from .checks import shown
 from .errors import CalibrationError
 from .frames import EYE_IN_HAND, Mount, mount as mount_named
-from .geometry import orthonormalize, rotation_problem
+from .geometry import ROTATION_TOLERANCE, orthonormalize, rotation_problem
 from .targets import Chessboard, Target
 
 MIN_STOPS = 3
@@ -263,6 +263,34 @@ class Problem:
             return new
         return dataclasses.replace(self, **changes)
 
+    def with_board_poses(self, cameras: list[Camera], camera: str,
+                         poses: dict[int, np.ndarray]) -> Problem:
+        """The problem with new intrinsics for the same cameras and new board poses
+        (camera_T_world, (4, 4), dataset units) for ``camera`` at the stops in ``poses``.
+
+        Equal to ``replace(cameras=..., stops=...)`` with those poses changed, without
+        validating the unchanged stops again: only the cameras and the new poses are
+        checked (and snapped, as on construction).
+        """
+        if self.camera_names != [getattr(c, "name", None) for c in cameras]:
+            raise CalibrationError(f"{self.source}: with_board_poses keeps the cameras' names")
+        if camera not in self.camera_names:
+            raise CalibrationError(f"{self.source}: no camera {camera!r}")
+        stops = list(self.stops)
+        checked = _checked_poses(list(poses.values()), [
+            f"{self.source}: stop {i}, camera {camera}: camera_T_world" for i in poses])
+        for i, pose in zip(poses, checked):
+            stop = stops[i]
+            obs = stop.observations[camera]
+            seen = dict(stop.observations)
+            seen[camera] = dataclasses.replace(obs, camera_T_world=pose)
+            stops[i] = Stop(stop.hand_T_base, MappingProxyType(seen))
+        new = copy.copy(self)
+        object.__setattr__(new, "cameras", list(cameras))
+        new._checked_cameras()
+        object.__setattr__(new, "stops", stops)
+        return new
+
     def pose_stops(self, camera: str) -> list[int]:
         """Indices of stops where ``camera`` has a board pose (its set S_d)."""
         return [i for i, s in enumerate(self.stops)
@@ -271,6 +299,34 @@ class Problem:
     def corner_stops(self, camera: str) -> list[int]:
         return [i for i, s in enumerate(self.stops)
                 if camera in s.observations and s.observations[camera].corners is not None]
+
+
+def _checked_poses(matrices: list[np.ndarray], whats: list[str]) -> list[np.ndarray]:
+    """:func:`_checked_pose` of many new (n, 4, 4) float poses at once, snapped together;
+    the first pose that fails is refused with its own message."""
+    if not matrices:
+        return []
+    stack = np.asarray(matrices, dtype=float)
+    rotation = stack[:, :3, :3]
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(stack).all(axis=(1, 2))
+        bad |= (np.abs(stack[:, 3] - [0.0, 0.0, 0.0, 1.0]) >
+                ROTATION_TOLERANCE + 1e-5 * np.array([0.0, 0.0, 0.0, 1.0])).any(axis=1)
+        bad |= np.abs(np.swapaxes(rotation, 1, 2) @ rotation - np.eye(3)).max(axis=(1, 2)) \
+            > ROTATION_TOLERANCE
+        bad |= np.abs(np.linalg.det(rotation) - 1.0) > ROTATION_TOLERANCE
+        bad |= np.abs(stack[:, :3, 3]).max(axis=1) > limits.MAX_TRANSLATION
+    if bad.any():
+        # The loose test above may refuse a borderline pose the exact one accepts.
+        for matrix, what in zip(matrices, whats):
+            _checked_pose(matrix, what)
+    u, _, vt = np.linalg.svd(rotation)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    stack[:, :3, :3] = u @ vt
+    stack[:, 3] = [0.0, 0.0, 0.0, 1.0]
+    stack.flags.writeable = False
+    return list(stack)
 
 
 def _checked_pose(matrix, what: str) -> np.ndarray:

@@ -55,17 +55,20 @@ class Covariance:
 @dataclass(frozen=True)
 class Timing:
     """Seconds: detection, intrinsics (calibrateCamera + PnP), solve (graph building and
-    the optimiser, all stages), total (the whole call)."""
+    the optimiser, all stages), total (the whole call); ``stages``: every stage of the
+    call (load, detection, checks, start, solve, intrinsics_uncertainty, metrics,
+    outliers, covariance), wall seconds each."""
 
     detection: float
     intrinsics: float
     solve: float
     total: float
     solve_stages: dict[str, float] = field(default_factory=dict)
+    stages: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"detection": self.detection, "intrinsics": self.intrinsics, "solve": self.solve,
-                "solve_stages": self.solve_stages, "total": self.total}
+                "solve_stages": self.solve_stages, "stages": self.stages, "total": self.total}
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,6 @@ Sigma += sum_j g_j g_j^T, g_j the half-difference along direction j).
 
 from __future__ import annotations
 
-import dataclasses
-
 import gtsam
 import numpy as np
 
@@ -22,7 +20,7 @@ from .covariance import FREE_INTRINSICS, intrinsics_covariance
 from .detect import solve_pnp
 from .errors import CalibrationError
 from .measurements import loops_of
-from .problem import Camera, Stop
+from .problem import Camera
 
 #: Directions of the intrinsics whose sigma is below this share of the largest are
 #: left out (they move nothing measurable; PnP noise would dominate the difference).
@@ -44,15 +42,12 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray):
     cameras = list(problem.cameras)
     cameras[d] = Camera(cam.name, cam.image_size, K, dist, cam.intrinsics_from)
     points = problem.board.points
-    stops = []
-    for stop in problem.stops:
-        seen = dict(stop.observations)
-        obs = seen.get(cam.name)
+    poses = {}
+    for i, stop in enumerate(problem.stops):
+        obs = stop.observations.get(cam.name)
         if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
-            seen[cam.name] = dataclasses.replace(
-                obs, camera_T_world=solve_pnp(points[obs.point_ids], obs.corners, K, dist))
-        stops.append(Stop(stop.hand_T_base, seen))
-    return problem.replace(cameras=cameras, stops=stops)
+            poses[i] = solve_pnp(points[obs.point_ids], obs.corners, K, dist)
+    return problem.with_board_poses(cameras, cam.name, poses)
 
 
 def _tangent(solution, base) -> np.ndarray:
