@@ -20,6 +20,7 @@ Mixed image sizes in one camera are refused by detection itself.
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -111,11 +112,38 @@ def _solve(loops, n_cameras: int):
     return X, Zs
 
 
+#: Within one :func:`check_detected`: {(inverted, loops' (camera, stop)s): closed form}
+#: and {inverted: loop errors} of its problem - the checks ask for the same ones again.
+_MEMO: ContextVar[dict | None] = ContextVar("conventions_memo", default=None)
+
+
+def _solved(loops, n_cameras: int, inverted: bool):
+    """:func:`_solve` of loops as :func:`_loops` gives them (no re-pairing), remembered
+    within one check_detected."""
+    memo = _MEMO.get()
+    if memo is None:
+        return _solve(loops, n_cameras)
+    key = ("solve", inverted, tuple((d, i) for d, i, _, _ in loops))
+    if key not in memo:
+        memo[key] = _solve(loops, n_cameras)
+    return memo[key]
+
+
 def loop_errors(problem: Problem, inverted: bool = False, order: dict | None = None):
     """Per loop (camera, stop, rotation error deg, translation error dataset units) of
     the closed-form solution, or None when no camera has 3 loops."""
+    memo = _MEMO.get()
+    if memo is not None and order is None:
+        if ("errors", inverted) not in memo:
+            memo["errors", inverted] = _loop_errors(problem, inverted, None)
+        return memo["errors", inverted]
+    return _loop_errors(problem, inverted, order)
+
+
+def _loop_errors(problem: Problem, inverted: bool, order: dict | None):
     loops = _loops(problem, inverted, order)
-    solved = _solve(loops, len(problem.cameras))
+    solved = (_solve(loops, len(problem.cameras)) if order else
+              _solved(loops, len(problem.cameras), inverted))
     if solved is None:
         return None
     X, Zs = solved
@@ -195,7 +223,7 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
     """
     bad, _, _ = _outliers(problem, inverted)
     loops = [lp for lp in _loops(problem, inverted) if (lp[0], lp[1]) not in bad]
-    solved = _solve(loops, len(problem.cameras))
+    solved = _solved(loops, len(problem.cameras), inverted)
     if solved is None:
         return None
     _, Zs = solved
@@ -407,7 +435,7 @@ def stop_residuals(problem: Problem, inverted: bool = False) -> Finding | None:
     loops = {(d, i): (a, b) for d, i, a, b in _loops(problem, inverted)}
     outlying = set(bad)
     fitting = [(d, i, a, b) for (d, i), (a, b) in loops.items() if (d, i) not in outlying]
-    reference = _solve(fitting, len(problem.cameras))
+    reference = _solved(fitting, len(problem.cameras), inverted)
     for k, (d, i) in enumerate(bad):
         for d2, j in bad[k + 1:]:
             if d2 != d:
@@ -443,11 +471,15 @@ def board_ambiguity(problem: Problem) -> Finding | None:
 
 def check_detected(problem: Problem) -> list[Finding]:
     """Every check that needs board poses, on a problem after detection."""
-    findings = [pose_direction(problem), image_order(problem)]
-    inverted = findings[0] is not None and findings[0].level == PROBLEM
-    findings += [board_scale(problem, inverted), board_orientation(problem),
-                 board_axes(problem), square_aspect(problem), stop_residuals(problem, inverted),
-                 board_ambiguity(problem)]
+    token = _MEMO.set({})
+    try:
+        findings = [pose_direction(problem), image_order(problem)]
+        inverted = findings[0] is not None and findings[0].level == PROBLEM
+        findings += [board_scale(problem, inverted), board_orientation(problem),
+                     board_axes(problem), square_aspect(problem),
+                     stop_residuals(problem, inverted), board_ambiguity(problem)]
+    finally:
+        _MEMO.reset(token)
     return [f for f in findings if f is not None]
 
 

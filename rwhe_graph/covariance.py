@@ -55,7 +55,8 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
     all_keys = list(keys) + [k for k in gtsam.KeyVector(values.keys()) if k not in keys]
     for k in all_keys:
         ordering.push_back(k)
-    hessian, _ = graph.linearize(values).hessian(ordering)
+    linear = graph.linearize(values)
+    hessian, _ = linear.hessian(ordering)
     diag = np.diag(hessian)
     if not np.all(np.isfinite(hessian)):
         raise CalibrationError(f"the information matrix overflows: {_SCALE}")
@@ -75,22 +76,22 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
                                              diag, values))
     covariance = (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
     if groups is not None:
-        return _grouped(graph, values, all_keys, keys, covariance, groups, variance)
+        return _grouped(linear, all_keys, keys, covariance, groups, variance)
     if clusters is not None:
-        return _clustered(graph, values, all_keys, keys, covariance, variance, clusters)
+        return _clustered(linear, values, all_keys, keys, covariance, variance, clusters)
     blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
     return {"variance_scale": variance, "blocks": blocks,
             "basis": "information inverse x residual variance (one noise level)"}
 
 
-def _clustered(graph, values, all_keys, keys, h_inverse, variance, labels) -> dict:
-    """The cluster-robust sandwich over row clusters (see pose_covariances)."""
+def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels) -> dict:
+    """The cluster-robust sandwich over row clusters (see pose_covariances); ``linear``:
+    the graph linearised at ``values``."""
     column, n = {}, 0
     for key in all_keys:
         column[key] = n
         n += _dim(values, key)
     parts: dict = {}  # cluster -> [J rows, b rows]
-    linear = graph.linearize(values)
     for f in range(linear.size()):
         factor = linear.at(f)
         A, b = factor.jacobian()
@@ -103,23 +104,39 @@ def _clustered(graph, values, all_keys, keys, h_inverse, variance, labels) -> di
             J[:, column[key]:column[key] + dim] = A[:, c:c + dim]
             c += dim
         if f < len(labels):
-            for label in np.unique(labels[f]):
-                rows = labels[f] == label
+            # Each cluster's rows in their order: a stable sort by label, cut where it changes.
+            label_of = np.asarray(labels[f])
+            order = np.argsort(label_of, kind="stable")
+            names, starts = np.unique(label_of[order], return_index=True)
+            for label, rows in zip(names, np.split(order, starts[1:])):
                 parts.setdefault(int(label), []).append((J[rows], b[rows]))
         else:
             parts[("factor", f)] = [(J, b)]
-    meat = np.zeros((n, n))
-    for pieces in parts.values():
-        J = np.vstack([p[0] for p in pieces])
-        b = np.concatenate([p[1] for p in pieces])
-        # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
-        # clusters (20 stops) leave the plain sandwich far too small.
-        leverage = J @ h_inverse @ J.T
+    stacked = [(np.vstack([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]))
+               for pieces in parts.values()]
+    # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
+    # clusters (20 stops) leave the plain sandwich far too small.  Clusters of one size
+    # are solved together.
+    scores = np.zeros((len(stacked), n))
+    by_size: dict = {}
+    for k, (_, b) in enumerate(stacked):
+        by_size.setdefault(len(b), []).append(k)
+    for size, members in by_size.items():
+        Js = np.array([stacked[k][0] for k in members])
+        bs = np.array([stacked[k][1] for k in members])
+        systems = np.eye(size) - Js @ h_inverse @ np.swapaxes(Js, 1, 2)
         try:
-            b = np.linalg.solve(np.eye(len(b)) - leverage, b)
+            left_out = np.linalg.solve(systems, bs[..., None])[..., 0]
         except np.linalg.LinAlgError:
-            pass
-        g = J.T @ b
+            left_out = bs.copy()
+            for j in range(len(members)):
+                try:
+                    left_out[j] = np.linalg.solve(systems[j], bs[j])
+                except np.linalg.LinAlgError:
+                    pass
+        scores[members] = (np.swapaxes(Js, 1, 2) @ left_out[..., None])[..., 0]
+    meat = np.zeros((n, n))
+    for g in scores:
         meat += np.outer(g, g)
     clusters = len(parts)
     covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
@@ -146,15 +163,15 @@ def larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 0.5 * (grown + grown.T)
 
 
-def _grouped(graph, values, all_keys, keys, h_inverse, groups, variance) -> dict:
-    """The sandwich covariance with one variance per row group (see pose_covariances)."""
+def _grouped(linear, all_keys, keys, h_inverse, groups, variance) -> dict:
+    """The sandwich covariance with one variance per row group (see pose_covariances);
+    ``linear``: the graph linearised at the solution."""
     column = {}
     for key in all_keys:
         column[key] = 6 * len(column)
     n = 6 * len(all_keys)
     parts = {name: [np.zeros((n, n)), 0.0, 0] for name in ("rotation", "translation")}
     period = len(groups[0]) + len(groups[1])
-    linear = graph.linearize(values)
     for f in range(linear.size()):
         factor = linear.at(f)
         A, b = factor.jacobian()

@@ -125,8 +125,10 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     pixels[, (k,) point ids])]; without ids every view sees the same n points in order.
 
     Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
-    minimiser of the paper's Eq. 30 for each point; vectorised over the points, one
-    OpenCV call per view and iteration.  A view adds nothing to a point it did not see,
+    minimiser of the paper's Eq. 30 for each point; vectorised over the points and the
+    views, one OpenCV call per lens (consecutive views with the same K and dist) and
+    iteration, the sums over views taken in the views' order.  A view adds nothing
+    to a point it did not see,
     so a point seen by fewer than two views comes out NaN.
 
     Never raises on bad geometry: the world is centred and scaled on the cameras first
@@ -154,19 +156,27 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     to_world[:3, 3] = centre
     normal = np.zeros((n, 4, 4))
     seen = np.zeros(n, int)
-    for K, dist, camera_T_world, px, ids in usable:
+    groups = _lens_groups(usable)
+    for K, dist, members in groups:
+        rows = _rows_of(members)
         try:
-            rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
+            rays = cv2.undistortPoints(rows.pixels.reshape(-1, 1, 2), K,
                                        np.zeros(5) if dist is None else dist).reshape(-1, 2)
         except cv2.error:
             continue
-        P = (camera_T_world @ to_world)[:3]
-        for raw in (rays[:, :1] * P[2] - P[0], rays[:, 1:] * P[2] - P[1]):
-            norms = np.linalg.norm(raw, axis=1)
-            good = np.isfinite(norms) & (norms > 0)
-            rows = raw[good] / norms[good, None]
-            normal[ids[good]] += np.einsum("mi,mj->mij", rows, rows)
-        seen[ids[np.all(np.isfinite(rays), axis=1)]] += 1
+        P = (rows.poses @ to_world)[:, :3][rows.view]
+        # Each view's x rows, then its y rows, view after view: the order the sums run in.
+        raw = np.stack([rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]])
+        norms = np.linalg.norm(raw, axis=2)
+        good = np.isfinite(norms) & (norms > 0)
+        unit = np.zeros_like(raw)
+        unit[good] = raw[good] / norms[good, None]
+        order = np.argsort(2 * rows.view[None, :] + np.arange(2)[:, None], axis=None,
+                           kind="stable")
+        flat_good, flat_ids = good.ravel()[order], np.tile(rows.ids, 2)[order]
+        flat = unit.reshape(-1, 4)[order][flat_good]
+        np.add.at(normal, flat_ids[flat_good], np.einsum("mi,mj->mij", flat, flat))
+        np.add.at(seen, rows.ids[np.all(np.isfinite(rays), axis=1)], 1)
     enough = np.flatnonzero(seen >= 2)
     if not enough.size:
         return points
@@ -179,22 +189,26 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     enough = enough[keep]
     normalised = homogeneous[keep, :3] / homogeneous[keep, 3:]
     points[enough] = centre + scale * normalised
+    stacks = [(K, dist, _rows_of(members)) for K, dist, members in groups]
     for _ in range(5):
         JtJ, Jtr = np.zeros((n, 3, 3)), np.zeros((n, 3))
-        for K, dist, camera_T_world, px, ids in usable:
-            good = np.isfinite(points[ids, 0])
+        for K, dist, rows in stacks:
+            good = np.isfinite(points[rows.ids, 0])
             if not good.any():
                 continue
-            rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-            proj, d = cv2.projectPoints(points[ids[good]].reshape(-1, 1, 3), rvec,
-                                        camera_T_world[:3, 3], K,
-                                        np.zeros(5) if dist is None else dist)
-            # d(pixel)/d(point): the tvec columns times R, for a point in the world frame.
-            J = d[:, 3:6].reshape(-1, 2, 3) @ camera_T_world[:3, :3]
-            r = proj.reshape(-1, 2) - np.asarray(px, float)[good]
+            R = rows.poses[:, :3, :3][rows.view[good]]
+            in_camera = np.einsum("mij,mj->mi", R, points[rows.ids[good]]) \
+                + rows.poses[:, :3, 3][rows.view[good]]
+            # Projected from the camera frame (rvec = tvec = 0): the tvec columns of the
+            # Jacobian are d(pixel)/d(camera point); times R for a point in the world frame.
+            proj, d = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                        K, np.zeros(5) if dist is None else dist)
+            J = d[:, 3:6].reshape(-1, 2, 3) @ R
+            r = proj.reshape(-1, 2) - rows.pixels[good]
             fine = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(r), axis=1)
-            JtJ[ids[good][fine]] += np.einsum("mki,mkj->mij", J[fine], J[fine])
-            Jtr[ids[good][fine]] += np.einsum("mki,mk->mi", J[fine], r[fine])
+            ids = rows.ids[good][fine]
+            np.add.at(JtJ, ids, np.einsum("mki,mkj->mij", J[fine], J[fine]))
+            np.add.at(Jtr, ids, np.einsum("mki,mk->mi", J[fine], r[fine]))
         active = np.flatnonzero(np.isfinite(points[:, 0]))
         if not active.size:
             break
@@ -208,6 +222,35 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         if not step.size or np.abs(step).max() < 1e-10:
             break
     return points
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Every corner of a group of views, one row each: pixels (m, 2), point ids (m,),
+    the index of its view (m,) into poses (v, 4, 4) camera_T_world."""
+
+    pixels: np.ndarray
+    ids: np.ndarray
+    view: np.ndarray
+    poses: np.ndarray
+
+
+def _lens_groups(views):
+    """Consecutive views through the same K and dist, as [(K, dist, [views])]."""
+    groups = []
+    for v in views:
+        if groups and groups[-1][0] is v[0] and groups[-1][1] is v[1]:
+            groups[-1][2].append(v)
+        else:
+            groups.append((v[0], v[1], [v]))
+    return groups
+
+
+def _rows_of(views) -> _Rows:
+    return _Rows(np.concatenate([np.asarray(v[3], float).reshape(-1, 2) for v in views]),
+                 np.concatenate([np.asarray(v[4]) for v in views]),
+                 np.repeat(np.arange(len(views)), [len(v[4]) for v in views]),
+                 np.array([v[2] for v in views], float))
 
 
 def left_out(views_per_point: np.ndarray, points: np.ndarray) -> int:
