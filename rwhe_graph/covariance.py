@@ -218,16 +218,21 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None
     k = intrinsics_vector(cal)
     free = [0, 1, 3, 4, 5, 6, 7, 8]
     information = np.zeros((8, 8))
-    squares, rows, views = 0.0, 0, 0
     points = problem.board.points
-    for i in problem.corner_stops(camera):
-        obs = problem.stops[i].observations[camera]
-        if obs.camera_T_world is None:
-            continue
-        R, t = obs.camera_T_world[:3, :3], obs.camera_T_world[:3, 3]
-        board_t = points[obs.point_ids]
-        camera_t = board_t @ R.T + t
-        pixels, d_point, d_k = project_with_jacobians(k, camera_t, k3)
+    seen = [problem.stops[i].observations[camera] for i in problem.corner_stops(camera)]
+    seen = [obs for obs in seen if obs.camera_T_world is not None]
+    # Every view's points in its camera, projected in one pass (the projection is per
+    # point); the sums stay per view, in the views' order.
+    boards = [points[obs.point_ids] for obs in seen]
+    rotations = [obs.camera_T_world[:3, :3] for obs in seen]
+    cameras = [b @ R.T + obs.camera_T_world[:3, 3] for b, R, obs in zip(boards, rotations, seen)]
+    if seen:
+        all_pixels, all_d_point, all_d_k = project_with_jacobians(k, np.concatenate(cameras), k3)
+    squares, rows, views, start = 0.0, 0, 0, 0
+    for obs, board_t, R in zip(seen, boards, rotations):
+        end = start + len(board_t)
+        pixels, d_point, d_k = all_pixels[start:end], all_d_point[start:end], all_d_k[start:end]
+        start = end
         squares += float(np.sum((pixels - obs.corners) ** 2))
         rows += pixels.size
         views += 1
