@@ -109,6 +109,9 @@ class Flags:
     images: set = field(default_factory=set)
     evidence: list = field(default_factory=list)
     warning: str | None = None
+    #: what the test used: (stops, images) of the graph it took the covariance of, the
+    #: noise levels, the values and that covariance (reused when nothing has changed since)
+    tested_with: tuple | None = field(default=None, repr=False, compare=False)
 
 
 class JointGraph:
@@ -240,12 +243,14 @@ def standardised(f, cov, used: bool) -> float | None:
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
     """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
     covariance of the graph without ``flags``): the new flags, with the evidence."""
-    graph, _, _, _ = joint.build(noise, flags=flags)
-    _, cov = joint.system(graph, values)
-    everything, _, kept, priors = joint.build(noise)
-    rows = linearise(everything, values, joint.dims)
+    graph, _, kept, priors = joint.build(noise, flags=flags)
+    rows, cov = joint.system(graph, values)
+    if flags.stops or flags.images:
+        everything, _, kept, priors = joint.build(noise)
+        rows = linearise(everything, values, joint.dims)
+    # else: the graph without flags is the one just linearised
     names = joint.inp.problem.camera_names
-    out = Flags()
+    out = Flags(tested_with=(_flag_sets(flags), _levels(noise), values, cov))
     tail = chi2_sf(PRIOR_BOUND, 6)
     tested = rows[:len(kept) + len(priors)]
     statistics = standardised_all(tested, cov, [(im.stop, im.camera) not in flags.images
@@ -284,6 +289,14 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
                        " does not fit this data (nothing was dropped); check the robot pose"
                        " direction, the board size and the intrinsics")
     return out
+
+
+def _flag_sets(flags: Flags) -> tuple[frozenset, frozenset]:
+    return frozenset(flags.stops), frozenset(flags.images)
+
+
+def _levels(noise: NoiseLevels) -> tuple:
+    return tuple(noise.pixel), noise.rotation, noise.translation
 
 
 def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, flags: Flags):
@@ -413,7 +426,12 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         flags = again
     used = flags if opts["drop_outliers"] else Flags()
     graph, _, _, _ = joint.build(noise, flags=used)
-    _, cov = joint.system(graph, values)
+    tested = flags.tested_with
+    if tested is not None and tested[0] == _flag_sets(used) and tested[1] == _levels(noise) \
+            and tested[2] is values:
+        cov = tested[3]  # the last outlier test's: the same graph at the same values
+    else:
+        _, cov = joint.system(graph, values)
     elapsed = time.perf_counter() - t0
     covariance = None
     if inp.covariance:
