@@ -21,7 +21,11 @@ Then the floor of rp1 (``--floor``, corner-level problems at N = 30, 100, 300 st
 and ``joint``'s solve beside rp1's, and ``calibrate()``'s wall time (detection excluded:
 the problem is detected beforehand) over its solve for rp1 and joint.  Best of --repeat.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/speed.py [--repeat 3] [--floor-only]
+Then (``--stages-only`` for it alone) calibrate()'s wall time by stage (``Timing.stages``:
+checks, start, solve, intrinsics_uncertainty, metrics, outliers, covariance) for rp1 and
+joint at N = 100 and 300, and its wall over solve with ``covariance=False``.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/speed.py [--repeat 3] [--floor-only | --stages-only]
 """
 
 import argparse
@@ -235,13 +239,52 @@ def floor(repeat: int):
               f" {(cost_sp - cost_graph) / cost_graph:.1e} |", flush=True)
 
 
+STAGE_PROBLEMS = [(100, 1), (300, 1)]
+STAGE_METHODS = ("rp1", "joint")
+
+
+def stage_table(repeat: int):
+    """calibrate()'s wall time by stage (Timing.stages) against its solve, and the same
+    call with ``covariance=False`` (no covariance, so no intrinsics carry)."""
+    from rwhe_graph.simulate import corner_problem
+
+    names = ("checks", "start", "solve", "intrinsics_uncertainty", "metrics", "outliers",
+             "covariance")
+    print()
+    print("calibrate() by stage, ms (best of --repeat by total; 'solve' is the method's whole"
+          " call, Timing.solve its graph building and optimiser stages)")
+    print("| N | method | total | Timing.solve | total / solve | " + " | ".join(names)
+          + " | total / solve, covariance=False |")
+    print("|---" * (len(names) + 6) + "|")
+    for stops, cameras in STAGE_PROBLEMS:
+        problem = corner_problem(cameras, seed=1, n_stops=stops, robot_rotation_noise_deg=0.03,
+                                 robot_translation_noise_mm=0.2)
+        for method in STAGE_METHODS:
+            runs = max(1, repeat - 1) if method == "joint" else repeat
+            best = min((calibrate(problem, method) for _ in range(runs)),
+                       key=lambda r: r.timing.total)
+            bare = min((calibrate(problem, method, covariance=False) for _ in range(runs)),
+                       key=lambda r: r.timing.total)
+            t = best.timing
+            label = f"{stops}" + (f" x {cameras} cams" if cameras > 1 else "")
+            cells = " | ".join(f"{t.stages.get(n, 0.0) * 1e3:.1f}" for n in names)
+            print(f"| {label} | {method} | {t.total * 1e3:.1f} | {t.solve * 1e3:.1f} |"
+                  f" {t.total / t.solve:.2f} | {cells} |"
+                  f" {bare.timing.total / bare.timing.solve:.2f} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3, help="best of N runs")
     ap.add_argument("--floor-only", action="store_true", help="only the rp1 floor table")
+    ap.add_argument("--stages-only", action="store_true",
+                    help="only calibrate()'s breakdown by stage")
     args = ap.parse_args()
     if args.floor_only:
         floor(args.repeat)
+        return
+    if args.stages_only:
+        stage_table(args.repeat)
         return
     print(f"{'problem':9s} {'method':14s} {'solve ms':>9s} {'stages ms':>28s} {'rmse px':>8s}"
           f" {'rot deg':>8s} {'trans mm':>9s}")
@@ -271,6 +314,7 @@ def main():
         print(f"{name:9s} {'scipy-rp1':14s} {elapsed * 1e3:9.1f} {'(LM, numerical J)':>28s}"
               f" {rms:8.4f} {rot:8.4f} {trans:9.3f}")
     floor(args.repeat)
+    stage_table(args.repeat)
 
 
 if __name__ == "__main__":

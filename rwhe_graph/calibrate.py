@@ -12,7 +12,7 @@ import time
 from .conventions import preflight
 from .detect import DISTORTION_MODELS, detect, needs_detection
 from .errors import CalibrationError
-from .init import STARTS, starting_point
+from .init import STARTS, remembered_closed_forms, starting_point
 from .measurements import loops_of, require_stops
 from .methods import METHODS, MethodInput
 from .metrics import evaluate
@@ -102,16 +102,17 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
     clock.lap("detection")
-    warnings = check_motions(problem)
-    if checks:
-        warnings += preflight(problem)
-    require_stops(problem)
-    clock.lap("checks")
-    loops = loops_of(problem)
-    if entry.uses_start:
-        start_values = starting_point(loops, len(problem.cameras), start)
-    else:
-        start, start_values = None, None
+    with remembered_closed_forms():  # the preflight's closed form is the start's
+        warnings = check_motions(problem)
+        if checks:
+            warnings += preflight(problem)
+        require_stops(problem)
+        clock.lap("checks")
+        loops = loops_of(problem)
+        if entry.uses_start:
+            start_values = starting_point(loops, len(problem.cameras), start)
+        else:
+            start, start_values = None, None
     inp = MethodInput(problem, loops, start_values, weights, own, record_history, covariance)
     clock.lap("start")
     solution = entry.solve(inp)

@@ -6,6 +6,10 @@
 
 from __future__ import annotations
 
+import hashlib
+from contextlib import contextmanager
+from contextvars import ContextVar
+
 import cv2
 import numpy as np
 
@@ -24,13 +28,40 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
         raise CalibrationError(
             "closed-form start needs at least 3 stops with a board pose, got"
             f" {len(camera_T_worlds)}")
+    A = np.asarray(camera_T_worlds, dtype=np.float64)
+    B = np.asarray(hand_T_bases, dtype=np.float64)
+    memo = _REMEMBERED.get()
+    key = None
+    if memo is not None:
+        key = hashlib.blake2b(A.tobytes() + B.tobytes() + str(A.shape + B.shape).encode()
+                              + str(int(method)).encode(), digest_size=20).digest()
+        if key in memo:
+            return memo[key][0].copy(), memo[key][1].copy()
     # OpenCV wants (3, 1) translations; 1-D ones trip a gemm assertion.
-    r_a = [np.ascontiguousarray(a[:3, :3]) for a in camera_T_worlds]
-    t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in camera_T_worlds]
-    r_b = [np.ascontiguousarray(b[:3, :3]) for b in hand_T_bases]
-    t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in hand_T_bases]
+    r_a = [np.ascontiguousarray(a[:3, :3]) for a in A]
+    t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in A]
+    r_b = [np.ascontiguousarray(b[:3, :3]) for b in B]
+    t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in B]
     r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
-    return make_pose(r_x, t_x), make_pose(r_z, t_z)
+    X, Z = make_pose(r_x, t_x), make_pose(r_z, t_z)
+    if memo is not None:
+        memo[key] = (X.copy(), Z.copy())
+    return X, Z
+
+
+#: Inside :func:`remembered_closed_forms`: {digest of the inputs: (X, Z)}.
+_REMEMBERED: ContextVar[dict | None] = ContextVar("closed_forms", default=None)
+
+
+@contextmanager
+def remembered_closed_forms():
+    """Within the block, opencv_robot_world_hand_eye answers the same inputs (byte for
+    byte) once: calibrate() asks for the same solve in its preflight and for its start."""
+    token = _REMEMBERED.set({})
+    try:
+        yield
+    finally:
+        _REMEMBERED.reset(token)
 
 
 def closed_form_start(loops_per_camera):
