@@ -156,26 +156,23 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     to_world[:3, 3] = centre
     normal = np.zeros((n, 4, 4))
     seen = np.zeros(n, int)
-    groups = _lens_groups(usable)
-    for K, dist, members in groups:
-        rows = _rows_of(members)
+    groups = [(K, dist, _rows_of(members)) for K, dist, members in _lens_groups(usable)]
+    for K, dist, rows in groups:
         try:
             rays = cv2.undistortPoints(rows.pixels.reshape(-1, 1, 2), K,
                                        np.zeros(5) if dist is None else dist).reshape(-1, 2)
         except cv2.error:
             continue
         P = (rows.poses @ to_world)[:, :3][rows.view]
-        # Each view's x rows, then its y rows, view after view: the order the sums run in.
-        raw = np.stack([rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]])
-        norms = np.linalg.norm(raw, axis=2)
-        good = np.isfinite(norms) & (norms > 0)
-        unit = np.zeros_like(raw)
-        unit[good] = raw[good] / norms[good, None]
-        order = np.argsort(2 * rows.view[None, :] + np.arange(2)[:, None], axis=None,
-                           kind="stable")
-        flat_good, flat_ids = good.ravel()[order], np.tile(rows.ids, 2)[order]
-        flat = unit.reshape(-1, 4)[order][flat_good]
-        np.add.at(normal, flat_ids[flat_good], np.einsum("mi,mj->mij", flat, flat))
+        # Each corner's two DLT rows, normalised (a zero or non-finite row adds nothing);
+        # their products summed per point in the views' order.
+        products = np.zeros((len(rays), 4, 4))
+        for raw in (rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]):
+            norms = np.linalg.norm(raw, axis=1)
+            good = np.isfinite(norms) & (norms > 0)
+            unit = raw[good] / norms[good, None]
+            products[good] += unit[:, :, None] * unit[:, None, :]
+        _add_by_id(normal, rows.ids, products)
         np.add.at(seen, rows.ids[np.all(np.isfinite(rays), axis=1)], 1)
     enough = np.flatnonzero(seen >= 2)
     if not enough.size:
@@ -189,26 +186,30 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     enough = enough[keep]
     normalised = homogeneous[keep, :3] / homogeneous[keep, 3:]
     points[enough] = centre + scale * normalised
-    stacks = [(K, dist, _rows_of(members)) for K, dist, members in groups]
+    stacks = [(K, dist, rows, rows.poses[:, :3, :3][rows.view], rows.poses[:, :3, 3][rows.view])
+              for K, dist, rows in groups]
     for _ in range(5):
         JtJ, Jtr = np.zeros((n, 3, 3)), np.zeros((n, 3))
-        for K, dist, rows in stacks:
+        for K, dist, rows, rotations, translations in stacks:
             good = np.isfinite(points[rows.ids, 0])
             if not good.any():
                 continue
-            R = rows.poses[:, :3, :3][rows.view[good]]
-            in_camera = np.einsum("mij,mj->mi", R, points[rows.ids[good]]) \
-                + rows.poses[:, :3, 3][rows.view[good]]
+            R, t = (rotations, translations) if good.all() else (rotations[good],
+                                                                  translations[good])
+            in_camera = (R * points[rows.ids[good]][:, None, :]).sum(axis=2) + t
             # Projected from the camera frame (rvec = tvec = 0): the tvec columns of the
             # Jacobian are d(pixel)/d(camera point); times R for a point in the world frame.
             proj, d = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                         K, np.zeros(5) if dist is None else dist)
-            J = d[:, 3:6].reshape(-1, 2, 3) @ R
+            D = d[:, 3:6].reshape(-1, 2, 3)
+            J = (D[:, :, :, None] * R[:, None, :, :]).sum(axis=2)
             r = proj.reshape(-1, 2) - rows.pixels[good]
             fine = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(r), axis=1)
             ids = rows.ids[good][fine]
-            np.add.at(JtJ, ids, np.einsum("mki,mkj->mij", J[fine], J[fine]))
-            np.add.at(Jtr, ids, np.einsum("mki,mk->mi", J[fine], r[fine]))
+            J, r = J[fine], r[fine]
+            _add_by_id(JtJ, ids, J[:, 0, :, None] * J[:, 0, None, :]
+                       + J[:, 1, :, None] * J[:, 1, None, :])
+            _add_by_id(Jtr, ids, J[:, 0] * r[:, :1] + J[:, 1] * r[:, 1:])
         active = np.flatnonzero(np.isfinite(points[:, 0]))
         if not active.size:
             break
@@ -222,6 +223,17 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         if not step.size or np.abs(step).max() < 1e-10:
             break
     return points
+
+
+def _add_by_id(target: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
+    """``target[ids] += values`` with repeated ids, each id's values summed in their
+    order (as np.add.at, by a stable sort and one reduceat)."""
+    if not len(ids):
+        return
+    order = np.argsort(ids, kind="stable")
+    ordered = ids[order]
+    starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    target[ordered[starts]] += np.add.reduceat(values[order], starts, axis=0)
 
 
 @dataclass(frozen=True)
