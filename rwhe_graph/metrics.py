@@ -47,8 +47,16 @@ def e_r1(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
 def e_r2_deg(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
     """Eq. 25-26: mean angle of (R_Z R_B)^T R_A R_X, degrees."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
-    return float(np.mean([rotation_angle_deg(r[:3, :3].T @ lhs[:3, :3])
-                          for lhs, r in zip(left, right)]))
+    return float(np.mean(_angles_deg(np.swapaxes(right[:, :3, :3], 1, 2) @ left[:, :3, :3])))
+
+
+def _angles_deg(rotations: np.ndarray) -> np.ndarray:
+    """rotation_angle_deg of each of (n, 3, 3) rotations."""
+    R = rotations
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    sin = np.linalg.norm(np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                                   R[:, 1, 0] - R[:, 0, 1]], axis=1), axis=1) / 2.0
+    return np.degrees(np.arctan2(sin, cos))
 
 
 def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=False) -> float:
@@ -61,11 +69,17 @@ def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=Fals
 def loop_errors(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
     """Per loop, (rotation deg, translation in dataset units) of (A_i X)^-1 Z B_i."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
-    out = []
-    for lhs, rhs in zip(left, right):
-        error = invert(lhs) @ rhs
-        out.append((rotation_angle_deg(error[:3, :3]), float(np.linalg.norm(error[:3, 3]))))
-    return out
+    if not len(left):
+        return []
+    R_t = np.swapaxes(left[:, :3, :3], 1, 2)
+    inverse = np.zeros_like(left)
+    inverse[:, :3, :3] = R_t
+    inverse[:, :3, 3] = -(R_t @ left[:, :3, 3:])[..., 0]
+    inverse[:, 3, 3] = 1.0
+    error = inverse @ right
+    angles = _angles_deg(error[:, :3, :3])
+    distances = np.linalg.norm(error[:, :3, 3], axis=1)
+    return [(float(r), float(t)) for r, t in zip(angles, distances)]
 
 
 def e_c(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
@@ -94,13 +108,25 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
     reprojections.  ``world_t_corners``: one (m, 3) array for every view, or a list of
     each view's (k, 3) points (partial views)."""
     per_view = isinstance(world_t_corners, (list, tuple))
-    out = []
-    for v, (hand_T_base, corners) in enumerate(zip(hand_T_bases, corner_sets)):
-        points = world_t_corners[v] if per_view else world_t_corners
-        px = project(K, dist, chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base),
-                     points)
-        out.append(np.linalg.norm(px - corners, axis=1))
-    return out
+    views = list(zip(hand_T_bases, corner_sets))
+    if not views:
+        return []
+    points = [np.asarray(world_t_corners[v] if per_view else world_t_corners,
+                         float).reshape(-1, 3) for v in range(len(views))]
+    counts = [len(p) for p in points]
+    chains = np.array([chain_camera_T_world(world_T_base, camera_T_hand, B) for B, _ in views])
+    # Every view's points in its camera, projected in one call (rvec = tvec = 0).
+    R = np.repeat(chains[:, :3, :3], counts, axis=0)
+    in_camera = (R * np.concatenate(points)[:, None, :]).sum(axis=2) \
+        + np.repeat(chains[:, :3, 3], counts, axis=0)
+    px, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K,
+                              np.zeros(5) if dist is None else dist)
+    corner_sets = [np.asarray(c, float).reshape(-1, 2) for _, c in views]
+    if [len(c) for c in corner_sets] != counts:
+        raise ValueError("each view needs one corner per point")
+    corners = np.concatenate(corner_sets)
+    distances = np.linalg.norm(px.reshape(-1, 2) - corners, axis=1)
+    return np.split(distances, np.cumsum(counts)[:-1])
 
 
 def rms(values) -> float:
