@@ -153,9 +153,8 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
     minimiser of the paper's Eq. 30 for each point; vectorised over the points and the
     views, one OpenCV call per lens (consecutive views with the same K and dist) and
-    iteration, the sums over views taken in the views' order.  A view adds nothing
-    to a point it did not see,
-    so a point seen by fewer than two views comes out NaN.
+    iteration.  A view adds nothing to a point it did not see, so a point seen by fewer
+    than two views comes out NaN.
 
     Never raises on bad geometry: the world is centred and scaled on the cameras first
     (Hartley's normalisation, so that mm translations next to unit rays stay well
@@ -191,7 +190,7 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
             continue
         P = (rows.poses @ to_world)[:, :3][rows.view]
         # Each corner's two DLT rows, normalised (a zero or non-finite row adds nothing);
-        # their products summed per point in the views' order.
+        # their products summed per point.
         products = np.zeros((len(rays), 4, 4))
         for raw in (rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]):
             norms = np.linalg.norm(raw, axis=1)
@@ -252,8 +251,8 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
 
 
 def _add_by_id(target: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
-    """``target[ids] += values`` with repeated ids, each id's values summed in their
-    order (as np.add.at, by a stable sort and one reduceat)."""
+    """``target[ids] += values`` with repeated ids (np.add.at's sum to rounding), by a
+    stable sort and one reduceat."""
     if not len(ids):
         return
     order = np.argsort(ids, kind="stable")
