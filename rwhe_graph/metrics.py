@@ -47,8 +47,16 @@ def e_r1(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
 def e_r2_deg(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
     """Eq. 25-26: mean angle of (R_Z R_B)^T R_A R_X, degrees."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
-    return float(np.mean([rotation_angle_deg(r[:3, :3].T @ lhs[:3, :3])
-                          for lhs, r in zip(left, right)]))
+    return float(np.mean(_angles_deg(np.swapaxes(right[:, :3, :3], 1, 2) @ left[:, :3, :3])))
+
+
+def _angles_deg(rotations: np.ndarray) -> np.ndarray:
+    """rotation_angle_deg of each of (n, 3, 3) rotations."""
+    R = rotations
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    sin = np.linalg.norm(np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                                   R[:, 1, 0] - R[:, 0, 1]], axis=1), axis=1) / 2.0
+    return np.degrees(np.arctan2(sin, cos))
 
 
 def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=False) -> float:
@@ -61,11 +69,17 @@ def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=Fals
 def loop_errors(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
     """Per loop, (rotation deg, translation in dataset units) of (A_i X)^-1 Z B_i."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
-    out = []
-    for lhs, rhs in zip(left, right):
-        error = invert(lhs) @ rhs
-        out.append((rotation_angle_deg(error[:3, :3]), float(np.linalg.norm(error[:3, 3]))))
-    return out
+    if not len(left):
+        return []
+    R_t = np.swapaxes(left[:, :3, :3], 1, 2)
+    inverse = np.zeros_like(left)
+    inverse[:, :3, :3] = R_t
+    inverse[:, :3, 3] = -(R_t @ left[:, :3, 3:])[..., 0]
+    inverse[:, 3, 3] = 1.0
+    error = inverse @ right
+    angles = _angles_deg(error[:, :3, :3])
+    distances = np.linalg.norm(error[:, :3, 3], axis=1)
+    return [(float(r), float(t)) for r, t in zip(angles, distances)]
 
 
 def e_c(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand) -> float:
@@ -94,13 +108,25 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
     reprojections.  ``world_t_corners``: one (m, 3) array for every view, or a list of
     each view's (k, 3) points (partial views)."""
     per_view = isinstance(world_t_corners, (list, tuple))
-    out = []
-    for v, (hand_T_base, corners) in enumerate(zip(hand_T_bases, corner_sets)):
-        points = world_t_corners[v] if per_view else world_t_corners
-        px = project(K, dist, chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base),
-                     points)
-        out.append(np.linalg.norm(px - corners, axis=1))
-    return out
+    views = list(zip(hand_T_bases, corner_sets))
+    if not views:
+        return []
+    points = [np.asarray(world_t_corners[v] if per_view else world_t_corners,
+                         float).reshape(-1, 3) for v in range(len(views))]
+    counts = [len(p) for p in points]
+    chains = np.array([chain_camera_T_world(world_T_base, camera_T_hand, B) for B, _ in views])
+    # Every view's points in its camera, projected in one call (rvec = tvec = 0).
+    R = np.repeat(chains[:, :3, :3], counts, axis=0)
+    in_camera = (R * np.concatenate(points)[:, None, :]).sum(axis=2) \
+        + np.repeat(chains[:, :3, 3], counts, axis=0)
+    px, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K,
+                              np.zeros(5) if dist is None else dist)
+    corner_sets = [np.asarray(c, float).reshape(-1, 2) for _, c in views]
+    if [len(c) for c in corner_sets] != counts:
+        raise ValueError("each view needs one corner per point")
+    corners = np.concatenate(corner_sets)
+    distances = np.linalg.norm(px.reshape(-1, 2) - corners, axis=1)
+    return np.split(distances, np.cumsum(counts)[:-1])
 
 
 def rms(values) -> float:
@@ -125,9 +151,10 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     pixels[, (k,) point ids])]; without ids every view sees the same n points in order.
 
     Linear (DLT on undistorted rays) then Gauss-Newton on the pixel error, i.e. the
-    minimiser of the paper's Eq. 30 for each point; vectorised over the points, one
-    OpenCV call per view and iteration.  A view adds nothing to a point it did not see,
-    so a point seen by fewer than two views comes out NaN.
+    minimiser of the paper's Eq. 30 for each point; vectorised over the points and the
+    views, one OpenCV call per lens (consecutive views with the same K and dist) and
+    iteration.  A view adds nothing to a point it did not see, so a point seen by fewer
+    than two views comes out NaN.
 
     Never raises on bad geometry: the world is centred and scaled on the cameras first
     (Hartley's normalisation, so that mm translations next to unit rays stay well
@@ -154,19 +181,24 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     to_world[:3, 3] = centre
     normal = np.zeros((n, 4, 4))
     seen = np.zeros(n, int)
-    for K, dist, camera_T_world, px, ids in usable:
+    groups = [(K, dist, _rows_of(members)) for K, dist, members in _lens_groups(usable)]
+    for K, dist, rows in groups:
         try:
-            rays = cv2.undistortPoints(np.asarray(px, float).reshape(-1, 1, 2), K,
+            rays = cv2.undistortPoints(rows.pixels.reshape(-1, 1, 2), K,
                                        np.zeros(5) if dist is None else dist).reshape(-1, 2)
         except cv2.error:
             continue
-        P = (camera_T_world @ to_world)[:3]
-        for raw in (rays[:, :1] * P[2] - P[0], rays[:, 1:] * P[2] - P[1]):
+        P = (rows.poses @ to_world)[:, :3][rows.view]
+        # Each corner's two DLT rows, normalised (a zero or non-finite row adds nothing);
+        # their products summed per point.
+        products = np.zeros((len(rays), 4, 4))
+        for raw in (rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]):
             norms = np.linalg.norm(raw, axis=1)
             good = np.isfinite(norms) & (norms > 0)
-            rows = raw[good] / norms[good, None]
-            normal[ids[good]] += np.einsum("mi,mj->mij", rows, rows)
-        seen[ids[np.all(np.isfinite(rays), axis=1)]] += 1
+            unit = raw[good] / norms[good, None]
+            products[good] += unit[:, :, None] * unit[:, None, :]
+        _add_by_id(normal, rows.ids, products)
+        np.add.at(seen, rows.ids[np.all(np.isfinite(rays), axis=1)], 1)
     enough = np.flatnonzero(seen >= 2)
     if not enough.size:
         return points
@@ -179,22 +211,30 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     enough = enough[keep]
     normalised = homogeneous[keep, :3] / homogeneous[keep, 3:]
     points[enough] = centre + scale * normalised
+    stacks = [(K, dist, rows, rows.poses[:, :3, :3][rows.view], rows.poses[:, :3, 3][rows.view])
+              for K, dist, rows in groups]
     for _ in range(5):
         JtJ, Jtr = np.zeros((n, 3, 3)), np.zeros((n, 3))
-        for K, dist, camera_T_world, px, ids in usable:
-            good = np.isfinite(points[ids, 0])
+        for K, dist, rows, rotations, translations in stacks:
+            good = np.isfinite(points[rows.ids, 0])
             if not good.any():
                 continue
-            rvec, _ = cv2.Rodrigues(camera_T_world[:3, :3])
-            proj, d = cv2.projectPoints(points[ids[good]].reshape(-1, 1, 3), rvec,
-                                        camera_T_world[:3, 3], K,
-                                        np.zeros(5) if dist is None else dist)
-            # d(pixel)/d(point): the tvec columns times R, for a point in the world frame.
-            J = d[:, 3:6].reshape(-1, 2, 3) @ camera_T_world[:3, :3]
-            r = proj.reshape(-1, 2) - np.asarray(px, float)[good]
+            R, t = (rotations, translations) if good.all() else (rotations[good],
+                                                                  translations[good])
+            in_camera = (R * points[rows.ids[good]][:, None, :]).sum(axis=2) + t
+            # Projected from the camera frame (rvec = tvec = 0): the tvec columns of the
+            # Jacobian are d(pixel)/d(camera point); times R for a point in the world frame.
+            proj, d = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                        K, np.zeros(5) if dist is None else dist)
+            D = d[:, 3:6].reshape(-1, 2, 3)
+            J = (D[:, :, :, None] * R[:, None, :, :]).sum(axis=2)
+            r = proj.reshape(-1, 2) - rows.pixels[good]
             fine = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(r), axis=1)
-            JtJ[ids[good][fine]] += np.einsum("mki,mkj->mij", J[fine], J[fine])
-            Jtr[ids[good][fine]] += np.einsum("mki,mk->mi", J[fine], r[fine])
+            ids = rows.ids[good][fine]
+            J, r = J[fine], r[fine]
+            _add_by_id(JtJ, ids, J[:, 0, :, None] * J[:, 0, None, :]
+                       + J[:, 1, :, None] * J[:, 1, None, :])
+            _add_by_id(Jtr, ids, J[:, 0] * r[:, :1] + J[:, 1] * r[:, 1:])
         active = np.flatnonzero(np.isfinite(points[:, 0]))
         if not active.size:
             break
@@ -208,6 +248,46 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         if not step.size or np.abs(step).max() < 1e-10:
             break
     return points
+
+
+def _add_by_id(target: np.ndarray, ids: np.ndarray, values: np.ndarray) -> None:
+    """``target[ids] += values`` with repeated ids (np.add.at's sum to rounding), by a
+    stable sort and one reduceat."""
+    if not len(ids):
+        return
+    order = np.argsort(ids, kind="stable")
+    ordered = ids[order]
+    starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    target[ordered[starts]] += np.add.reduceat(values[order], starts, axis=0)
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Every corner of a group of views, one row each: pixels (m, 2), point ids (m,),
+    the index of its view (m,) into poses (v, 4, 4) camera_T_world."""
+
+    pixels: np.ndarray
+    ids: np.ndarray
+    view: np.ndarray
+    poses: np.ndarray
+
+
+def _lens_groups(views):
+    """Consecutive views through the same K and dist, as [(K, dist, [views])]."""
+    groups = []
+    for v in views:
+        if groups and groups[-1][0] is v[0] and groups[-1][1] is v[1]:
+            groups[-1][2].append(v)
+        else:
+            groups.append((v[0], v[1], [v]))
+    return groups
+
+
+def _rows_of(views) -> _Rows:
+    return _Rows(np.concatenate([np.asarray(v[3], float).reshape(-1, 2) for v in views]),
+                 np.concatenate([np.asarray(v[4]) for v in views]),
+                 np.repeat(np.arange(len(views)), [len(v[4]) for v in views]),
+                 np.array([v[2] for v in views], float))
 
 
 def left_out(views_per_point: np.ndarray, points: np.ndarray) -> int:
