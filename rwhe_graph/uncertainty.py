@@ -5,9 +5,10 @@ reports a covariance conditional on them; when calibrateCamera estimated them fr
 same images, their error moves every board pose A_i the same way and bounds Z from
 below (the trust study: 0.2 deg / 1.2 mm, sigmas covering 0-6% of trials).  Here the
 intrinsics are moved along each principal direction of their covariance by one sigma
-each way, the board poses solved again by PnP and the method solved again from its own
-answer; the spread of the answers is added to the covariance (first order:
-Sigma += sum_j g_j g_j^T, g_j the half-difference along direction j).
+each way, the board poses solved again by PnP (not for a method that does without them,
+``Method.resolve``) and the method solved again from its own answer; the spread of the
+answers is added to the covariance (first order: Sigma += sum_j g_j g_j^T, g_j the
+half-difference along direction j).
 """
 
 from __future__ import annotations
@@ -32,8 +33,9 @@ MIN_DIRECTION_SHARE = 1e-6
 STEPS = (1.0, 0.1, 0.01)
 
 
-def _with_intrinsics(problem, d: int, vector: np.ndarray):
-    """The problem with camera d's Cal3DS2 vector changed and its board poses re-solved."""
+def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True):
+    """The problem with camera d's Cal3DS2 vector changed and (``pnp``) its board poses
+    solved again."""
     cam = problem.cameras[d]
     fx, fy, s, u0, v0, k1, k2, p1, p2 = vector
     K = np.array([[fx, s, u0], [0.0, fy, v0], [0.0, 0.0, 1.0]])
@@ -43,7 +45,7 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray):
     cameras[d] = Camera(cam.name, cam.image_size, K, dist, cam.intrinsics_from)
     points = problem.board.points
     poses = {}
-    for i, stop in enumerate(problem.stops):
+    for i, stop in enumerate(problem.stops if pnp else []):
         obs = stop.observations.get(cam.name)
         if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
             poses[i] = solve_pnp(points[obs.point_ids], obs.corners, K, dist)
@@ -69,10 +71,10 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
     warnings = []
 
     def answer(d, vector):
-        moved = _with_intrinsics(problem, d, vector)
+        moved = _with_intrinsics(problem, d, vector, pnp=entry.resolve is None)
         moved_inp = MethodInput(moved, loops_of(moved), (solution.X, list(solution.Zs)),
                                 inp.weights, inp.options, False, False)
-        return _tangent(entry.solve(moved_inp), base)
+        return _tangent((entry.resolve or entry.solve)(moved_inp), base)
 
     for d, cam in enumerate(problem.cameras):
         if cam.intrinsics_from != "calibrateCamera":

@@ -64,6 +64,9 @@ class Method:
     reference : where it comes from (paper equations)
     holds_intrinsics : it takes the intrinsics as exact, so that calibrateCamera's own
         uncertainty must be carried into its covariance afterwards (:mod:`..uncertainty`)
+    resolve : MethodInput -> Solution from ``inp.start`` (its own answer) with other
+        intrinsics, without the board poses (the carry then skips PnP); None: ``solve``
+        on board poses solved again
     """
 
     name: str
@@ -76,6 +79,7 @@ class Method:
     options: tuple[Option, ...] = ()
     reference: str = ""
     holds_intrinsics: bool = False
+    resolve: Callable[[MethodInput], Solution] | None = None
 
 
 @dataclass(frozen=True)

@@ -71,7 +71,8 @@ def _chain(inp: MethodInput, refine: bool) -> Solution:
 METHODS = [
     Method("rp1", "reprojection error of every corner through Z B_i X^-1, intrinsics fixed;"
            " starts from c2", "reprojection", "paper", lambda inp: _chain(inp, False),
-           needs_corners=True, reference="Eq. 16", holds_intrinsics=True),
+           needs_corners=True, reference="Eq. 16", holds_intrinsics=True,
+           resolve=lambda inp: solve_reprojection(inp, inp.start, False, False, False)),
     Method("rp2", "as rp1, each camera's intrinsics refined (Cal3DS2); starts from rp1",
            "reprojection", "paper", lambda inp: _chain(inp, True), needs_corners=True,
            reference="Eq. 17"),
