@@ -1,3 +1,5 @@
+import contextlib
+import io
 import json
 import os
 import tempfile
@@ -43,3 +45,16 @@ def rendered_small(tmp_path_factory):
                        robot_rotation_noise_deg=0.02, robot_translation_noise_mm=0.2, seed=11)
     write_rendered(cfg, folder)
     return folder
+
+
+def run_cli(*args):
+    """``rwhe ARGS`` in this process: (exit code, stdout, stderr)."""
+    from rwhe_graph.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code
+    return code, out.getvalue(), err.getvalue()

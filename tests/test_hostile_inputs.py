@@ -2,8 +2,6 @@
 gives exit 0, or exit 2 with one ``rwhe: error:`` line that says what to fix; never a
 crash, a hang, a traceback or an internal error.  Outputs: tests/test_outputs.py."""
 
-import contextlib
-import io
 import json
 import os
 import shutil
@@ -17,21 +15,11 @@ import pytest
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.readers import load_dataset
 
-from conftest import SAMPLE, SHARED_DATASETS
+from conftest import SAMPLE, SHARED_DATASETS, run_cli
 from fuzzing import paper_subset, pose_only
 
 
-def cli(*args):
-    """``rwhe ARGS`` in this process: (exit code, stdout, stderr)."""
-    from rwhe_graph.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main([str(a) for a in args])
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
+cli = run_cli
 
 
 def run(*args, timeout=120):

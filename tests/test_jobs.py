@@ -4,7 +4,6 @@ One 2-worker LocalCluster (127.0.0.1, no dashboard) serves the module; runs thro
 use --scheduler, and one subprocess run per command starts its own default cluster.
 """
 
-import contextlib
 import csv
 import io
 import json
@@ -15,10 +14,11 @@ import sys
 import pytest
 
 from rwhe_graph import experiment
-from rwhe_graph.cli import main
 from rwhe_graph.jobs import Failed, runner
 from rwhe_graph.readers import native
 from rwhe_graph.simulate import shah_protocol
+
+from conftest import run_cli
 
 distributed = pytest.importorskip("distributed")
 
@@ -36,15 +36,7 @@ def scheduler():
         cluster.close()
 
 
-def call(*args):
-    """``rwhe ARGS`` in this process: (exit status, stdout, stderr)."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main([str(a) for a in args])
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
+call = run_cli
 
 
 def run(*args):

@@ -16,6 +16,7 @@ from rwhe_graph.readers import (READERS, csv_poses, easy_handeye, load_dataset, 
 from rwhe_graph.simulate import shah_protocol
 
 from conftest import ROOT
+from fuzzing import write_bag
 
 BOARD = {"type": "chessboard", "rows": 6, "cols": 8, "square": 25.0}
 
@@ -127,88 +128,6 @@ def test_readers_recognise_only_their_own_layout(problem, tmp_path):
 
 # -- ROS bags ------------------------------------------------------------------------
 
-def _ros_messages(typestore, problem, ros1: bool, frames_per_stop: int, moving: int):
-    """(topic, msgtype, time ns, message) of a recording of ``problem``: the hand through
-    base -> link1 (static) -> tool0 (moving), and images."""
-    from rosbags.typesys.stores.ros2_humble import (builtin_interfaces__msg__Time as Time,
-                                                    geometry_msgs__msg__Quaternion as Quat,
-                                                    geometry_msgs__msg__Transform as Tr,
-                                                    geometry_msgs__msg__TransformStamped as TS,
-                                                    geometry_msgs__msg__Vector3 as Vec)
-    T = typestore.types
-
-    def header(t, frame):
-        stamp = Time(sec=int(t), nanosec=round((t % 1) * 1e9))
-        if ros1:
-            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
-        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
-
-    def transform(t, parent, child, pose_mm):
-        from rwhe_graph.geometry import rotation_to_quaternion
-        w, x, y, z = rotation_to_quaternion(pose_mm[:3, :3])
-        tx, ty, tz = pose_mm[:3, 3] / 1000.0
-        return TS(header=header(t, parent), child_frame_id=child,
-                  transform=Tr(translation=Vec(x=tx, y=ty, z=tz), rotation=Quat(x=x, y=y, z=z,
-                                                                               w=w)))
-
-    base_T_link = make_pose(cv2.Rodrigues(np.array([0.0, 0.0, 0.5]))[0], [0.0, 0.0, 300.0])
-    out = [("/tf_static", "tf2_msgs/msg/TFMessage", 0,
-            T["tf2_msgs/msg/TFMessage"](transforms=[transform(0.5, "base", "link1",
-                                                              base_T_link)]))]
-    t = 1.0
-    for k, stop in enumerate(problem.stops):
-        link_T_tool = invert(base_T_link) @ invert(stop.hand_T_base)
-        gray = cv2.imread(str(stop.observations["camera0"].image), cv2.IMREAD_GRAYSCALE)
-        for _ in range(moving if k else 0):  # moving between stops: tf changes, blur
-            wobble = make_pose(np.eye(3), np.random.default_rng(k).normal(scale=20, size=3))
-            out.append(("/tf", "tf2_msgs/msg/TFMessage", int(t * 1e9),
-                        T["tf2_msgs/msg/TFMessage"](transforms=[transform(
-                            t, "link1", "tool0", link_T_tool @ wobble)])))
-            out.append(("/cam/image", "sensor_msgs/msg/Image", int(t * 1e9),
-                        _image_msg(T, header(t, "cam"), cv2.blur(gray, (9, 9)), ros1)))
-            t += 0.1
-        for _ in range(frames_per_stop):
-            out.append(("/tf", "tf2_msgs/msg/TFMessage", int(t * 1e9),
-                        T["tf2_msgs/msg/TFMessage"](transforms=[transform(
-                            t + 0.004, "link1", "tool0", link_T_tool)])))
-            out.append(("/cam/image", "sensor_msgs/msg/Image", int(t * 1e9),
-                        _image_msg(T, header(t, "cam"), gray, ros1)))
-            t += 0.1
-    return out
-
-
-def _image_msg(T, header, gray, ros1):
-    return T["sensor_msgs/msg/Image"](header=header, height=gray.shape[0], width=gray.shape[1],
-                                       encoding="mono8", is_bigendian=0, step=gray.shape[1],
-                                       data=gray.ravel())
-
-
-def _write_bag(path, problem, ros1, frames_per_stop, moving):
-    from rosbags.typesys import Stores, get_typestore
-
-    typestore = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    if ros1:  # rosbags' ROS 1 store lacks tf2_msgs
-        from rosbags.typesys import get_types_from_msg
-        typestore.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
-                                              "tf2_msgs/msg/TFMessage"))
-    messages = _ros_messages(typestore, problem, ros1, frames_per_stop, moving)
-    if ros1:
-        from rosbags.rosbag1 import Writer
-        serialize = typestore.serialize_ros1
-        writer = Writer(path)
-    else:
-        from rosbags.rosbag2 import Writer
-        serialize = typestore.serialize_cdr
-        writer = Writer(path, version=9)
-    with writer:
-        connections = {}
-        for topic, msgtype, _, _ in messages:
-            if topic not in connections:
-                connections[topic] = writer.add_connection(topic, msgtype, typestore=typestore)
-        for topic, msgtype, stamp, msg in sorted(messages, key=lambda m: m[2]):
-            writer.write(connections[topic], stamp, serialize(msg, msgtype))
-
-
 @pytest.mark.parametrize("ros1", [False, True], ids=["ros2", "ros1"])
 def test_rosbag_stops_from_tf_and_images(problem, tmp_path, ros1):
     """A recording that stands still 4 frames at each stop and moves 2 frames between
@@ -218,7 +137,7 @@ def test_rosbag_stops_from_tf_and_images(problem, tmp_path, ros1):
     folder = tmp_path / "recording"
     folder.mkdir()
     bag = folder / "calib.bag" if ros1 else folder / "bag2"
-    _write_bag(bag, problem, ros1, frames_per_stop=4, moving=2)
+    write_bag(bag, problem, ros1, frames_per_stop=4, moving=2)
     (folder / "rwhe.json").write_text(json.dumps(
         {"board": BOARD, "base_frame": "base", "hand_frame": "tool0",
          "image_topic": "/cam/image", "tolerance": 0.01}))

@@ -7,8 +7,6 @@ NaN / inf / 1e308 numbers, wrong types, deep nesting and YAML alias bombs, a tru
 bag; plus ``--output`` onto a file a layout reads, and ``rwhe check`` / ``rwhe convert``
 on every layout."""
 
-import contextlib
-import io
 import json
 import os
 import shutil
@@ -22,6 +20,7 @@ from rwhe_graph.errors import CalibrationError
 from rwhe_graph.readers import load_dataset
 
 import fuzzing
+from conftest import run_cli
 
 LAYOUTS = list(fuzzing.FOREIGN)
 #: Each layout's main file (the robot poses), relative to its folder.
@@ -69,17 +68,7 @@ def refused(folder, *needles, seconds=10.0, **settings) -> str:
     return message
 
 
-def cli(*args):
-    """``rwhe ARGS`` in this process: (exit code, stdout, stderr)."""
-    from rwhe_graph.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main([str(a) for a in args])
-        except SystemExit as exc:
-            code = exc.code
-    return code, out.getvalue(), err.getvalue()
+cli = run_cli
 
 
 def error_line(code, err, *needles) -> str:
