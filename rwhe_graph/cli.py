@@ -582,6 +582,23 @@ def _add_common_solve(parser) -> None:
                         " or eye-to-hand (cameras fixed, board on the hand)")
 
 
+def _add_calibration_options(parser, method_help: str) -> None:
+    """What `calibrate` and `calibrate-many` both take: the method and how it solves."""
+    from .detect import DISTORTION_MODELS
+    from .methods import METHODS
+
+    parser.add_argument("--method", default="auto", choices=["auto", *METHODS],
+                        metavar="METHOD", help=method_help)
+    _add_common_solve(parser)
+    _add_allow_outside(parser)
+    parser.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
+                        help="lens model for intrinsic calibration (default k1k2p1p2 ="
+                        " Cal3DS2)")
+    parser.add_argument("--no-weights", action="store_true",
+                        help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
+    _add_method_options(parser)
+
+
 def _add_method_options(parser) -> None:
     """Every method's own options (``--geodesic-sigmas``, ``--robot-noise``, ...)."""
     from .methods import METHODS
@@ -641,18 +658,11 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
                          " (world_T_base) and every Z (camera_T_hand); prints a summary.",
                          epilog=_methods_epilog())
     cal.add_argument("dataset", help="dataset folder (native dataset.json or the paper's layout)")
-    cal.add_argument("--method", default="auto", choices=["auto", *METHODS], metavar="METHOD",
-                     help="one of the methods listed below; default auto: joint on datasets"
-                     " with images (or corners), c2-separable on robot and board poses alone")
     cal.add_argument("-o", "--output", metavar="FILE",
                      help="write the result JSON here (atomically)")
-    _add_common_solve(cal)
-    _add_allow_outside(cal)
-    cal.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
-                     help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
-    cal.add_argument("--no-weights", action="store_true",
-                     help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
-    _add_method_options(cal)
+    _add_calibration_options(cal, "one of the methods listed below; default auto: joint on"
+                             " datasets with images (or corners), c2-separable on robot and"
+                             " board poses alone")
     cal.add_argument("--jobs", type=int, default=None, metavar="N",
                      help="processes that search the images (default: every core)")
     cal.add_argument("--online", action="store_true",
@@ -683,15 +693,7 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     many.add_argument("--output-dir", metavar="OUT", required=True,
                       help="write <name>/result.json per dataset and summary.csv,"
                       " summary.json here; made if missing")
-    many.add_argument("--method", default="auto", choices=["auto", *METHODS], metavar="METHOD",
-                      help="as for rwhe calibrate (default auto)")
-    _add_common_solve(many)
-    _add_allow_outside(many)
-    many.add_argument("--distortion", default="k1k2p1p2", choices=sorted(DISTORTION_MODELS),
-                      help="lens model for intrinsic calibration (default k1k2p1p2 = Cal3DS2)")
-    many.add_argument("--no-weights", action="store_true",
-                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
-    _add_method_options(many)
+    _add_calibration_options(many, "as for rwhe calibrate (default auto)")
     many.add_argument("--jobs", type=_bounded(int, 1, 256, "a whole number"), default=None,
                       metavar="N", help="datasets calibrated at once: worker processes of the"
                       " local cluster (default: every core; 1 runs them in this process)")
