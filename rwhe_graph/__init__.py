@@ -36,7 +36,8 @@ from .builders import (ImageCorners, Loop, add_intrinsics, add_joint_reprojectio
                        loop_noise_models, pose_values)
 from .calibrate import calibrate
 from .covariance import pose_covariances
-from .detect import find_target, solve_pnp
+from .detect import solve_pnp
+from .search import find_target
 from .init import closed_form_start, opencv_robot_world_hand_eye, starting_point
 from .measurements import corner_images, loops_of, loops_per_camera
 from .errors import CalibrationError

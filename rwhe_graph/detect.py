@@ -17,13 +17,11 @@ import cv2
 import numpy as np
 
 from . import images
-from .checks import shown
 from .errors import CalibrationError
 from .geometry import make_pose
 from .limits import MAX_TRANSLATION
 from .problem import MIN_STOPS, Camera, Problem, Stop
-from .search import common_image_size, search_all
-from .targets import Detection, Target
+from .search import common_image_size, cv_message, search_all
 
 DISTORTION_MODELS = {
     "k1k2p1p2": cv2.CALIB_FIX_K3,
@@ -65,23 +63,6 @@ def read_gray(image_path: Path) -> np.ndarray:
     return images.read_gray(image_path)
 
 
-def find_target(image_path: Path, target: Target) -> tuple[Detection | None, tuple[int, int]]:
-    """The target's points found in one image (or None), and the image's (width, height)."""
-    gray = read_gray(image_path)
-    try:
-        found = target.detect(gray)
-    except cv2.error as exc:
-        raise CalibrationError(f"{shown(image_path)}: the {target.describe()} detector failed"
-                               f" on this image ({_cv_message(exc)})") from None
-    return found, (gray.shape[1], gray.shape[0])
-
-
-def _cv_message(exc: cv2.error) -> str:
-    """OpenCV's one-line reason, without its source file and line."""
-    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else "OpenCV error"
-    return text.split(") ", 1)[-1] if text.startswith("OpenCV(") else text
-
-
 def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:
     """camera_T_world (4, 4) of a planar target from (k, 3) points and their (k, 2) pixels
     (IPPE, then LM refinement); dataset units."""
@@ -97,7 +78,7 @@ def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:
             raise CalibrationError("PnP found no pose")
         rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
     except cv2.error as exc:
-        raise CalibrationError(f"PnP failed ({_cv_message(exc)})") from None
+        raise CalibrationError(f"PnP failed ({cv_message(exc)})") from None
     if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
         raise CalibrationError("PnP gave a pose with NaN or infinite entries")
     camera_T_world = make_pose(cv2.Rodrigues(rvec)[0], tvec)
@@ -128,7 +109,7 @@ def calibrate_intrinsics(views, image_size, distortion="k1k2p1p2"):
         rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, tuple(image_size), None, None,
                                                          flags=DISTORTION_MODELS[distortion])
     except cv2.error as exc:
-        raise CalibrationError(f"calibrateCamera failed ({_cv_message(exc)})") from None
+        raise CalibrationError(f"calibrateCamera failed ({cv_message(exc)})") from None
     if not (np.all(np.isfinite(K)) and np.all(np.isfinite(dist)) and np.isfinite(rms)):
         raise CalibrationError("calibrateCamera gave NaN or infinite intrinsics")
     per_view = [view_rms(points, pixels, K, dist, make_pose(cv2.Rodrigues(r)[0], t))

@@ -54,8 +54,7 @@ import numpy as np
 from . import checks
 from .builders import (ImageCorners, add_joint_reprojection_factors, add_robot_priors,
                        add_skew_priors, calibration_of)
-from .detect import (DISTORTION_MODELS, calibrate_intrinsics, find_target, fit_bound,
-                     solve_pnp, view_rms)
+from .detect import DISTORTION_MODELS, calibrate_intrinsics, fit_bound, solve_pnp, view_rms
 from .errors import CalibrationError
 from .frames import Mount, mount as mount_named, reframe
 from .geometry import orthonormalize, rotation_problem
@@ -64,6 +63,7 @@ from .keys import KEYS
 from .methods.joint import pixel_noise_per_camera
 from .metrics import chain_camera_T_world, project
 from .problem import MIN_STOPS, Camera, Observation, Problem, Stop
+from .search import find_target
 from .solvers import levenberg_marquardt
 from .targets import Detection, Target
 

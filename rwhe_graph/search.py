@@ -18,6 +18,8 @@ from pathlib import Path
 
 import cv2
 
+from . import images
+from .checks import shown
 from .errors import CalibrationError
 from .targets import Detection, Target
 
@@ -50,10 +52,25 @@ def default_jobs() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def find_target(image_path: Path, target: Target) -> tuple[Detection | None, tuple[int, int]]:
+    """The target's points found in one image (or None), and the image's (width, height)."""
+    gray = images.read_gray(image_path)
+    try:
+        found = target.detect(gray)
+    except cv2.error as exc:
+        raise CalibrationError(f"{shown(image_path)}: the {target.describe()} detector failed"
+                               f" on this image ({cv_message(exc)})") from None
+    return found, (gray.shape[1], gray.shape[0])
+
+
+def cv_message(exc: cv2.error) -> str:
+    """OpenCV's one-line reason, without its source file and line."""
+    text = str(exc).strip().splitlines()[-1] if str(exc).strip() else "OpenCV error"
+    return text.split(") ", 1)[-1] if text.startswith("OpenCV(") else text
+
+
 def find_in_image(target: Target, path: Path) -> Found:
     """The target in one image file, checked by the target's own rules."""
-    from .detect import find_target
-
     detection, size = find_target(path, target)
     if detection is None:
         return Found(None, size)
