@@ -37,46 +37,68 @@ def intrinsics_vector(calibration) -> np.ndarray:
     return out
 
 
+class Lens:
+    """OpenCV's k1 k2 p1 p2 [k3] model on normalised points (x, y): the distorted point
+    and, on demand, its derivatives - the one place that writes the lens out."""
+
+    def __init__(self, k: np.ndarray, x: np.ndarray, y: np.ndarray, k3: float = 0.0):
+        _, _, _, _, _, k1, k2, p1, p2 = k
+        self.k, self.k3, self.x, self.y = k, k3, x, y
+        self.xx, self.yy, self.xy = x * x, y * y, x * y
+        self.r2 = r2 = self.xx + self.yy
+        self.g = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
+        self.xd = x * self.g + 2 * p1 * self.xy + p2 * (r2 + 2 * self.xx)
+        self.yd = y * self.g + p1 * (r2 + 2 * self.yy) + 2 * p2 * self.xy
+
+    def pixels_into(self, out: np.ndarray) -> np.ndarray:
+        fx, fy, s, u0, v0 = self.k[:5]
+        out[:, 0] = fx * self.xd + s * self.yd + u0
+        out[:, 1] = fy * self.yd + v0
+        return out
+
+    def by_normalised(self):
+        """d(pixel)/d(x, y) as (a00, a01, a10, a11) (entries written out: tiny per-corner
+        matrix products are slow in numpy)."""
+        fx, fy, s, _, _, k1, k2, p1, p2 = self.k
+        x, y, r2 = self.x, self.y, self.r2
+        dg = 2 * (k1 + r2 * (2 * k2 + 3 * self.k3 * r2))  # 2 dg/dr2
+        dxd_dx = self.g + dg * self.xx + 2 * p1 * y + 6 * p2 * x
+        dxd_dy = dg * self.xy + 2 * p1 * x + 2 * p2 * y  # = dyd_dx for this model
+        dyd_dy = self.g + dg * self.yy + 6 * p1 * y + 2 * p2 * x
+        return (fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy, fy * dxd_dy, fy * dyd_dy)
+
+    def by_intrinsics(self, sign: float = 1.0) -> np.ndarray:
+        """d(pixel)/d(fx, fy, s, u0, v0, k1, k2, p1, p2), (m, 2, 9), times ``sign``."""
+        fx, fy, s = self.k[:3]
+        x, y, r2, xx, yy, xy = self.x, self.y, self.r2, self.xx, self.yy, self.xy
+        d_k = np.zeros((len(x), 2, 9))
+        d_k[:, 0, 0], d_k[:, 0, 2], d_k[:, 0, 3] = sign * self.xd, sign * self.yd, sign
+        d_k[:, 1, 1], d_k[:, 1, 4] = sign * self.yd, sign
+        r4 = r2 * r2
+        for j, (dx, dy) in enumerate(((x * r2, y * r2), (x * r4, y * r4),
+                                      (2 * xy, r2 + 2 * yy), (r2 + 2 * xx, 2 * xy))):
+            d_k[:, 0, 5 + j] = sign * (fx * dx + s * dy)
+            d_k[:, 1, 5 + j] = sign * (fy * dy)
+        return d_k
+
+
 def project_with_jacobians(k: np.ndarray, camera_t_points: np.ndarray, k3: float = 0.0,
                            jacobians: bool = True):
     """Pixels (m, 2); with ``jacobians`` also d(pixel)/d(point) (m, 2, 3) and d/dk (m, 2, 9)."""
-    fx, fy, s, u0, v0, k1, k2, p1, p2 = k
     X, Y, Z = camera_t_points.T
     x, y = X / Z, Y / Z
-    xx, yy, xy = x * x, y * y, x * y
-    r2 = xx + yy
-    g = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
-    xd = x * g + 2 * p1 * xy + p2 * (r2 + 2 * xx)
-    yd = y * g + p1 * (r2 + 2 * yy) + 2 * p2 * xy
-    pixels = np.empty((len(x), 2))
-    pixels[:, 0] = fx * xd + s * yd + u0
-    pixels[:, 1] = fy * yd + v0
+    lens = Lens(k, x, y, k3)
+    pixels = lens.pixels_into(np.empty((len(x), 2)))
     if not jacobians:
         return pixels
-    # Entries written out: tiny per-corner matrix products are slow in numpy.
-    dg = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))  # 2 dg/dr2
-    dxd_dx = g + dg * xx + 2 * p1 * y + 6 * p2 * x
-    dxd_dy = dg * xy + 2 * p1 * x + 2 * p2 * y
-    dyd_dx = dg * xy + 2 * p1 * x + 2 * p2 * y
-    dyd_dy = g + dg * yy + 6 * p1 * y + 2 * p2 * x
-    a00, a01 = fx * dxd_dx + s * dyd_dx, fx * dxd_dy + s * dyd_dy
-    a10, a11 = fy * dyd_dx, fy * dyd_dy
+    a00, a01, a10, a11 = lens.by_normalised()
     inv_z = 1 / Z
     d_point = np.empty((len(x), 2, 3))
     d_point[:, 0, 0], d_point[:, 0, 1] = a00 * inv_z, a01 * inv_z
     d_point[:, 0, 2] = -(a00 * x + a01 * y) * inv_z
     d_point[:, 1, 0], d_point[:, 1, 1] = a10 * inv_z, a11 * inv_z
     d_point[:, 1, 2] = -(a10 * x + a11 * y) * inv_z
-    d_k = np.zeros((len(x), 2, 9))
-    d_k[:, 0, 0], d_k[:, 0, 2], d_k[:, 0, 3] = xd, yd, 1.0
-    d_k[:, 1, 1], d_k[:, 1, 4] = yd, 1.0
-    r4 = r2 * r2
-    dx_k = (x * r2, x * r4, 2 * xy, r2 + 2 * xx)   # d x_d / d(k1, k2, p1, p2)
-    dy_k = (y * r2, y * r4, r2 + 2 * yy, 2 * xy)   # d y_d / d(k1, k2, p1, p2)
-    for j in range(4):
-        d_k[:, 0, 5 + j] = fx * dx_k[j] + s * dy_k[j]
-        d_k[:, 1, 5 + j] = fy * dy_k[j]
-    return pixels, d_point, d_k
+    return pixels, d_point, lens.by_intrinsics()
 
 
 def _cross_rows(rows: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from .reprojection import (CALIBRATION_READERS, CheiralityError, _reader_for,
+from .reprojection import (CALIBRATION_READERS, CheiralityError, Lens, _reader_for,
                            intrinsics_vector)
 
 
@@ -143,39 +143,29 @@ def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageSta
     camera_T_world = camera_T_hand @ np.asarray(hand_T_bases) @ _inverse(world_T_base)
     R_c = np.ascontiguousarray(camera_T_world[:, :3, :3].transpose(0, 2, 1))
     cam = stack.rotate(R_c, stack.points) + stack.repeat(camera_T_world[:, :3, 3])
-    fx, fy, s, u0, v0, k1, k2, p1, p2 = k
     X, Y, Z = cam.T
     behind = Z <= 0
     any_behind = bool(behind.any())
     x, y = X / Z, Y / Z
-    xx, yy, xy = x * x, y * y, x * y
-    r2 = xx + yy
-    g = 1 + r2 * (k1 + r2 * (k2 + k3 * r2))
-    xd = x * g + 2 * p1 * xy + p2 * (r2 + 2 * xx)
-    yd = y * g + p1 * (r2 + 2 * yy) + 2 * p2 * xy
-    residual = np.empty((len(x), 2))
-    np.subtract(stack.corners[:, 0], fx * xd + s * yd + u0, out=residual[:, 0])
-    np.subtract(stack.corners[:, 1], fy * yd + v0, out=residual[:, 1])
+    lens = Lens(k, x, y, k3)
+    residual = np.subtract(stack.corners, lens.pixels_into(np.empty((len(x), 2))))
     if any_behind:
-        residual[behind] = 2.0 * fx
+        residual[behind] = 2.0 * k[0]
     behind_counts = np.bincount(stack.behind_image[behind], minlength=stack.n_images) \
         if any_behind else np.zeros(stack.n_images, int)
     residual = residual.reshape(-1)
     if not jacobians:
         return residual, behind_counts
     m = len(x)
-    dg = 2 * (k1 + r2 * (2 * k2 + 3 * k3 * r2))
-    dxd_dx = g + dg * xx + 2 * p1 * y + 6 * p2 * x
-    dxd_dy = dg * xy + 2 * p1 * x + 2 * p2 * y  # = dyd_dx for this lens model
-    dyd_dy = g + dg * yy + 6 * p1 * y + 2 * p2 * x
+    xx, yy, xy = lens.xx, lens.yy, lens.xy
+    a00, a01, a10, a11 = lens.by_normalised()
     inv_z = 1 / Z
     # A pixel row's derivative by the normalised point (x, y) is (a, b); by the camera
     # point p = Z (x, y, 1) it is (a, b, -(a x + b y)) / Z.  The residual's by a left
     # perturbation of the camera (p -> p + w x p + v) is [cross(d, p), -d] for that
     # row d, whose rotation part reduces to the entries below (Z cancels).
     J_c = np.empty((m, 2, 6))
-    for row, (a, b) in enumerate(((fx * dxd_dx + s * dxd_dy, fx * dxd_dy + s * dyd_dy),
-                                  (fy * dxd_dy, fy * dyd_dy))):
+    for row, (a, b) in enumerate(((a00, a01), (a10, a11))):
         J_c[:, row, 0] = b + b * yy + a * xy
         J_c[:, row, 1] = -(a + a * xx + b * xy)
         J_c[:, row, 2] = a * y - b * x
@@ -189,14 +179,7 @@ def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageSta
     d_b = stack.rotate(_adjoints(camera_T_hand @ np.asarray(hand_T_bases)), J_c)
     d_k = None
     if intrinsics:
-        d_k = np.zeros((m, 2, 9))
-        d_k[:, 0, 0], d_k[:, 0, 2], d_k[:, 0, 3] = -xd, -yd, -1.0
-        d_k[:, 1, 1], d_k[:, 1, 4] = -yd, -1.0
-        r4 = r2 * r2
-        for j, (dx, dy) in enumerate(((x * r2, y * r2), (x * r4, y * r4),
-                                      (2 * xy, r2 + 2 * yy), (r2 + 2 * xx, 2 * xy))):
-            d_k[:, 0, 5 + j] = -(fx * dx + s * dy)
-            d_k[:, 1, 5 + j] = -(fy * dy)
+        d_k = lens.by_intrinsics(-1.0)
         if any_behind:
             d_k[behind] = 0.0
         d_k = d_k.reshape(-1, 9)
