@@ -58,3 +58,15 @@ def run_cli(*args):
         except SystemExit as exc:
             code = exc.code
     return code, out.getvalue(), err.getvalue()
+
+
+def error_line(code, err, *needles) -> str:
+    """The contract for bad input: exit 2 and one ``rwhe: error:`` line holding each of
+    ``needles``, no traceback; returns the line."""
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("rwhe: error:"), err
+    assert "internal error" not in lines[0] and "Traceback" not in err, lines[0]
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]

@@ -357,10 +357,7 @@ def mutate_json(folder: Path, rng: random.Random) -> str:
         doc = {"value": value, "delete": {}, "wrap": [doc], "swap": list(doc) if isinstance(
             doc, dict) else {}, "deep": value, "extra": doc, "long": value}[how]
     else:
-        parent = doc
-        for key in where[:-1]:
-            parent = parent[key]
-        key = where[-1]
+        parent, key = _slot(doc, where)
         if how == "delete":
             del parent[key]
         elif how == "wrap":
@@ -375,6 +372,15 @@ def mutate_json(folder: Path, rng: random.Random) -> str:
             parent[key] = value
     path.write_text(json.dumps(doc, allow_nan=True, ensure_ascii=True))
     return f"json:{how}:{path.name}:{'/'.join(map(str, where))[:40]}"
+
+
+def _slot(doc, where):
+    """The container holding the value at path ``where`` in a JSON / YAML document, and
+    its key there."""
+    parent = doc
+    for key in where[:-1]:
+        parent = parent[key]
+    return parent, where[-1]
 
 
 def _png(width: int, height: int, value: int = 128) -> bytes:
@@ -513,10 +519,7 @@ def mutate_yaml(folder: Path, rng: random.Random) -> str:
         path.write_text(yaml.safe_dump(rng.choice(NASTY_VALUES)))
         return f"yaml:root:{path.name}"
     where = rng.choice(paths)
-    parent = doc
-    for key in where[:-1]:
-        parent = parent[key]
-    key = where[-1]
+    parent, key = _slot(doc, where)
     if how == "delete":
         del parent[key]
     elif how == "wrap":

@@ -15,7 +15,7 @@ import pytest
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.readers import load_dataset
 
-from conftest import SAMPLE, SHARED_DATASETS, run_cli
+from conftest import SAMPLE, SHARED_DATASETS, error_line, run_cli
 from fuzzing import paper_subset, pose_only
 
 
@@ -27,16 +27,6 @@ def run(*args, timeout=120):
     return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
                           capture_output=True, timeout=timeout,
                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
-
-
-def error_line(code, err, *needles) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("rwhe: error:"), err
-    assert "internal error" not in lines[0] and "Traceback" not in err, lines[0]
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

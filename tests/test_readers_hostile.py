@@ -20,7 +20,7 @@ from rwhe_graph.errors import CalibrationError
 from rwhe_graph.readers import load_dataset
 
 import fuzzing
-from conftest import run_cli
+from conftest import error_line, run_cli
 
 LAYOUTS = list(fuzzing.FOREIGN)
 #: Each layout's main file (the robot poses), relative to its folder.
@@ -69,16 +69,6 @@ def refused(folder, *needles, seconds=10.0, **settings) -> str:
 
 
 cli = run_cli
-
-
-def error_line(code, err, *needles) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert code == 2, err
-    assert len(lines) == 1 and lines[0].startswith("rwhe: error:"), err
-    assert "internal error" not in lines[0] and "Traceback" not in err, lines[0]
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 def _yaml_edit(path: Path, change):
