@@ -11,12 +11,10 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
 
-from . import images
 from .errors import CalibrationError
 from .geometry import make_pose
 from .limits import MAX_TRANSLATION
@@ -55,12 +53,6 @@ class DetectionReport:
     cameras: list[CameraReport]
     detection_s: float = 0.0
     intrinsics_s: float = 0.0
-
-
-def read_gray(image_path: Path) -> np.ndarray:
-    """(H, W) uint8 grey image; CalibrationError when it cannot be read (decoded from
-    bytes: see :mod:`.images`)."""
-    return images.read_gray(image_path)
 
 
 def solve_pnp(board_t_points, pixels, K, dist) -> np.ndarray:

@@ -48,7 +48,7 @@ from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_sk
 from ..covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
 from ..information import covariances, linearise, redundancy
-from ..information import standardised as standardised_all
+from ..information import standardised
 from ..keys import KEYS
 from ..measurements import require_stops
 from ..solvers import levenberg_marquardt
@@ -232,14 +232,6 @@ MAX_FLAGGED_SHARE = 0.3
 MIN_OUTLIER_RMS_PX = 0.25
 
 
-def standardised(f, cov, used: bool) -> float | None:
-    """Baarda's statistic of one linearised factor ``f``: e^T Q^-1 e with Q = I - A Sigma
-    A^T for a factor in the solution, I + A Sigma A^T for one left out (its predicted
-    residual); None when a factor in the solution has too little redundancy to test
-    (below MIN_TESTABLE_REDUNDANCY).  (Every factor at once: information.standardised.)"""
-    return standardised_all([f], cov, [used])[0]
-
-
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
     """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
     covariance of the graph without ``flags``): the new flags, with the evidence."""
@@ -253,9 +245,9 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
     out = Flags(tested_with=(_flag_sets(flags), _levels(noise), values, cov))
     tail = chi2_sf(PRIOR_BOUND, 6)
     tested = rows[:len(kept) + len(priors)]
-    statistics = standardised_all(tested, cov, [(im.stop, im.camera) not in flags.images
-                                                for im in kept]
-                                  + [i not in flags.stops for i in priors])
+    statistics = standardised(tested, cov, [(im.stop, im.camera) not in flags.images
+                                            for im in kept]
+                              + [i not in flags.stops for i in priors])
     for k, i in enumerate(priors):
         T = statistics[len(kept) + k]
         if T is not None and T > PRIOR_BOUND:
