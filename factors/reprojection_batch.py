@@ -27,8 +27,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from .reprojection import (CALIBRATION_READERS, CheiralityError, Lens, _reader_for,
-                           intrinsics_vector)
+from .reprojection import (CALIBRATION_DIMS, CALIBRATION_READERS, CheiralityError, Lens,
+                           _reader_for, intrinsics_vector)
 
 
 class ImageStack:
@@ -140,13 +140,28 @@ def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageSta
     ``C_i = Z B_i X^-1`` in the camera frame, J_c: Z Exp(xi) B X^-1 = Exp(Ad_Z xi) C and
     Z B (X Exp(xi))^-1 = Exp(-Ad_ZB xi) C, so d/dZ = J_c Ad_Z and d/dX = -J_c Ad_(Z B_i).
     """
+    out = _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack, k3, jacobians,
+                        intrinsics)
+    if not jacobians:
+        return out[0], out[-1]
+    residual, J_c, d_k, behind_counts = out
+    d_z = J_c @ _adjoints(camera_T_hand[None])[0]
+    d_b = stack.rotate(_adjoints(camera_T_hand @ np.asarray(hand_T_bases)), J_c)
+    return residual, np.negative(d_b, out=d_b), d_z, d_k, behind_counts
+
+
+def _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack, k3, jacobians,
+                  intrinsics):
+    """stack_residual's residual, behind counts and, with ``jacobians``, the Jacobian J_c
+    (2M, 6) by a left perturbation of each image's camera and d/dk (or None)."""
     camera_T_world = camera_T_hand @ np.asarray(hand_T_bases) @ _inverse(world_T_base)
     R_c = np.ascontiguousarray(camera_T_world[:, :3, :3].transpose(0, 2, 1))
     cam = stack.rotate(R_c, stack.points) + stack.repeat(camera_T_world[:, :3, 3])
-    X, Y, Z = cam.T
+    X, Y, Z = np.ascontiguousarray(cam.T)  # elementwise work on contiguous columns
     behind = Z <= 0
     any_behind = bool(behind.any())
-    x, y = X / Z, Y / Z
+    inv_z = 1 / Z
+    x, y = X * inv_z, Y * inv_z
     lens = Lens(k, x, y, k3)
     residual = np.subtract(stack.corners, lens.pixels_into(np.empty((len(x), 2))))
     if any_behind:
@@ -159,7 +174,6 @@ def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageSta
     m = len(x)
     xx, yy, xy = lens.xx, lens.yy, lens.xy
     a00, a01, a10, a11 = lens.by_normalised()
-    inv_z = 1 / Z
     # A pixel row's derivative by the normalised point (x, y) is (a, b); by the camera
     # point p = Z (x, y, 1) it is (a, b, -(a x + b y)) / Z.  The residual's by a left
     # perturbation of the camera (p -> p + w x p + v) is [cross(d, p), -d] for that
@@ -174,16 +188,67 @@ def stack_residual(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageSta
         J_c[:, row, 5] = (a * x + b * y) * inv_z
     if any_behind:
         J_c[behind] = 0.0
-    J_c = J_c.reshape(-1, 6)
-    d_z = J_c @ _adjoints(camera_T_hand[None])[0]
-    d_b = stack.rotate(_adjoints(camera_T_hand @ np.asarray(hand_T_bases)), J_c)
     d_k = None
     if intrinsics:
         d_k = lens.by_intrinsics(-1.0)
         if any_behind:
             d_k[behind] = 0.0
         d_k = d_k.reshape(-1, 9)
-    return residual, np.negative(d_b, out=d_b), d_z, d_k, behind_counts
+    return residual, J_c.reshape(-1, 6), d_k, behind_counts
+
+
+def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack,
+                           k3=0.0, intrinsics=False, scale=1.0):
+    """The normal equations of :func:`stack_residual`'s rows times ``scale`` (a number, or
+    one per row): (J^T J (p, p), J^T e (p,), e^T e, behind counts (n,)) over
+    [X, Z] (p = 12) or [X, Z, k] (p = 21), without forming J.
+
+    Each image's rows are J_c,i [-Ad_(Z B_i), Ad_Z, ...], so per image only J_c,i^T J_c,i
+    (6 x 6) is needed: one batched product per run of images of equal count.
+    """
+    e, J_c, d_k, behind = _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack,
+                                        k3, True, intrinsics)
+    uniform = np.ndim(scale) == 0  # scale the sums, not the rows
+    if not uniform:
+        rows = np.reshape(scale, (-1, 1))
+        e, J_c = e * rows[:, 0], J_c * rows
+        d_k = None if d_k is None else d_k * rows
+    n = stack.n_images
+    G, g = np.empty((n, 6, 6)), np.empty((n, 6))
+    P = np.empty((n, 9, 6)) if intrinsics else None
+    for first, count, corners in stack.runs:
+        a, b = 2 * stack.offsets[first], 2 * stack.offsets[first + count]
+        block = J_c[a:b].reshape(count, 2 * corners, 6)
+        blockT = block.transpose(0, 2, 1)
+        G[first:first + count] = blockT @ block
+        g[first:first + count] = (blockT @ e[a:b].reshape(count, -1, 1))[..., 0]
+        if intrinsics:
+            P[first:first + count] = d_k[a:b].reshape(count, -1, 9).transpose(0, 2, 1) @ block
+    ad_z = _adjoints(camera_T_hand[None])[0]
+    ad = _adjoints(camera_T_hand @ np.asarray(hand_T_bases))
+    adT_G = ad.transpose(0, 2, 1) @ G
+    p = 21 if intrinsics else 12
+    information, gradient = np.empty((p, p)), np.empty(p)
+    # Sums over images of 6 x 6 products as one product of stacked blocks.
+    information[:6, :6] = adT_G.transpose(1, 0, 2).reshape(6, -1) @ ad.reshape(-1, 6)
+    information[:6, 6:12] = -adT_G.sum(0) @ ad_z
+    information[6:12, 6:12] = ad_z.T @ G.sum(0) @ ad_z
+    gradient[:6] = -(ad.reshape(-1, 6).T @ g.reshape(-1))
+    gradient[6:12] = ad_z.T @ g.sum(0)
+    if intrinsics:
+        information[12:, :6] = -(P.transpose(1, 0, 2).reshape(9, -1) @ ad.reshape(-1, 6))
+        information[12:, 6:12] = P.sum(0) @ ad_z
+        information[12:, 12:] = d_k.T @ d_k
+        gradient[12:] = d_k.T @ e
+        information[:12, 12:] = information[12:, :12].T
+    information[6:12, :6] = information[:6, 6:12].T
+    total = float(e @ e)
+    if uniform:
+        s2 = float(scale) ** 2
+        information *= s2
+        gradient *= s2
+        total *= s2
+    return information, gradient, total, behind
 
 
 def _inverse(a_T_b: np.ndarray) -> np.ndarray:
@@ -226,7 +291,8 @@ def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, 
                                     world_t_corners, corners_px, calibration=None,
                                     key_calibration=None, k3: float = 0.0,
                                     calibration_type=None,
-                                    cheirality: str = "penalize") -> gtsam.CustomFactor:
+                                    cheirality: str = "penalize",
+                                    reduced: bool = False) -> gtsam.CustomFactor:
     """All images of one camera, robot poses fixed, in one factor on (X, Z) [and K].
 
     Parameters
@@ -238,6 +304,13 @@ def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, 
     corners_px : list of (m_i, 2) - each image's detected points, pixels
     calibration, key_calibration, k3, calibration_type, cheirality : as for
         :func:`factors.make_reprojection_factor`
+    reduced : return the rows' square-root information form instead of the rows
+        (:func:`reduce_rows`): p + 1 rows for p unknowns instead of two per corner, the
+        same error and the same linearised cost, so gtsam's optimizer moves the same way
+        but handles a (p + 1) x p Jacobian instead of one with two rows per corner.
+        Needs a diagonal ``noise`` (whitened inside; the factor's own model is unit) and,
+        with ``key_calibration``, its ``calibration_type``.  Not for clustered covariances
+        or robust kernels, which need the rows.
 
     The error is the per-image factors' errors one after the other (image, corner, u/v).
     """
@@ -251,15 +324,19 @@ def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, 
     keys = [key_world_T_base, key_camera_T_hand] + \
         ([key_calibration] if key_calibration is not None else [])
 
-    def error(this, values, H):
-        world_T_base = values.atPose3(keys[0]).matrix()
-        camera_T_hand = values.atPose3(keys[1]).matrix()
+    def inputs(values):
         k, dim = intrinsics.read(values)
-        out = stack_residual(world_T_base, camera_T_hand, k, robot, stack, k3,
-                             jacobians=H is not None, intrinsics=dim > 0)
-        behind = out[-1]
+        return values.atPose3(keys[0]).matrix(), values.atPose3(keys[1]).matrix(), k, dim
+
+    def check(behind):
         if cheirality == "raise" and behind.any():
             _raise_behind(behind.sum())
+
+    def error(this, values, H):
+        world_T_base, camera_T_hand, k, dim = inputs(values)
+        out = stack_residual(world_T_base, camera_T_hand, k, robot, stack, k3,
+                             jacobians=H is not None, intrinsics=dim > 0)
+        check(out[-1])
         if H is None:
             return out[0]
         residual, d_x, d_z, d_k, _ = out
@@ -269,7 +346,69 @@ def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, 
             H[2] = d_k[:, :dim]
         return residual
 
-    return gtsam.CustomFactor(noise, keys, error)
+    if not reduced:
+        return gtsam.CustomFactor(noise, keys, error)
+    if not isinstance(noise, gtsam.noiseModel.Diagonal):
+        raise ValueError("a reduced factor needs a diagonal noise model (it whitens inside),"
+                         f" got {type(noise).__name__}")
+    sigmas = noise.sigmas()
+    scale = 1.0 / sigmas[0] if np.all(sigmas == sigmas[0]) else 1.0 / sigmas
+    p = 12 + _calibration_dim(key_calibration, calibration_type)
+
+    def reduced_error(this, values, H):
+        world_T_base, camera_T_hand, k, dim = inputs(values)
+        if H is None:
+            residual, behind = stack_residual(world_T_base, camera_T_hand, k, robot, stack,
+                                              k3)
+            check(behind)
+            out = np.zeros(p + 1)
+            out[p] = np.linalg.norm(residual * scale)
+            return out
+        information, gradient, total, behind = stack_normal_equations(
+            world_T_base, camera_T_hand, k, robot, stack, k3, intrinsics=dim > 0, scale=scale)
+        check(behind)
+        r, R = square_root_form(information[:p, :p], gradient[:p], total)
+        H[0], H[1] = R[:, :6], R[:, 6:12]
+        if dim:
+            H[2] = R[:, 12:]
+        return r
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(p + 1), keys, reduced_error)
+
+
+def _calibration_dim(key_calibration, calibration_type) -> int:
+    if key_calibration is None:
+        return 0
+    if calibration_type is None:
+        raise ValueError("a reduced factor with key_calibration needs its calibration_type")
+    return CALIBRATION_DIMS[calibration_type]
+
+
+def square_root_form(information: np.ndarray, gradient: np.ndarray, total: float):
+    """(r (p + 1,), R (p + 1, p)) with ``|R d + r|^2 = |J d + e|^2`` for every d, from the
+    normal equations J^T J, J^T e and e^T e of rows e, J: R's first p rows are the Cholesky
+    factor of J^T J, r's the gradient through it, and the last holds the part of e that no
+    step reaches.
+
+    A rank-deficient J^T J (a camera whose points all lie behind it has zero rows) falls
+    back to its eigen-decomposition, which keeps the same identity.
+    """
+    p = len(gradient)
+    R = np.zeros((p + 1, p))
+    try:
+        lower = np.linalg.cholesky(information)
+        R[:p] = lower.T
+        reach = np.linalg.solve(lower, gradient)
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(information)
+        keep = w > max(w[-1], 0.0) * 1e-13
+        root = np.sqrt(np.where(keep, w, 1.0))
+        R[:p] = np.where(keep, root, 0.0)[:, None] * V.T
+        reach = np.where(keep, V.T @ gradient / root, 0.0)
+    r = np.empty(p + 1)
+    r[:p] = reach
+    r[p] = np.sqrt(max(total - reach @ reach, 0.0))
+    return r, R
 
 
 class _SharedPass:
@@ -408,4 +547,5 @@ def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
 
 
 __all__ = ["ImageStack", "stack_residual", "make_camera_reprojection_factor",
+           "square_root_form", "stack_normal_equations",
            "make_shared_joint_reprojection_factors"]

@@ -179,19 +179,24 @@ def calibration_of(K: np.ndarray, dist: np.ndarray | None):
 def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[ImageCorners],
                              calibrations: list[tuple[gtsam.Cal3DS2, float]],
                              pixel_sigmas: list[float], refine_intrinsics: bool = False,
-                             keys: Keys = KEYS, per_camera: bool = False) -> None:
+                             keys: Keys = KEYS, per_camera: bool = False,
+                             reduced: bool = False) -> None:
     """One reprojection factor per image on (X, Z_d) [and K_d when refined].
 
     ``calibrations``: per camera (Cal3DS2, fixed k3), e.g. from :func:`calibration_of`;
     ``pixel_sigmas``: per camera, the corner noise in pixels (divide by sqrt(w_d) to
     weight cameras).  ``per_camera``: one factor per camera over all its images instead
     (:func:`factors.reprojection_batch.make_camera_reprojection_factor`): the same cost,
-    one vectorised evaluation per camera instead of one Python call per image.
+    one vectorised evaluation per camera instead of one Python call per image;
+    ``reduced`` (with ``per_camera``): each in its square-root information form, for
+    solving (the same steps; the rows are gone, so not for clustered covariances).
     """
     if per_camera:
         _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
-                                         refine_intrinsics, keys)
+                                         refine_intrinsics, keys, reduced)
         return
+    if reduced:
+        raise ValueError("reduced factors are per camera: pass per_camera=True")
     noises = {}  # by (camera, corners in view)
     for im in images:
         kwargs, k3 = _calibration(calibrations, im.camera, refine_intrinsics, keys)
@@ -201,7 +206,7 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
 
 
 def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
-                                     refine_intrinsics, keys) -> None:
+                                     refine_intrinsics, keys, reduced) -> None:
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
         kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
@@ -209,7 +214,7 @@ def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
         graph.add(make_camera_reprojection_factor(
             gtsam.noiseModel.Isotropic.Sigma(rows, pixel_sigmas[d]), keys.x, keys.z(d),
             [im.B for im in mine], [im.points for im in mine], [im.corners for im in mine],
-            k3=k3, **kwargs))
+            k3=k3, reduced=reduced, **kwargs))
 
 
 def reprojection_row_stops(images: list[ImageCorners], per_camera: bool = False

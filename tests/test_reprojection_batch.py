@@ -184,3 +184,112 @@ def test_shared_factors_solve_as_the_image_factors(rng):
     for key in (1, 2, 10, 15):
         np.testing.assert_allclose(results[0].atPose3(key).matrix(),
                                    results[1].atPose3(key).matrix(), atol=1e-8)
+
+
+def _camera_factor_args(images, noise):
+    return (noise, 1, 2, [im[2].matrix() for im in images], [im[0] for im in images],
+            [im[1] for im in images])
+
+
+def _hessian(factor, values, keys):
+    ordering = gtsam.Ordering()
+    for key in keys:
+        ordering.push_back(key)
+    linear = gtsam.GaussianFactorGraph()
+    linear.push_back(factor.linearize(values))
+    return linear.hessian(ordering)
+
+
+@pytest.mark.parametrize("calibration", [None, gtsam.Cal3DS2, gtsam.Cal3_S2])
+@pytest.mark.parametrize("diagonal", [False, True])
+@pytest.mark.parametrize("behind", [None, 2])
+def test_reduced_camera_factor_has_the_rows_normal_equations(rng, calibration, diagonal,
+                                                             behind):
+    """The reduced factor's error and linearised cost are those of the rows (with an image
+    behind the camera too), and its gradient is the numerical one of its own error (when
+    none is: behind, the residual is 2 fx with zero Jacobian rows, by design)."""
+    x, z, images = _images(rng, behind=behind)
+    rows = 2 * sum(len(im[0]) for im in images)
+    noise = gtsam.noiseModel.Diagonal.Sigmas(rng.uniform(0.5, 2.0, rows)) if diagonal \
+        else gtsam.noiseModel.Isotropic.Sigma(rows, 0.7)
+    cal = gtsam.Cal3_S2(600.0, 605.0, 0.3, 320.0, 240.0) if calibration is gtsam.Cal3_S2 \
+        else CAL
+    kwargs = {"key_calibration": 3, "calibration_type": calibration} if calibration \
+        else {"calibration": CAL}
+    args = _camera_factor_args(images, noise)
+    full = make_camera_reprojection_factor(*args, k3=0.01, **kwargs)
+    reduced = make_camera_reprojection_factor(*args, k3=0.01, reduced=True, **kwargs)
+    values = _values(x, z, cal=cal if calibration else None)
+    keys = (1, 2, 3) if calibration else (1, 2)
+    p = 12 + (cal.dim() if calibration else 0)
+    assert reduced.dim() == p + 1 and list(reduced.keys()) == list(keys)
+    np.testing.assert_allclose(reduced.error(values), full.error(values), rtol=1e-12)
+    (H, g), (H0, g0) = _hessian(reduced, values, keys), _hessian(full, values, keys)
+    np.testing.assert_allclose(H, H0, rtol=0, atol=1e-12 * np.abs(H0).max())
+    np.testing.assert_allclose(g, g0, rtol=0, atol=1e-12 * np.abs(g0).max())
+    if behind is not None:
+        return
+    # d error / d delta at 0 is J^T e = -g (gtsam's hessian() gives the information vector).
+    step = 1e-7
+    numeric = np.empty(p)
+    for j in range(p):
+        plus, minus = gtsam.VectorValues(), gtsam.VectorValues()
+        column = 0
+        for key in keys:
+            dim = 6 if key != 3 else cal.dim()
+            e = np.zeros(dim)
+            if column <= j < column + dim:
+                e[j - column] = step
+            plus.insert(key, e)
+            minus.insert(key, -e)
+            column += dim
+        numeric[j] = (reduced.error(values.retract(plus)) -
+                      reduced.error(values.retract(minus))) / (2 * step)
+    np.testing.assert_allclose(-g, numeric, rtol=1e-5, atol=1e-6 * np.abs(g).max())
+
+
+def test_reduced_camera_factor_solves_as_the_rows(rng):
+    """gtsam's LM ends at the same X and Z from the reduced factor as from the rows, and
+    with all corners of a camera behind it (zero rows) the reduced form still linearises."""
+    x, z, images = _images(rng, n=10, partial=True)
+    k = intrinsics_vector(CAL)
+    images = [(p, -reprojection_residual(x.matrix(), z.matrix(), k, b.matrix(), p,
+                                         np.zeros((len(p), 2))).reshape(-1, 2)
+               + rng.normal(scale=0.3, size=(len(p), 2)), b) for p, _, b in images]
+    rows = 2 * sum(len(im[0]) for im in images)
+    start = _values(x, z).retract(_delta(np.random.default_rng(5), _values(x, z)))
+    results = []
+    for reduced in (False, True):
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(make_camera_reprojection_factor(
+            *_camera_factor_args(images, gtsam.noiseModel.Isotropic.Sigma(rows, 0.3)),
+            calibration=CAL, reduced=reduced))
+        results.append(gtsam.LevenbergMarquardtOptimizer(graph, start).optimize())
+    for key in (1, 2):
+        np.testing.assert_allclose(results[0].atPose3(key).matrix(),
+                                   results[1].atPose3(key).matrix(), atol=1e-8)
+    flipped = _values(x, gtsam.Pose3(gtsam.Rot3.Rx(np.pi), np.zeros(3)) * z)
+    factor = make_camera_reprojection_factor(
+        *_camera_factor_args(images, gtsam.noiseModel.Isotropic.Sigma(rows, 0.3)),
+        calibration=CAL, reduced=True)
+    full = make_camera_reprojection_factor(
+        *_camera_factor_args(images, gtsam.noiseModel.Isotropic.Sigma(rows, 0.3)),
+        calibration=CAL)
+    np.testing.assert_allclose(factor.error(flipped), full.error(flipped), rtol=1e-12)
+    A, b = factor.linearize(flipped).jacobian()
+    assert np.all(np.isfinite(A)) and np.all(np.isfinite(b))
+    np.testing.assert_allclose(0.5 * b @ b, full.error(flipped), rtol=1e-9)
+
+
+def test_reduced_camera_factor_refuses_what_it_cannot_reduce(rng):
+    _, _, images = _images(rng)
+    rows = 2 * sum(len(im[0]) for im in images)
+    robust = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0),
+                                            gtsam.noiseModel.Isotropic.Sigma(rows, 1.0))
+    with pytest.raises(ValueError, match="diagonal noise model"):
+        make_camera_reprojection_factor(*_camera_factor_args(images, robust), calibration=CAL,
+                                        reduced=True)
+    with pytest.raises(ValueError, match="calibration_type"):
+        make_camera_reprojection_factor(
+            *_camera_factor_args(images, gtsam.noiseModel.Isotropic.Sigma(rows, 1.0)),
+            key_calibration=3, reduced=True)

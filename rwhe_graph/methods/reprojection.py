@@ -8,8 +8,8 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import (add_intrinsics, add_reprojection_factors, calibration_of, pose_values,
-                        reprojection_row_stops)
+from ..builders import (add_intrinsics, add_reprojection_factors, add_skew_priors,
+                        calibration_of, pose_values, reprojection_row_stops)
 from ..covariance import pose_covariances
 from ..keys import KEYS
 from ..measurements import require_stops
@@ -26,12 +26,19 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
     n = inp.n_cameras
     X0, Zs0 = start
     t0 = time.perf_counter()
-    graph = gtsam.NonlinearFactorGraph()
     initial = pose_values(X0, Zs0)
     calibrations = [calibration_of(c.K, c.dist) for c in inp.problem.cameras]
     sigmas = [PIXEL_SIGMA / np.sqrt(w) if w > 0 else np.inf for w in inp.image_weights()]
-    add_reprojection_factors(graph, inp.images, calibrations, sigmas, refine_intrinsics,
-                             per_camera=True)
+
+    def build(reduced):
+        graph = gtsam.NonlinearFactorGraph()
+        add_reprojection_factors(graph, inp.images, calibrations, sigmas, refine_intrinsics,
+                                 per_camera=True, reduced=reduced)
+        return graph
+
+    # The solve needs only each camera's normal equations (p + 1 rows, not two per corner);
+    # the clustered covariance needs the rows.
+    graph = build(reduced=True)
     extra = add_intrinsics(graph, initial, calibrations) if refine_intrinsics else []
     history: list = []
     report = levenberg_marquardt(graph, initial, on_iteration=history_recorder(history, n)
@@ -40,10 +47,14 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
     values = report.values
     # A stop's images share its robot pose error, which neither method models: cluster
     # by stop (the model-based sigma of rp2 covered 0 of 20 at 0.1 deg / 1 mm).
-    clusters = reprojection_row_stops(inp.images, per_camera=True)
-    cov = pose_covariances(graph, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
-                           sum(2 * len(im.corners) for im in inp.images),
-                           len(extra), clusters=clusters) if covariance else None
+    cov = None
+    if covariance:
+        rows = build(reduced=False)
+        if refine_intrinsics:
+            add_skew_priors(rows, calibrations)
+        cov = pose_covariances(rows, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
+                               sum(2 * len(im.corners) for im in inp.images), len(extra),
+                               clusters=reprojection_row_stops(inp.images, per_camera=True))
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={"rp2" if refine_intrinsics else "rp1": elapsed},
