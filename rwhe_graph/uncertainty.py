@@ -8,7 +8,9 @@ intrinsics are moved along each principal direction of their covariance by one s
 each way, the board poses solved again by PnP (not for a method that does without them,
 ``Method.resolve``) and the method solved again from its own answer; the spread of the
 answers is added to the covariance (first order: Sigma += sum_j g_j g_j^T, g_j the
-half-difference along direction j).
+half-difference along direction j).  A method that knows its own derivative by the
+intrinsics (``Method.intrinsics_sensitivity``, rp1) gives G directly: Sigma += G
+Sigma_K G^T, nothing solved again.
 """
 
 from __future__ import annotations
@@ -23,8 +25,12 @@ from .errors import CalibrationError
 from .measurements import loops_of
 from .problem import Camera
 
-#: Directions of the intrinsics whose sigma is below this share of the largest are
-#: left out (they move nothing measurable; PnP noise would dominate the difference).
+#: Directions of the intrinsics' correlation matrix whose eigenvalue is below this share
+#: of the largest are left out (combinations the data pin down; PnP noise would dominate
+#: the difference).  Scale-free: the intrinsics mix pixels and unitless distortion, and
+#: a cut on the covariance's own eigenvalues dropped the distortion directions (0.0005
+#: sigma against 3 px), which move X and Z as much as the others (half of X's carried
+#: translation sigma on a 2-camera simulation).
 MIN_DIRECTION_SHARE = 1e-6
 
 #: Step sizes tried, in sigmas: a poorly determined K (weak motions, few views) can leave
@@ -76,12 +82,21 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
                                 inp.weights, inp.options, False, False)
         return _tangent((entry.resolve or entry.solve)(moved_inp), base)
 
+    sensitivity = None if entry.intrinsics_sensitivity is None else \
+        entry.intrinsics_sensitivity(inp, solution)
     for d, cam in enumerate(problem.cameras):
         if cam.intrinsics_from != "calibrateCamera":
             continue
         sigma_k = intrinsics_covariance(problem, cam.name)[np.ix_(FREE_INTRINSICS,
                                                                      FREE_INTRINSICS)]
-        eigvals, eigvecs = np.linalg.eigh(sigma_k)
+        if sensitivity is not None:
+            G = sensitivity[d][:, FREE_INTRINSICS]
+            extra += G @ sigma_k @ G.T
+            continue
+        scale = np.sqrt(np.diag(sigma_k))
+        scale[scale == 0] = 1.0
+        eigvals, eigvecs = np.linalg.eigh(sigma_k / np.outer(scale, scale))
+        eigvecs = eigvecs * scale[:, None]  # sqrt(value) * column: one sigma along it
         k0 = np.asarray(calibration_of(cam.K, cam.dist)[0].vector())
         for value, direction in zip(eigvals, eigvecs.T):
             if value <= MIN_DIRECTION_SHARE * eigvals.max():

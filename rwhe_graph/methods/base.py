@@ -67,6 +67,10 @@ class Method:
     resolve : MethodInput -> Solution from ``inp.start`` (its own answer) with other
         intrinsics, without the board poses (the carry then skips PnP); None: ``solve``
         on board poses solved again
+    intrinsics_sensitivity : (MethodInput, Solution) -> per camera the (6 (1 + D), 9)
+        derivative of the answer (right tangents of X, Z_1..Z_D) by that camera's Cal3DS2
+        vector, from the method's own normal equations: the carry then solves nothing
+        again; None: the carry moves the intrinsics and solves again
     """
 
     name: str
@@ -80,6 +84,7 @@ class Method:
     reference: str = ""
     holds_intrinsics: bool = False
     resolve: Callable[[MethodInput], Solution] | None = None
+    intrinsics_sensitivity: Callable[[MethodInput, Solution], list[np.ndarray]] | None = None
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,37 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
                     calibrations=[values.atCal3DS2(k) for k in extra] if extra else None)
 
 
+def intrinsics_sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndarray]:
+    """d(X, Z_1..Z_D right tangents) / d(camera d's Cal3DS2 vector) at rp1's optimum.
+
+    The optimum keeps J_t^T e = 0 as the intrinsics k move, so dt = -(J_t^T J_t)^-1
+    J_t^T J_k dk (Gauss-Newton's normal equations with K a variable, as rp2 builds them,
+    at rp1's answer): first order, as the carry's re-solves are.
+    """
+    from factors.reprojection import intrinsics_vector
+    from factors.reprojection_batch import ImageStack, stack_normal_equations
+
+    n = inp.n_cameras
+    dim = 6 * (1 + n)
+    information, cross = np.zeros((dim, dim)), [np.zeros((dim, 9)) for _ in range(n)]
+    for d, w in enumerate(inp.image_weights()):
+        mine = [im for im in inp.images if im.camera == d]
+        if w <= 0 or not mine:
+            continue
+        cam = inp.problem.cameras[d]
+        cal, k3 = calibration_of(cam.K, cam.dist)
+        stack = ImageStack([im.points for im in mine], [im.corners for im in mine])
+        robot = np.array([im.B for im in mine])[stack.order]
+        normal, _, _, _ = stack_normal_equations(solution.X, solution.Zs[d],
+                                                 intrinsics_vector(cal), robot, stack, k3,
+                                                 intrinsics=True,
+                                                 scale=np.sqrt(w) / PIXEL_SIGMA)
+        index = np.r_[0:6, 6 + 6 * d:12 + 6 * d]
+        information[np.ix_(index, index)] += normal[:12, :12]
+        cross[d][index] = normal[:12, 12:]
+    return [-np.linalg.solve(information, c) for c in cross]
+
+
 def _chain(inp: MethodInput, refine: bool) -> Solution:
     inp.require_corners("rp2" if refine else "rp1")
     require_stops(inp.problem, corners=True)
@@ -83,7 +114,8 @@ METHODS = [
     Method("rp1", "reprojection error of every corner through Z B_i X^-1, intrinsics fixed;"
            " starts from c2", "reprojection", "paper", lambda inp: _chain(inp, False),
            needs_corners=True, reference="Eq. 16", holds_intrinsics=True,
-           resolve=lambda inp: solve_reprojection(inp, inp.start, False, False, False)),
+           resolve=lambda inp: solve_reprojection(inp, inp.start, False, False, False),
+           intrinsics_sensitivity=intrinsics_sensitivity),
     Method("rp2", "as rp1, each camera's intrinsics refined (Cal3DS2); starts from rp1",
            "reprojection", "paper", lambda inp: _chain(inp, True), needs_corners=True,
            reference="Eq. 17"),

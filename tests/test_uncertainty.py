@@ -1,0 +1,77 @@
+"""calibrateCamera's uncertainty carried into a method that holds the intrinsics: rp1's
+analytic derivative by the intrinsics against its answer solved again, and the carry
+against the re-solving one."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rwhe_graph import calibrate
+from rwhe_graph.builders import calibration_of
+from rwhe_graph.measurements import loops_of
+from rwhe_graph.methods import METHODS, MethodInput
+from rwhe_graph.methods.base import Solution
+from rwhe_graph.simulate import corner_problem
+from rwhe_graph.uncertainty import _tangent, _with_intrinsics
+
+
+@pytest.fixture(scope="module")
+def two_cameras():
+    problem = corner_problem(2, seed=2, n_stops=20, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5)
+    return calibrate(problem, "rp1", covariance=False)
+
+
+def test_rp1_sensitivity_is_the_derivative_of_its_answer(two_cameras):
+    """G's columns equal central differences of rp1's answer re-solved with one intrinsic
+    moved (fx, u0 and k1 of each camera), to the Gauss-Newton level (< 1%)."""
+    result = two_cameras
+    entry = METHODS["rp1"]
+    problem, base = result.problem, [result.X] + list(result.Z)
+    inp = MethodInput(problem, loops_of(problem), (result.X, list(result.Z)))
+    G = entry.intrinsics_sensitivity(inp, Solution(result.X, list(result.Z)))
+    assert [g.shape for g in G] == [(18, 9), (18, 9)]
+    for d, cam in enumerate(problem.cameras):
+        k0 = np.asarray(calibration_of(cam.K, cam.dist)[0].vector())
+        for j, h in ((0, 0.05), (3, 0.05), (5, 1e-4)):
+            def answer(k, d=d):
+                moved = _with_intrinsics(problem, d, k, pnp=False)
+                return _tangent(entry.resolve(MethodInput(
+                    moved, loops_of(moved), (result.X, list(result.Z)), covariance=False)),
+                    base)
+            step = np.zeros(9)
+            step[j] = h
+            numeric = (answer(k0 + step) - answer(k0 - step)) / (2 * h)
+            assert np.linalg.norm(G[d][:, j] - numeric) < 0.01 * np.linalg.norm(numeric)
+            # The other camera's Z does not move with this camera's intrinsics at first
+            # order except through X: its block is not zero, but far smaller.
+            other = slice(6 + 6 * (1 - d), 12 + 6 * (1 - d))
+            assert np.linalg.norm(G[d][other, j]) < np.linalg.norm(G[d][6 + 6 * d:12 + 6 * d, j])
+
+
+def test_analytic_carry_matches_the_resolving_one():
+    """rp1's sigmas with the carry from its derivative and from +-1 sigma re-solves agree
+    (the re-solves' step is finite: a few percent), and exceed the held ones (an exact
+    robot: the intrinsics' error is what is left).  The re-solving carry once cut its
+    directions by the covariance's own eigenvalues, in mixed units, and lost the
+    distortion: X's carried translation sigma was half of this."""
+    problem = corner_problem(2, seed=3, n_stops=20, robot_rotation_noise_deg=0.0,
+                             robot_translation_noise_mm=0.0)
+    analytic = calibrate(problem, "rp1")
+    entry = METHODS["rp1"]
+    try:
+        METHODS["rp1"] = replace(entry, intrinsics_sensitivity=None)
+        resolved = calibrate(problem, "rp1")
+    finally:
+        METHODS["rp1"] = entry
+    assert analytic.to_json()["covariance"]["intrinsics"] == \
+        "calibrateCamera's uncertainty carried in"
+    held = calibrate(problem.replace(cameras=[replace(c, intrinsics_from="given")
+                                              for c in problem.cameras]), "rp1")
+    for name in ("X", "Z0", "Z1"):
+        a = np.sqrt(np.diag(analytic.covariance.blocks[name]))
+        b = np.sqrt(np.diag(resolved.covariance.blocks[name]))
+        np.testing.assert_allclose(a, b, rtol=0.05)
+        assert np.all(a >= np.sqrt(np.diag(held.covariance.blocks[name])) * (1 - 1e-9))
+        assert np.any(a > 1.05 * np.sqrt(np.diag(held.covariance.blocks[name])))
