@@ -78,15 +78,17 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
     if groups is not None:
         return _grouped(linear, all_keys, keys, covariance, groups, variance)
     if clusters is not None:
-        return _clustered(linear, values, all_keys, keys, covariance, variance, clusters)
+        return _clustered(linear, values, all_keys, keys, covariance, variance, clusters,
+                          hessian)
     blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
     return {"variance_scale": variance, "blocks": blocks,
             "basis": "information inverse x residual variance (one noise level)"}
 
 
-def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels) -> dict:
+def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hessian) -> dict:
     """The cluster-robust sandwich over row clusters (see pose_covariances); ``linear``:
-    the graph linearised at ``values``."""
+    the graph linearised at ``values``, ``hessian`` its information (``h_inverse``'s
+    inverse)."""
     column, n = {}, 0
     for key in all_keys:
         column[key] = n
@@ -115,26 +117,33 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels) -> d
     stacked = [(np.vstack([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]))
                for pieces in parts.values()]
     # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
-    # clusters (20 stops) leave the plain sandwich far too small.  Clusters of one size
-    # are solved together.
+    # clusters (20 stops) leave the plain sandwich far too small.  By Woodbury,
+    # J^T (I - J H^-1 J^T)^-1 b = v + M (H - M)^-1 v with M = J^T J, v = J^T b: a solve
+    # in the parameters, not in the cluster's rows (96 a stop and camera for rp1).
+    # Clusters of one size are solved together.
+    unit = 1.0 / np.sqrt(np.maximum(np.diag(hessian), 1e-300))  # Jacobi scaling
     scores = np.zeros((len(stacked), n))
     by_size: dict = {}
     for k, (_, b) in enumerate(stacked):
         by_size.setdefault(len(b), []).append(k)
-    for size, members in by_size.items():
+    for members in by_size.values():
         Js = np.array([stacked[k][0] for k in members])
-        bs = np.array([stacked[k][1] for k in members])
-        systems = np.eye(size) - Js @ h_inverse @ np.swapaxes(Js, 1, 2)
+        JsT = np.swapaxes(Js, 1, 2)
+        M = JsT @ Js
+        v = (JsT @ np.array([stacked[k][1] for k in members])[..., None])[..., 0]
+        systems = (hessian - M) * np.outer(unit, unit)
         try:
-            left_out = np.linalg.solve(systems, bs[..., None])[..., 0]
+            x = np.linalg.solve(systems, (v * unit)[..., None])[..., 0] * unit
         except np.linalg.LinAlgError:
-            left_out = bs.copy()
+            # A cluster that alone determines some direction cannot be left out: its
+            # plain score (the rest of the batch jackknifed one by one).
+            x = np.zeros_like(v)
             for j in range(len(members)):
                 try:
-                    left_out[j] = np.linalg.solve(systems[j], bs[j])
+                    x[j] = np.linalg.solve(systems[j], v[j] * unit) * unit
                 except np.linalg.LinAlgError:
-                    pass
-        scores[members] = (np.swapaxes(Js, 1, 2) @ left_out[..., None])[..., 0]
+                    M[j] = 0.0
+        scores[members] = v + (M @ x[..., None])[..., 0]
     meat = np.zeros((n, n))
     for g in scores:
         meat += np.outer(g, g)

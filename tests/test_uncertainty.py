@@ -4,11 +4,13 @@ against the re-solving one."""
 
 from dataclasses import replace
 
+import gtsam
 import numpy as np
 import pytest
 
 from rwhe_graph import calibrate
 from rwhe_graph.builders import calibration_of
+from rwhe_graph.covariance import larger, pose_covariances
 from rwhe_graph.measurements import loops_of
 from rwhe_graph.methods import METHODS, MethodInput
 from rwhe_graph.methods.base import Solution
@@ -75,3 +77,37 @@ def test_analytic_carry_matches_the_resolving_one():
         np.testing.assert_allclose(a, b, rtol=0.05)
         assert np.all(a >= np.sqrt(np.diag(held.covariance.blocks[name])) * (1 - 1e-9))
         assert np.any(a > 1.05 * np.sqrt(np.diag(held.covariance.blocks[name])))
+
+
+def test_clustered_sandwich_equals_the_jackknife_in_rows(rng):
+    """The CR3 sandwich from Woodbury's parameter-sized solves equals the jackknife
+    written out over each cluster's rows: (I - J_c H^-1 J_c^T)^-1 b_c."""
+    # A linear graph with two Pose3 keys: three factors whose rows fall in 5 clusters.
+    values = gtsam.Values()
+    for key in (1, 2):
+        values.insert(key, gtsam.Pose3())
+    graph, labels, blocks = gtsam.NonlinearFactorGraph(), [], []
+    for rows in (30, 24, 18):
+        A1, A2 = rng.normal(size=(rows, 6)), rng.normal(size=(rows, 6))
+        b = rng.normal(size=rows)
+        linear = gtsam.JacobianFactor(1, A1, 2, A2, b, gtsam.noiseModel.Unit.Create(rows))
+        graph.add(gtsam.LinearContainerFactor(linear, values))
+        labels.append(rng.integers(0, 5, rows))
+        blocks.append((np.hstack([A1, A2]), b))
+    cov = pose_covariances(graph, values, [1, 2], 72, clusters=labels)
+    J = np.vstack([j for j, _ in blocks])
+    r = np.concatenate([b for _, b in blocks])  # gtsam's b: the step solves J d = b
+    label = np.concatenate(labels)
+    H_inv = np.linalg.inv(J.T @ J)
+    meat = np.zeros((12, 12))
+    for c in np.unique(label):
+        Jc, bc = J[label == c], r[label == c]
+        g = Jc.T @ np.linalg.solve(np.eye(len(bc)) - Jc @ H_inv @ Jc.T, bc)
+        meat += np.outer(g, g)
+    G = len(np.unique(label))
+    sandwich = H_inv @ meat @ H_inv * (G - 1) / G
+    variance = float(r @ r) / (72 - 12)  # the residuals at the values given
+    for k, block in enumerate(cov["blocks"]):
+        o = slice(6 * k, 6 * k + 6)
+        np.testing.assert_allclose(block, larger(H_inv[o, o] * variance, sandwich[o, o]),
+                                   rtol=1e-9, atol=1e-12)
