@@ -245,7 +245,9 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         active = active[solvable]
         step = np.linalg.solve(JtJ[active], -Jtr[active][..., None])[..., 0]
         points[active] = points[active] + step
-        if not step.size or np.abs(step).max() < 1e-10:
+        # Converged when a step moves no point by more than 1e-7 of the cameras' spread
+        # (Gauss-Newton's next step is then ~1e-12 of it: the DLT start is close).
+        if not step.size or np.abs(step).max() < 1e-7 * scale:
             break
     return points
 
