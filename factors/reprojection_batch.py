@@ -445,13 +445,14 @@ class _SharedPass:
             self.uses += 1
             return self._rows(i, jac)
         if self.inputs is None or self.uses >= self.MIN_SHARE * self.stack.n_images:
-            self._refresh(values, jac, dim)
+            self.refresh(values, jac, dim)
             if self.inputs[i] == key:
                 self.uses = 1
                 return self._rows(i, jac)
         return self._alone(i, jac, world_T_base, camera_T_hand, hand_T_base, k, dim)
 
-    def _refresh(self, values, jac, dim):
+    def refresh(self, values, jac, dim):
+        """Evaluate every image at ``values`` (with Jacobians: ``jac``) and keep it."""
         world_T_base = values.atPose3(self.key_x).matrix()
         camera_T_hand = values.atPose3(self.key_z).matrix()
         k, _ = self.intrinsics.read(values)
@@ -504,6 +505,22 @@ def make_shared_joint_reprojection_factors(noises, key_world_T_base, key_camera_
     Each factor is the one :func:`factors.make_joint_reprojection_factor` makes for its
     image (the same error and Jacobians); see the module docstring for how they share.
     """
+    return shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand,
+                                     keys_hand_T_base, world_t_corners, corners_px,
+                                     calibration, key_calibration, k3, calibration_type,
+                                     cheirality)[0]
+
+
+def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_hand_T_base,
+                              world_t_corners, corners_px, calibration=None,
+                              key_calibration=None, k3: float = 0.0, calibration_type=None,
+                              cheirality: str = "penalize"):
+    """As :func:`make_shared_joint_reprojection_factors`, and the sum of those factors'
+    errors as one function of Values (one vectorised pass, no callback per image), or
+    None when a noise model is not isotropic (a robust kernel: its loss is per factor).
+
+    Returns (factors, error) - ``error(values)`` equals ``sum(f.error(values))``.
+    """
     _check_calibration(calibration, key_calibration, cheirality)
     stack = ImageStack(world_t_corners, corners_px)
     keys_b = [int(b) for b in keys_hand_T_base]
@@ -519,7 +536,22 @@ def make_shared_joint_reprojection_factors(noises, key_world_T_base, key_camera_
         keys = [key_world_T_base, key_camera_T_hand, key_b] + \
             ([key_calibration] if key_calibration is not None else [])
         factors.append(gtsam.CustomFactor(noises[i], keys, _shared_error(shared, i, keys)))
-    return factors
+    if not all(isinstance(n, gtsam.noiseModel.Isotropic) for n in noises):
+        return factors, None
+    # Each row's 1 / sigma, rows in the stack's internal order.
+    row_scale = np.repeat(1.0 / np.array([noises[i].sigma() for i in stack.order]),
+                          2 * stack.counts)
+
+    def error(values) -> float:
+        shared.refresh(values, False, 0)
+        shared.uses = stack.n_images  # every image's rows were used: refresh again next
+        behind = shared.out[-1]
+        if cheirality == "raise" and behind.any():
+            _raise_behind(behind.sum())
+        whitened = shared.out[0] * row_scale
+        return 0.5 * float(whitened @ whitened)
+
+    return factors, error
 
 
 def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
@@ -548,4 +580,4 @@ def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
 
 __all__ = ["ImageStack", "stack_residual", "make_camera_reprojection_factor",
            "square_root_form", "stack_normal_equations",
-           "make_shared_joint_reprojection_factors"]
+           "make_shared_joint_reprojection_factors", "shared_joint_reprojection"]

@@ -17,7 +17,7 @@ from factors.loop import make_loop_factor
 from factors.loop_batch import make_stacked_loop_factor, make_stacked_rotation_factor, stacked_noise
 from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
 from factors.reprojection_batch import (ImageStack, make_camera_reprojection_factor,
-                                        make_shared_joint_reprojection_factors)
+                                        shared_joint_reprojection)
 from factors.rotation import make_rotation_factor
 
 from .errors import CalibrationError
@@ -273,7 +273,7 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
                                    calibrations: list[tuple[gtsam.Cal3DS2, float]],
                                    pixel_sigmas: list[float], refine_intrinsics: bool = False,
                                    keys: Keys = KEYS, kernel: str | None = None,
-                                   threshold: float = 3.0, shared: bool = False) -> None:
+                                   threshold: float = 3.0, shared: bool = False):
     """One reprojection factor per image on (X, Z_d, B_i) [and K_d]: the joint method's.
 
     As :func:`add_reprojection_factors`, with each image's robot pose the Pose3 variable
@@ -281,12 +281,15 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
     ``shared``: each camera's factors share one vectorised evaluation of all its images
     (:func:`factors.reprojection_batch.make_shared_joint_reprojection_factors`; the same
     factors, added in the same order, at a fraction of the Python cost).
+
+    Returns, with ``shared`` and no kernel, ``error(values)``: the sum of the added
+    factors' errors in one pass per camera (for a solver's error-only evaluations);
+    otherwise None.
     """
     noises = {}
     if shared:
-        _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
-                                  keys, kernel, threshold)
-        return
+        return _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas,
+                                         refine_intrinsics, keys, kernel, threshold)
     for im in images:
         kwargs, k3 = _calibration(calibrations, im.camera, refine_intrinsics, keys)
         graph.add(make_joint_reprojection_factor(_image_noise(noises, im, pixel_sigmas, kernel,
@@ -300,17 +303,22 @@ def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_
                               keys, kernel, threshold) -> None:
     noises: dict = {}
     made: dict = {}
+    errors: dict = {}
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
         kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
         models = []
         for im in mine:
             models.append(_image_noise(noises, im, pixel_sigmas, kernel, threshold))
-        made[d] = iter(make_shared_joint_reprojection_factors(
+        factors, errors[d] = shared_joint_reprojection(
             models, keys.x, keys.z(d), [keys.b(im.stop) for im in mine],
-            [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs))
+            [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs)
+        made[d] = iter(factors)
     for im in images:  # in the order given, as the per-image builder adds them
         graph.add(next(made[im.camera]))
+    if any(e is None for e in errors.values()):
+        return None
+    return lambda values: sum(e(values) for e in errors.values())
 
 
 def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray],

@@ -42,7 +42,8 @@ def lm_params(max_iterations: int = 200) -> gtsam.LevenbergMarquardtParams:
 
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
                         params: gtsam.LevenbergMarquardtParams | None = None,
-                        on_iteration=None, python_loop: bool = False) -> SolveReport:
+                        on_iteration=None, python_loop: bool = False,
+                        error=None) -> SolveReport:
     """gtsam's Levenberg-Marquardt on any graph.
 
     Parameters
@@ -54,6 +55,9 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
         (iteration 0) and every iteration after it
     python_loop : drive the iterations from Python (module docstring): for graphs with
         many variables and ``CustomFactor`` s; the same steps, in linear time
+    error : with ``python_loop``, ``error(values)`` equal to ``graph.error(values)`` but
+        cheaper (e.g. factors that share one vectorised pass,
+        :func:`.builders.add_joint_reprojection_factors`), for the error-only evaluations
 
     Returns
     -------
@@ -61,7 +65,10 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
     """
     params = params or lm_params()
     if python_loop:
-        return _python_levenberg_marquardt(graph, initial, params, on_iteration)
+        return _python_levenberg_marquardt(graph, initial, params, on_iteration,
+                                           error or graph.error)
+    if error is not None:
+        raise ValueError("error= needs python_loop=True (gtsam's optimizer evaluates its own)")
     t0 = time.perf_counter()
     errors: list[float] = []
     optimizer = None
@@ -106,7 +113,7 @@ def _damped(linear: gtsam.GaussianFactorGraph, dims: list[tuple[int, int]],
     return damped
 
 
-def _python_levenberg_marquardt(graph, initial, params, on_iteration) -> SolveReport:
+def _python_levenberg_marquardt(graph, initial, params, on_iteration, error_of) -> SolveReport:
     """gtsam's LevenbergMarquardtOptimizer (non-diagonal damping, fixed lambda factor)
     step for step, the loop in Python (see the module docstring for why)."""
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
@@ -116,7 +123,7 @@ def _python_levenberg_marquardt(graph, initial, params, on_iteration) -> SolveRe
     values = gtsam.Values(initial)
     zero = values.zeroVectors()
     dims = [(key, zero.at(key).size) for key in values.keys()]
-    error = graph.error(values)
+    error = error_of(values)
     lam, factor = params.getlambdaInitial(), params.getlambdaFactor()
     upper, lower = params.getlambdaUpperBound(), params.getlambdaLowerBound()
     rel_tol, abs_tol, err_tol = (params.getRelativeErrorTol(), params.getAbsoluteErrorTol(),
@@ -142,7 +149,7 @@ def _python_levenberg_marquardt(graph, initial, params, on_iteration) -> SolveRe
                 linear_change = old_linear - linear.error(delta)
                 if linear_change >= 0:
                     new_values = values.retract(delta)
-                    new_error = graph.error(new_values)
+                    new_error = error_of(new_values)
                     change = error - new_error
                     if linear_change > np.finfo(float).eps * old_linear:
                         fidelity = change / linear_change

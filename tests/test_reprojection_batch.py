@@ -293,3 +293,32 @@ def test_reduced_camera_factor_refuses_what_it_cannot_reduce(rng):
         make_camera_reprojection_factor(
             *_camera_factor_args(images, gtsam.noiseModel.Isotropic.Sigma(rows, 1.0)),
             key_calibration=3, reduced=True)
+
+
+def test_shared_pass_error_is_the_sum_of_its_factors(rng):
+    """The one-pass error of shared joint factors equals the sum of their errors at any
+    values (an image behind the camera and partial views included), and after it the
+    factors still linearise as the per-image ones (the pass is refreshed, not reused)."""
+    from factors.reprojection_batch import shared_joint_reprojection
+
+    x, z, images = _images(rng, behind=4)
+    noises = [gtsam.noiseModel.Isotropic.Sigma(2 * len(im[0]), 0.5 + 0.1 * i)
+              for i, im in enumerate(images)]
+    factors, error = shared_joint_reprojection(
+        noises, 1, 2, [10 + i for i in range(len(images))], [im[0] for im in images],
+        [im[1] for im in images], calibration=CAL, k3=0.01)
+    base = _values(x, z, [im[2] for im in images])
+    for values in (base, base.retract(_delta(rng, base))):
+        np.testing.assert_allclose(error(values), sum(f.error(values) for f in factors),
+                                   rtol=1e-12)
+        alone = make_joint_reprojection_factor(noises[2], 1, 2, 12, images[2][0],
+                                               images[2][1], calibration=CAL, k3=0.01)
+        A, b = factors[2].linearize(values).jacobian()
+        A0, b0 = alone.linearize(values).jacobian()
+        np.testing.assert_allclose(A, A0, atol=1e-9)
+        np.testing.assert_allclose(b, b0, atol=1e-9)
+    robust = [gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.0), n)
+              for n in noises]
+    assert shared_joint_reprojection(robust, 1, 2, [10 + i for i in range(len(images))],
+                                     [im[0] for im in images], [im[1] for im in images],
+                                     calibration=CAL)[1] is None

@@ -2,6 +2,7 @@
 
 import gtsam
 import numpy as np
+import pytest
 
 from rwhe_graph.methods.base import MethodInput
 from rwhe_graph.methods.joint import JointGraph, NoiseLevels
@@ -20,19 +21,31 @@ def test_python_loop_takes_gtsams_steps():
                       covariance=False, options={"refine_intrinsics": True})
     joint = JointGraph(inp, True)
     c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    graph, *_ = joint.build(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2))
+    graph, _, _, _, error = joint.build_with_error(NoiseLevels([0.5, 0.5], np.radians(0.03),
+                                                               0.2))
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
-    paths = ([], [])
-    reports = [levenberg_marquardt(graph, values, python_loop=loop,
+    np.testing.assert_allclose(error(values), graph.error(values), rtol=1e-12)
+    paths = ([], [], [])
+    # gtsam's LM; the Python loop; the Python loop with the one-pass error function.
+    reports = [levenberg_marquardt(graph, values, python_loop=loop, error=fast,
                                    on_iteration=lambda i, v, e, p=path: p.append((i, e)))
-               for loop, path in zip((False, True), paths)]
-    gtsam_lm, python_lm = reports
-    assert python_lm.iterations == gtsam_lm.iterations
-    np.testing.assert_allclose([e for _, e in paths[1]], [e for _, e in paths[0]], rtol=1e-12)
-    for key in gtsam_lm.values.keys():
-        if key in joint.k_keys:
-            np.testing.assert_allclose(python_lm.values.atCal3DS2(key).vector(),
-                                       gtsam_lm.values.atCal3DS2(key).vector(), atol=1e-9)
-        else:
-            step = gtsam_lm.values.atPose3(key).between(python_lm.values.atPose3(key))
-            assert np.abs(gtsam.Pose3.Logmap(step)).max() < 1e-9
+               for (loop, fast), path in zip(((False, None), (True, None), (True, error)),
+                                             paths)]
+    gtsam_lm = reports[0]
+    for python_lm, path in zip(reports[1:], paths[1:]):
+        assert python_lm.iterations == gtsam_lm.iterations
+        np.testing.assert_allclose([e for _, e in path], [e for _, e in paths[0]], rtol=1e-12)
+        for key in gtsam_lm.values.keys():
+            if key in joint.k_keys:
+                np.testing.assert_allclose(python_lm.values.atCal3DS2(key).vector(),
+                                           gtsam_lm.values.atCal3DS2(key).vector(), atol=1e-9)
+            else:
+                step = gtsam_lm.values.atPose3(key).between(python_lm.values.atPose3(key))
+                assert np.abs(gtsam.Pose3.Logmap(step)).max() < 1e-9
+    with pytest.raises(ValueError, match="python_loop"):
+        levenberg_marquardt(graph, values, error=error)
+    # A robust kernel on the images: the loss is per factor, no one-pass error.
+    from rwhe_graph.builders import add_joint_reprojection_factors
+    assert add_joint_reprojection_factors(gtsam.NonlinearFactorGraph(), joint.images,
+                                          joint.calibrations, [0.5, 0.5], kernel="huber",
+                                          shared=True) is None

@@ -135,22 +135,35 @@ class JointGraph:
     def build(self, noise: NoiseLevels, kernel=None, threshold=3.0, flags: Flags | None = None,
               refine: bool | None = None):
         """(graph, variance groups per factor, images kept, stops with a prior)."""
+        graph, groups, kept, priors, _ = self.build_with_error(noise, kernel, threshold, flags,
+                                                               refine)
+        return graph, groups, kept, priors
+
+    def build_with_error(self, noise: NoiseLevels, kernel=None, threshold=3.0,
+                         flags: Flags | None = None, refine: bool | None = None):
+        """As :meth:`build`, and ``error(values)``: the graph's error with the images'
+        factors evaluated in one pass per camera (the solver's error-only passes)."""
         refine = self.refine if refine is None else refine
         flags = flags or Flags()
         graph, groups = gtsam.NonlinearFactorGraph(), []
         kept = [im for im in self.images if (im.stop, im.camera) not in flags.images]
         sigmas = [p / np.sqrt(w) if w > 0 else np.inf for p, w in zip(noise.pixel, self.weights)]
-        add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine, shared=True)
+        images_error = add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas,
+                                                      refine, shared=True)
         groups += [[(("pixel", im.camera), slice(None))] for im in kept]
+        rest = gtsam.NonlinearFactorGraph()  # gtsam's own factors: it evaluates them
         priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
-        add_robot_priors(graph, priors, noise.rotation, noise.translation, self.inp.problem.mount,
+        add_robot_priors(rest, priors, noise.rotation, noise.translation, self.inp.problem.mount,
                          kernel=kernel, threshold=threshold)
         groups += [[(("rotation", i), slice(0, 3)), (("translation", i), slice(3, 6))]
                    for i in priors]
         if refine:
-            add_skew_priors(graph, self.calibrations)
+            add_skew_priors(rest, self.calibrations)
             groups += [[] for _ in range(self.n)]
-        return graph, groups, kept, list(priors)
+        graph.push_back(rest)
+        error = None if images_error is None else \
+            (lambda values: images_error(values) + rest.error(values))
+        return graph, groups, kept, list(priors), error
 
     def values(self, X, Zs, Bs) -> gtsam.Values:
         values = pose_values(X, Zs)
@@ -388,12 +401,13 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         nonlocal values, noise, iterations
         previous = None
         for _ in range(rounds):
-            graph, groups, _, _ = joint.build(noise, kernel if robust_stage else None,
-                                              threshold, flags)
+            graph, groups, _, _, error = joint.build_with_error(
+                noise, kernel if robust_stage else None, threshold, flags)
             history.clear()
             # A variable per stop: the Python loop keeps the callbacks linear in the stops.
             report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
-                history, joint.n) if inp.record_history else None, python_loop=True)
+                history, joint.n) if inp.record_history else None, python_loop=True,
+                error=error)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(graph, values)
             noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,
