@@ -93,61 +93,59 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hess
     for key in all_keys:
         column[key] = n
         n += _dim(values, key)
-    parts: dict = {}  # cluster -> [J rows, b rows]
+    # Per cluster, M = J^T J and v = J^T b summed over its rows, each factor's rows
+    # scattered into its own columns (no dense row x parameter matrix: 4 cameras x 1000
+    # stops of rp2 would need 200 MB per copy).
+    clusters_of: dict = {}
+    M_list, v_list = [], []
     for f in range(linear.size()):
         factor = linear.at(f)
         A, b = factor.jacobian()
         if not np.any(b):
             continue
-        J = np.zeros((A.shape[0], n))
-        c = 0
-        for key in factor.keys():
-            dim = _dim(values, key)
-            J[:, column[key]:column[key] + dim] = A[:, c:c + dim]
-            c += dim
+        cols = np.concatenate([np.arange(column[key], column[key] + _dim(values, key))
+                               for key in factor.keys()])
         if f < len(labels):
-            # Each cluster's rows in their order: a stable sort by label, cut where it changes.
+            # Each cluster's rows: a stable sort by label, cut where it changes.
             label_of = np.asarray(labels[f])
             order = np.argsort(label_of, kind="stable")
             names, starts = np.unique(label_of[order], return_index=True)
-            for label, rows in zip(names, np.split(order, starts[1:])):
-                parts.setdefault(int(label), []).append((J[rows], b[rows]))
+            pieces = [(int(label), rows) for label, rows in zip(names, np.split(order, starts[1:]))]
         else:
-            parts[("factor", f)] = [(J, b)]
-    stacked = [(np.vstack([p[0] for p in pieces]), np.concatenate([p[1] for p in pieces]))
-               for pieces in parts.values()]
+            pieces = [(("factor", f), slice(None))]
+        block = np.ix_(cols, cols)
+        for label, rows in pieces:
+            if label not in clusters_of:
+                clusters_of[label] = len(M_list)
+                M_list.append(np.zeros((n, n)))
+                v_list.append(np.zeros(n))
+            g = clusters_of[label]
+            A_c, b_c = A[rows], b[rows]
+            M_list[g][block] += A_c.T @ A_c
+            v_list[g][cols] += A_c.T @ b_c
+    M, v = np.array(M_list).reshape(-1, n, n), np.array(v_list).reshape(-1, n)
     # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
     # clusters (20 stops) leave the plain sandwich far too small.  By Woodbury,
-    # J^T (I - J H^-1 J^T)^-1 b = v + M (H - M)^-1 v with M = J^T J, v = J^T b: a solve
-    # in the parameters, not in the cluster's rows (96 a stop and camera for rp1).
-    # Clusters of one size are solved together.
+    # J^T (I - J H^-1 J^T)^-1 b = v + M (H - M)^-1 v: a solve in the parameters, not
+    # in the cluster's rows (96 a stop and camera for rp1).
     unit = 1.0 / np.sqrt(np.maximum(np.diag(hessian), 1e-300))  # Jacobi scaling
-    scores = np.zeros((len(stacked), n))
-    by_size: dict = {}
-    for k, (_, b) in enumerate(stacked):
-        by_size.setdefault(len(b), []).append(k)
-    for members in by_size.values():
-        Js = np.array([stacked[k][0] for k in members])
-        JsT = np.swapaxes(Js, 1, 2)
-        M = JsT @ Js
-        v = (JsT @ np.array([stacked[k][1] for k in members])[..., None])[..., 0]
-        systems = (hessian - M) * np.outer(unit, unit)
-        try:
-            x = np.linalg.solve(systems, (v * unit)[..., None])[..., 0] * unit
-        except np.linalg.LinAlgError:
-            # A cluster that alone determines some direction cannot be left out: its
-            # plain score (the rest of the batch jackknifed one by one).
-            x = np.zeros_like(v)
-            for j in range(len(members)):
-                try:
-                    x[j] = np.linalg.solve(systems[j], v[j] * unit) * unit
-                except np.linalg.LinAlgError:
-                    M[j] = 0.0
-        scores[members] = v + (M @ x[..., None])[..., 0]
+    systems = (hessian - M) * np.outer(unit, unit)
+    try:
+        x = np.linalg.solve(systems, (v * unit)[..., None])[..., 0] * unit
+    except np.linalg.LinAlgError:
+        # A cluster that alone determines some direction cannot be left out: its plain
+        # score (the others jackknifed one by one).
+        x = np.zeros_like(v)
+        for j in range(len(v)):
+            try:
+                x[j] = np.linalg.solve(systems[j], v[j] * unit) * unit
+            except np.linalg.LinAlgError:
+                M[j] = 0.0
+    scores = v + (M @ x[..., None])[..., 0]
     meat = np.zeros((n, n))
     for g in scores:
         meat += np.outer(g, g)
-    clusters = len(parts)
+    clusters = len(M_list)
     covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
     offsets = [column[k] for k in keys]
     # A dozen clusters estimate the sandwich poorly where the model holds (no shared
