@@ -24,6 +24,8 @@ factor); :meth:`ImageStack.image_rows` says where an image's rows are.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -197,15 +199,29 @@ def _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack, k3, jacob
     return residual, J_c.reshape(-1, 6), d_k, behind_counts
 
 
-def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack,
-                           k3=0.0, intrinsics=False, scale=1.0):
-    """The normal equations of :func:`stack_residual`'s rows times ``scale`` (a number, or
-    one per row): (J^T J (p, p), J^T e (p,), e^T e, behind counts (n,)) over
-    [X, Z] (p = 12) or [X, Z, k] (p = 21), without forming J.
+@dataclass
+class ImageBlocks:
+    """Per image (the stack's internal order), the whitened normal-equation pieces of its
+    rows J_c,i [-Ad_i, Ad_Z, (+Ad_i for its robot pose), d_k,i] with Ad_i = Ad(Z B_i):
+    G = J_c^T J_c (n, 6, 6), g = J_c^T e (n, 6), P = d_k^T J_c (n, 9, 6), Q = d_k^T d_k
+    (n, 9, 9), q = d_k^T e (n, 9) (the last three None without intrinsics), ad = Ad_i
+    (n, 6, 6), ad_z = Ad_Z (6, 6), e^T e and the points behind the camera per image."""
 
-    Each image's rows are J_c,i [-Ad_(Z B_i), Ad_Z, ...], so per image only J_c,i^T J_c,i
-    (6 x 6) is needed: one batched product per run of images of equal count.
-    """
+    G: np.ndarray
+    g: np.ndarray
+    P: np.ndarray | None
+    Q: np.ndarray | None
+    q: np.ndarray | None
+    ad: np.ndarray
+    ad_z: np.ndarray
+    total: float
+    behind: np.ndarray
+
+
+def image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack, k3=0.0,
+                 intrinsics=False, scale=1.0) -> ImageBlocks:
+    """:class:`ImageBlocks` of :func:`stack_residual`'s rows times ``scale`` (a number, or
+    one per row), without forming J: one batched product per run of equal-count images."""
     e, J_c, d_k, behind = _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack,
                                         k3, True, intrinsics)
     uniform = np.ndim(scale) == 0  # scale the sums, not the rows
@@ -215,17 +231,47 @@ def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: 
         d_k = None if d_k is None else d_k * rows
     n = stack.n_images
     G, g = np.empty((n, 6, 6)), np.empty((n, 6))
-    P = np.empty((n, 9, 6)) if intrinsics else None
+    P, Q, q = (np.empty((n, 9, 6)), np.empty((n, 9, 9)), np.empty((n, 9))) if intrinsics \
+        else (None, None, None)
     for first, count, corners in stack.runs:
         a, b = 2 * stack.offsets[first], 2 * stack.offsets[first + count]
         block = J_c[a:b].reshape(count, 2 * corners, 6)
         blockT = block.transpose(0, 2, 1)
-        G[first:first + count] = blockT @ block
-        g[first:first + count] = (blockT @ e[a:b].reshape(count, -1, 1))[..., 0]
+        here = slice(first, first + count)
+        rows_e = e[a:b].reshape(count, -1, 1)
+        G[here] = blockT @ block
+        g[here] = (blockT @ rows_e)[..., 0]
         if intrinsics:
-            P[first:first + count] = d_k[a:b].reshape(count, -1, 9).transpose(0, 2, 1) @ block
-    ad_z = _adjoints(camera_T_hand[None])[0]
-    ad = _adjoints(camera_T_hand @ np.asarray(hand_T_bases))
+            kT = d_k[a:b].reshape(count, -1, 9).transpose(0, 2, 1)
+            P[here] = kT @ block
+            Q[here] = kT @ kT.transpose(0, 2, 1)
+            q[here] = (kT @ rows_e)[..., 0]
+    total = float(e @ e)
+    if uniform:
+        s2 = float(scale) ** 2
+        G *= s2
+        g *= s2
+        total *= s2
+        if intrinsics:
+            P *= s2
+            Q *= s2
+            q *= s2
+    return ImageBlocks(G, g, P, Q, q, _adjoints(camera_T_hand @ np.asarray(hand_T_bases)),
+                       _adjoints(camera_T_hand[None])[0], total, behind)
+
+
+def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack,
+                           k3=0.0, intrinsics=False, scale=1.0):
+    """The normal equations of :func:`stack_residual`'s rows times ``scale`` (a number, or
+    one per row): (J^T J (p, p), J^T e (p,), e^T e, behind counts (n,)) over
+    [X, Z] (p = 12) or [X, Z, k] (p = 21), without forming J.
+
+    Each image's rows are J_c,i [-Ad_(Z B_i), Ad_Z, ...], so per image only J_c,i^T J_c,i
+    (6 x 6) is needed (:func:`image_blocks`).
+    """
+    blocks = image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack, k3,
+                          intrinsics, scale)
+    G, g, P, ad, ad_z = blocks.G, blocks.g, blocks.P, blocks.ad, blocks.ad_z
     adT_G = ad.transpose(0, 2, 1) @ G
     p = 21 if intrinsics else 12
     information, gradient = np.empty((p, p)), np.empty(p)
@@ -238,17 +284,11 @@ def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: 
     if intrinsics:
         information[12:, :6] = -(P.transpose(1, 0, 2).reshape(9, -1) @ ad.reshape(-1, 6))
         information[12:, 6:12] = P.sum(0) @ ad_z
-        information[12:, 12:] = d_k.T @ d_k
-        gradient[12:] = d_k.T @ e
+        information[12:, 12:] = blocks.Q.sum(0)
+        gradient[12:] = blocks.q.sum(0)
         information[:12, 12:] = information[12:, :12].T
     information[6:12, :6] = information[:6, 6:12].T
-    total = float(e @ e)
-    if uniform:
-        s2 = float(scale) ** 2
-        information *= s2
-        gradient *= s2
-        total *= s2
-    return information, gradient, total, behind
+    return information, gradient, blocks.total, blocks.behind
 
 
 def _inverse(a_T_b: np.ndarray) -> np.ndarray:
@@ -508,18 +548,40 @@ def make_shared_joint_reprojection_factors(noises, key_world_T_base, key_camera_
     return shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand,
                                      keys_hand_T_base, world_t_corners, corners_px,
                                      calibration, key_calibration, k3, calibration_type,
-                                     cheirality)[0]
+                                     cheirality).factors
+
+
+@dataclass
+class SharedImages:
+    """One camera's shared joint reprojection factors and what a solver can ask of their
+    pass as a whole (see :func:`shared_joint_reprojection`).
+
+    factors : the per-image factors, in the order given
+    error : ``error(values) -> float``, the sum of their errors; None when a noise model
+        is not isotropic (a robust kernel's loss is per factor)
+    blocks : ``blocks(values) -> ImageBlocks`` (stack's internal order), None likewise
+    keys_b : each image's robot pose key, in the stack's internal order
+    key_x, key_z, key_k : the keys of X, Z and the calibration (None when fixed)
+    """
+
+    factors: list
+    error: object
+    blocks: object
+    keys_b: list[int]
+    key_x: int
+    key_z: int
+    key_k: int | None
 
 
 def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_hand_T_base,
                               world_t_corners, corners_px, calibration=None,
                               key_calibration=None, k3: float = 0.0, calibration_type=None,
                               cheirality: str = "penalize"):
-    """As :func:`make_shared_joint_reprojection_factors`, and the sum of those factors'
-    errors as one function of Values (one vectorised pass, no callback per image), or
-    None when a noise model is not isotropic (a robust kernel: its loss is per factor).
-
-    Returns (factors, error) - ``error(values)`` equals ``sum(f.error(values))``.
+    """As :func:`make_shared_joint_reprojection_factors`, with the sum of those factors'
+    errors and their whitened normal-equation blocks as functions of Values (one
+    vectorised pass each, no callback per image): a :class:`SharedImages`.
+    ``error(values)`` equals ``sum(f.error(values))``; ``blocks(values)`` the pieces of
+    ``sum(J_f^T J_f)`` and ``sum(J_f^T e_f)``.
     """
     _check_calibration(calibration, key_calibration, cheirality)
     stack = ImageStack(world_t_corners, corners_px)
@@ -536,8 +598,10 @@ def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_
         keys = [key_world_T_base, key_camera_T_hand, key_b] + \
             ([key_calibration] if key_calibration is not None else [])
         factors.append(gtsam.CustomFactor(noises[i], keys, _shared_error(shared, i, keys)))
+    out = SharedImages(factors, None, None, shared.keys_b, key_world_T_base,
+                       key_camera_T_hand, key_calibration)
     if not all(isinstance(n, gtsam.noiseModel.Isotropic) for n in noises):
-        return factors, None
+        return out
     # Each row's 1 / sigma, rows in the stack's internal order.
     row_scale = np.repeat(1.0 / np.array([noises[i].sigma() for i in stack.order]),
                           2 * stack.counts)
@@ -551,7 +615,20 @@ def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_
         whitened = shared.out[0] * row_scale
         return 0.5 * float(whitened @ whitened)
 
-    return factors, error
+    def blocks(values) -> ImageBlocks:
+        k, dim = intrinsics.read(values)
+        robot = np.array([values.atPose3(b).matrix() for b in shared.keys_b])
+        out = image_blocks(values.atPose3(key_world_T_base).matrix(),
+                           values.atPose3(key_camera_T_hand).matrix(), k, robot, stack, k3,
+                           intrinsics=dim > 0, scale=row_scale)
+        if cheirality == "raise" and out.behind.any():
+            _raise_behind(out.behind.sum())
+        if dim and dim < 9:  # Cal3_S2: its 5 parameters
+            out.P, out.Q, out.q = out.P[:, :dim], out.Q[:, :dim, :dim], out.q[:, :dim]
+        return out
+
+    out.error, out.blocks = error, blocks
+    return out
 
 
 def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
@@ -580,4 +657,5 @@ def _shared_error(shared: _SharedPass, i: int, keys: list[int]):
 
 __all__ = ["ImageStack", "stack_residual", "make_camera_reprojection_factor",
            "square_root_form", "stack_normal_equations",
-           "make_shared_joint_reprojection_factors", "shared_joint_reprojection"]
+           "make_shared_joint_reprojection_factors", "shared_joint_reprojection",
+           "SharedImages", "ImageBlocks", "image_blocks"]

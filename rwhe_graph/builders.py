@@ -282,9 +282,9 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
     (:func:`factors.reprojection_batch.make_shared_joint_reprojection_factors`; the same
     factors, added in the same order, at a fraction of the Python cost).
 
-    Returns, with ``shared`` and no kernel, ``error(values)``: the sum of the added
-    factors' errors in one pass per camera (for a solver's error-only evaluations);
-    otherwise None.
+    Returns, with ``shared``, one :class:`factors.reprojection_batch.SharedImages` per
+    camera (their ``error`` and ``blocks`` evaluate every image at once; None with a
+    kernel); otherwise None.
     """
     noises = {}
     if shared:
@@ -303,22 +303,20 @@ def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_
                               keys, kernel, threshold) -> None:
     noises: dict = {}
     made: dict = {}
-    errors: dict = {}
+    shared: dict = {}
     for d in sorted({im.camera for im in images}):
         mine = [im for im in images if im.camera == d]
         kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
         models = []
         for im in mine:
             models.append(_image_noise(noises, im, pixel_sigmas, kernel, threshold))
-        factors, errors[d] = shared_joint_reprojection(
+        shared[d] = shared_joint_reprojection(
             models, keys.x, keys.z(d), [keys.b(im.stop) for im in mine],
             [im.points for im in mine], [im.corners for im in mine], k3=k3, **kwargs)
-        made[d] = iter(factors)
+        made[d] = iter(shared[d].factors)
     for im in images:  # in the order given, as the per-image builder adds them
         graph.add(next(made[im.camera]))
-    if any(e is None for e in errors.values()):
-        return None
-    return lambda values: sum(e(values) for e in errors.values())
+    return list(shared.values())
 
 
 def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray],

@@ -43,7 +43,7 @@ def lm_params(max_iterations: int = 200) -> gtsam.LevenbergMarquardtParams:
 def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values,
                         params: gtsam.LevenbergMarquardtParams | None = None,
                         on_iteration=None, python_loop: bool = False,
-                        error=None) -> SolveReport:
+                        error=None, system=None) -> SolveReport:
     """gtsam's Levenberg-Marquardt on any graph.
 
     Parameters
@@ -58,6 +58,10 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
     error : with ``python_loop``, ``error(values)`` equal to ``graph.error(values)`` but
         cheaper (e.g. factors that share one vectorised pass,
         :func:`.builders.add_joint_reprojection_factors`), for the error-only evaluations
+    system : with ``python_loop``, what linearises the graph and solves the damped step
+        instead of gtsam's elimination: ``system.linearize(values)`` with ``error0`` and
+        ``solve(lam) -> (delta, decrease of the linearised cost)``, e.g.
+        :class:`.arrow.ArrowSystem` for the joint graph
 
     Returns
     -------
@@ -66,9 +70,10 @@ def levenberg_marquardt(graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values
     params = params or lm_params()
     if python_loop:
         return _python_levenberg_marquardt(graph, initial, params, on_iteration,
-                                           error or graph.error)
-    if error is not None:
-        raise ValueError("error= needs python_loop=True (gtsam's optimizer evaluates its own)")
+                                           error or graph.error, system)
+    if error is not None or system is not None:
+        raise ValueError("error= and system= need python_loop=True (gtsam's optimizer"
+                         " evaluates and solves its own)")
     t0 = time.perf_counter()
     errors: list[float] = []
     optimizer = None
@@ -113,16 +118,36 @@ def _damped(linear: gtsam.GaussianFactorGraph, dims: list[tuple[int, int]],
     return damped
 
 
-def _python_levenberg_marquardt(graph, initial, params, on_iteration, error_of) -> SolveReport:
+class _Eliminated:
+    """The graph linearised by gtsam, the damped step by gtsam's elimination."""
+
+    def __init__(self, graph, values, ordering, dims, zero):
+        self.linear = graph.linearize(values)
+        self.ordering, self.dims = ordering, dims
+        self.error0 = self.linear.error(zero)
+
+    def solve(self, lam):
+        delta = _damped(self.linear, self.dims, lam).optimize(self.ordering)
+        return delta, self.error0 - self.linear.error(delta)
+
+
+def _python_levenberg_marquardt(graph, initial, params, on_iteration, error_of,
+                                system=None) -> SolveReport:
     """gtsam's LevenbergMarquardtOptimizer (non-diagonal damping, fixed lambda factor)
     step for step, the loop in Python (see the module docstring for why)."""
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
         raise ValueError("python_loop supports gtsam's default damping only")
     t0 = time.perf_counter()
-    ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
     values = gtsam.Values(initial)
-    zero = values.zeroVectors()
-    dims = [(key, zero.at(key).size) for key in values.keys()]
+    if system is None:
+        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+        zero = values.zeroVectors()
+        dims = [(key, zero.at(key).size) for key in values.keys()]
+
+        def linearize(at):
+            return _Eliminated(graph, at, ordering, dims, zero)
+    else:
+        linearize = system.linearize
     error = error_of(values)
     lam, factor = params.getlambdaInitial(), params.getlambdaFactor()
     upper, lower = params.getlambdaUpperBound(), params.getlambdaLowerBound()
@@ -136,17 +161,16 @@ def _python_levenberg_marquardt(graph, initial, params, on_iteration, error_of) 
         return SolveReport(values, 0, error, error, time.perf_counter() - t0)
     while True:
         before = error
-        linear = graph.linearize(values)
-        old_linear = linear.error(zero)
+        linear = linearize(values)
+        old_linear = linear.error0
         while True:  # tryLambda until it returns true
             success, stop = False, False
             try:
-                delta = _damped(linear, dims, lam).optimize(ordering)
+                delta, linear_change = linear.solve(lam)
                 solved = True
-            except RuntimeError:
+            except (RuntimeError, np.linalg.LinAlgError):
                 solved = False
             if solved:
-                linear_change = old_linear - linear.error(delta)
                 if linear_change >= 0:
                     new_values = values.retract(delta)
                     new_error = error_of(new_values)

@@ -304,9 +304,10 @@ def test_shared_pass_error_is_the_sum_of_its_factors(rng):
     x, z, images = _images(rng, behind=4)
     noises = [gtsam.noiseModel.Isotropic.Sigma(2 * len(im[0]), 0.5 + 0.1 * i)
               for i, im in enumerate(images)]
-    factors, error = shared_joint_reprojection(
+    shared = shared_joint_reprojection(
         noises, 1, 2, [10 + i for i in range(len(images))], [im[0] for im in images],
         [im[1] for im in images], calibration=CAL, k3=0.01)
+    factors, error = shared.factors, shared.error
     base = _values(x, z, [im[2] for im in images])
     for values in (base, base.retract(_delta(rng, base))):
         np.testing.assert_allclose(error(values), sum(f.error(values) for f in factors),
@@ -321,4 +322,4 @@ def test_shared_pass_error_is_the_sum_of_its_factors(rng):
               for n in noises]
     assert shared_joint_reprojection(robust, 1, 2, [10 + i for i in range(len(images))],
                                      [im[0] for im in images], [im[1] for im in images],
-                                     calibration=CAL)[1] is None
+                                     calibration=CAL).error is None

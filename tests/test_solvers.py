@@ -21,16 +21,19 @@ def test_python_loop_takes_gtsams_steps():
                       covariance=False, options={"refine_intrinsics": True})
     joint = JointGraph(inp, True)
     c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    graph, _, _, _, error = joint.build_with_error(NoiseLevels([0.5, 0.5], np.radians(0.03),
-                                                               0.2))
+    graph, _, _, _, solver = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03),
+                                                                0.2))
+    error = solver["error"]
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
     np.testing.assert_allclose(error(values), graph.error(values), rtol=1e-12)
-    paths = ([], [], [])
-    # gtsam's LM; the Python loop; the Python loop with the one-pass error function.
-    reports = [levenberg_marquardt(graph, values, python_loop=loop, error=fast,
-                                   on_iteration=lambda i, v, e, p=path: p.append((i, e)))
-               for (loop, fast), path in zip(((False, None), (True, None), (True, error)),
-                                             paths)]
+    paths = ([], [], [], [])
+    # gtsam's LM; the Python loop; with the one-pass error; and with the step solved over
+    # the stops from the one-pass blocks.
+    variants = ((False, {}), (True, {}), (True, {"error": error}), (True, solver))
+    reports = [levenberg_marquardt(graph, values, python_loop=loop,
+                                   on_iteration=lambda i, v, e, p=path: p.append((i, e)),
+                                   **extra)
+               for (loop, extra), path in zip(variants, paths)]
     gtsam_lm = reports[0]
     for python_lm, path in zip(reports[1:], paths[1:]):
         assert python_lm.iterations == gtsam_lm.iterations
@@ -44,8 +47,11 @@ def test_python_loop_takes_gtsams_steps():
                 assert np.abs(gtsam.Pose3.Logmap(step)).max() < 1e-9
     with pytest.raises(ValueError, match="python_loop"):
         levenberg_marquardt(graph, values, error=error)
-    # A robust kernel on the images: the loss is per factor, no one-pass error.
+    with pytest.raises(ValueError, match="python_loop"):
+        levenberg_marquardt(graph, values, system=solver["system"])
+    # A robust kernel on the images: the loss is per factor, no one-pass error or blocks.
     from rwhe_graph.builders import add_joint_reprojection_factors
-    assert add_joint_reprojection_factors(gtsam.NonlinearFactorGraph(), joint.images,
-                                          joint.calibrations, [0.5, 0.5], kernel="huber",
-                                          shared=True) is None
+    shared = add_joint_reprojection_factors(gtsam.NonlinearFactorGraph(), joint.images,
+                                            joint.calibrations, [0.5, 0.5], kernel="huber",
+                                            shared=True)
+    assert len(shared) == 2 and all(s.error is None and s.blocks is None for s in shared)

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from ..arrow import ArrowSystem
 from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_skew_priors,
                         calibration_of, pose_values)
 from ..covariance import FREE_INTRINSICS, intrinsics_covariance
@@ -135,21 +136,23 @@ class JointGraph:
     def build(self, noise: NoiseLevels, kernel=None, threshold=3.0, flags: Flags | None = None,
               refine: bool | None = None):
         """(graph, variance groups per factor, images kept, stops with a prior)."""
-        graph, groups, kept, priors, _ = self.build_with_error(noise, kernel, threshold, flags,
+        graph, groups, kept, priors, _ = self.build_for_solver(noise, kernel, threshold, flags,
                                                                refine)
         return graph, groups, kept, priors
 
-    def build_with_error(self, noise: NoiseLevels, kernel=None, threshold=3.0,
+    def build_for_solver(self, noise: NoiseLevels, kernel=None, threshold=3.0,
                          flags: Flags | None = None, refine: bool | None = None):
-        """As :meth:`build`, and ``error(values)``: the graph's error with the images'
-        factors evaluated in one pass per camera (the solver's error-only passes)."""
+        """As :meth:`build`, and ``{"error": ..., "system": ...}`` for
+        :func:`~rwhe_graph.solvers.levenberg_marquardt`: the graph's error with each
+        camera's images in one pass, and its normal equations assembled from the same
+        passes and solved over the stops (:class:`~rwhe_graph.arrow.ArrowSystem`)."""
         refine = self.refine if refine is None else refine
         flags = flags or Flags()
         graph, groups = gtsam.NonlinearFactorGraph(), []
         kept = [im for im in self.images if (im.stop, im.camera) not in flags.images]
         sigmas = [p / np.sqrt(w) if w > 0 else np.inf for p, w in zip(noise.pixel, self.weights)]
-        images_error = add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas,
-                                                      refine, shared=True)
+        images = add_joint_reprojection_factors(graph, kept, self.calibrations, sigmas, refine,
+                                                shared=True)
         groups += [[(("pixel", im.camera), slice(None))] for im in kept]
         rest = gtsam.NonlinearFactorGraph()  # gtsam's own factors: it evaluates them
         priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
@@ -161,9 +164,14 @@ class JointGraph:
             add_skew_priors(rest, self.calibrations)
             groups += [[] for _ in range(self.n)]
         graph.push_back(rest)
-        error = None if images_error is None else \
-            (lambda values: images_error(values) + rest.error(values))
-        return graph, groups, kept, list(priors), error
+        if any(im.error is None for im in images):  # robust images: gtsam's own passes
+            return graph, groups, kept, list(priors), {}
+        solver = {"error": lambda values: sum(im.error(values) for im in images)
+                  + rest.error(values),
+                  "system": ArrowSystem(images, rest, self.pose_keys + (self.k_keys if refine
+                                                                          else []),
+                                        self.dims, [KEYS.b(i) for i in self.stops])}
+        return graph, groups, kept, list(priors), solver
 
     def values(self, X, Zs, Bs) -> gtsam.Values:
         values = pose_values(X, Zs)
@@ -276,7 +284,8 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -
         # Significant is not enough: at an estimated 0.03 px, rendering and detection bias
         # make clean images "fail" at 0.05-0.1 px (datasets/sample); a wrong board misses
         # by pixels.
-        rms_px = noise.pixel[im.camera] * np.sqrt(T / dof) if T is not None else 0.0
+        # (T can come out slightly negative where the data barely see the image.)
+        rms_px = noise.pixel[im.camera] * np.sqrt(max(T, 0.0) / dof) if T is not None else 0.0
         if T is not None and T > bound and rms_px > MIN_OUTLIER_RMS_PX \
                 and im.stop not in out.stops:
             out.images.add((im.stop, im.camera))
@@ -401,13 +410,14 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         nonlocal values, noise, iterations
         previous = None
         for _ in range(rounds):
-            graph, groups, _, _, error = joint.build_with_error(
+            graph, groups, _, _, solver = joint.build_for_solver(
                 noise, kernel if robust_stage else None, threshold, flags)
             history.clear()
-            # A variable per stop: the Python loop keeps the callbacks linear in the stops.
+            # A variable per stop: the Python loop, with the images' passes vectorised and
+            # the step solved over the stops, keeps it linear in the stops.
             report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
                 history, joint.n) if inp.record_history else None, python_loop=True,
-                error=error)
+                **solver)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(graph, values)
             noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,

@@ -1,0 +1,149 @@
+"""The joint graph's Gauss-Newton system in blocks, solved by a Schur complement over the
+stops: the linear step of :func:`.solvers.levenberg_marquardt` without a Python callback
+per image.
+
+The joint graph is arrow-shaped: a few *global* variables (X, every Z_d and, refined,
+every camera's calibration) and one *local* Pose3 B_i per stop that only the stop's
+images and robot prior touch.  Each camera's images come as whitened blocks from one
+vectorised pass (:class:`factors.reprojection_batch.SharedImages`); gtsam's own factors
+(robot priors, robust or not, skew priors) are linearised by gtsam.  The damped system
+(H + lambda I) d = -g is then solved by eliminating every stop's 6x6 block (batched),
+a dense solve in the global variables, and back-substitution: time and memory linear in
+the stops.  The step is gtsam's elimination's to rounding (``tests/test_solvers.py``).
+"""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+
+
+class ArrowSystem:
+    """Assembles the blocks at given values (:meth:`linearize`).
+
+    Parameters
+    ----------
+    images : one ``SharedImages`` per camera, each with ``blocks``
+    rest : gtsam's factors of the graph (each on global keys and at most one local)
+    global_keys, dims : the global variables in order and every key's tangent dimension
+    local_keys : the stops' robot pose keys (tangent dimension 6)
+    """
+
+    def __init__(self, images, rest: gtsam.NonlinearFactorGraph, global_keys: list[int],
+                 dims: dict[int, int], local_keys: list[int]):
+        self.images = images
+        self.rest = rest
+        self.column, n = {}, 0
+        for key in global_keys:
+            self.column[key] = (n, dims[key])
+            n += dims[key]
+        self.n_global = n
+        self.local_keys = list(local_keys)
+        self.local = {key: i for i, key in enumerate(self.local_keys)}
+        self.dims = dims
+        # Each camera's images' places among the locals, in their stack's order.
+        self.image_locals = [np.array([self.local[k] for k in im.keys_b]) for im in images]
+
+    def _span(self, key) -> slice:
+        c, d = self.column[key]
+        return slice(c, c + d)
+
+    def linearize(self, values: gtsam.Values) -> Linearized:
+        n, L = self.n_global, len(self.local_keys)
+        error0 = 0.0
+        H_gg, g_g = np.zeros((n, n)), np.zeros(n)
+        H_ll, g_l = np.zeros((L, 6, 6)), np.zeros((L, 6))
+        H_gl = np.zeros((L, n, 6))
+        for im, where in zip(self.images, self.image_locals):
+            b = im.blocks(values)
+            error0 += 0.5 * b.total
+            x, z = self._span(im.key_x), self._span(im.key_z)
+            # Rows J_c [-Ad, Ad_Z, +Ad (B), d_k]: every product from G, P, Q per image.
+            adT = b.ad.transpose(0, 2, 1)
+            G_ad = b.G @ b.ad
+            local = adT @ G_ad  # Ad^T G Ad
+            H_ll[where] += local
+            H_gg[x, x] += local.sum(0)
+            H_gl[where, x, :] -= local
+            ZT_G_ad = b.ad_z.T @ G_ad  # (n, 6, 6)
+            H_gl[where, z, :] += ZT_G_ad
+            _add_pair(H_gg, z, x, -ZT_G_ad.sum(0))
+            H_gg[z, z] += b.ad_z.T @ b.G.sum(0) @ b.ad_z
+            adT_g = (adT @ b.g[..., None])[..., 0]
+            g_l[where] += adT_g
+            g_g[x] -= adT_g.sum(0)
+            g_g[z] += b.ad_z.T @ b.g.sum(0)
+            if im.key_k is not None and b.P is not None:
+                k = self._span(im.key_k)
+                P_ad = b.P @ b.ad
+                H_gl[where, k, :] += P_ad
+                _add_pair(H_gg, k, x, -P_ad.sum(0))
+                _add_pair(H_gg, k, z, b.P.sum(0) @ b.ad_z)
+                H_gg[k, k] += b.Q.sum(0)
+                g_g[k] += b.q.sum(0)
+        linear = self.rest.linearize(values)
+        error0 += linear.error(values.zeroVectors()) if linear.size() else 0.0
+        for f in range(linear.size()):
+            factor = linear.at(f)
+            A, rhs = factor.jacobian()  # rows A d - rhs, rhs = -whitened error
+            spans, c, local = [], 0, None
+            for key in factor.keys():
+                d = self.dims[key]
+                if key in self.local:
+                    local = (self.local[key], slice(c, c + d))
+                else:
+                    spans.append((self._span(key), slice(c, c + d)))
+                c += d
+            AtA, Atb = A.T @ A, A.T @ rhs
+            for gs, fs in spans:
+                g_g[gs] -= Atb[fs]
+                for gs2, fs2 in spans:
+                    H_gg[gs, gs2] += AtA[fs, fs2]
+            if local is not None:
+                i, fs = local
+                H_ll[i] += AtA[fs, fs]
+                g_l[i] -= Atb[fs]
+                for gs, fs2 in spans:
+                    H_gl[i, gs, :] += AtA[fs2, fs]
+        return Linearized(self, H_gg, g_g, H_ll, g_l, H_gl, error0)
+
+
+def _add_pair(H: np.ndarray, rows: slice, cols: slice, block: np.ndarray) -> None:
+    """An off-diagonal block and its transpose."""
+    H[rows, cols] += block
+    H[cols, rows] += block.T
+
+
+class Linearized:
+    """The system at one linearisation point: ``error0`` (its cost at a zero step) and
+    :meth:`solve` for a damping lambda."""
+
+    def __init__(self, system: ArrowSystem, H_gg, g_g, H_ll, g_l, H_gl, error0: float):
+        self.system = system
+        self.error0 = error0
+        self.H_gg, self.g_g, self.H_ll, self.g_l, self.H_gl = H_gg, g_g, H_ll, g_l, H_gl
+
+    def solve(self, lam: float) -> tuple[gtsam.VectorValues, float]:
+        """The step of (H + lam I) d = -g and the decrease of the linearised cost,
+        0.5 |e|^2 - 0.5 |J d + e|^2 = -(g^T d + 0.5 d^T H d).  Raises
+        ``np.linalg.LinAlgError`` when the damped system is singular."""
+        H_gl = self.H_gl
+        W = self.H_ll + lam * np.eye(6)
+        W_inv = np.linalg.inv(W)
+        C_Winv = H_gl @ W_inv  # (L, n, 6)
+        S = self.H_gg + lam * np.eye(len(self.g_g)) - (C_Winv @ H_gl.transpose(0, 2, 1)).sum(0)
+        rhs = -self.g_g + (C_Winv @ self.g_l[..., None])[..., 0].sum(0)
+        d_g = np.linalg.solve(S, rhs)
+        d_l = (W_inv @ (-self.g_l - (H_gl.transpose(0, 2, 1) @ d_g))[..., None])[..., 0]
+        H_d_g = self.H_gg @ d_g + (H_gl @ d_l[..., None])[..., 0].sum(0)
+        H_d_l = (self.H_ll @ d_l[..., None])[..., 0] + \
+            (H_gl.transpose(0, 2, 1) @ d_g)
+        quadratic = float(d_g @ H_d_g + np.sum(d_l * H_d_l))
+        change = -(float(self.g_g @ d_g + np.sum(self.g_l * d_l)) + 0.5 * quadratic)
+        delta = gtsam.VectorValues()
+        system = self.system
+        for key, (c, d) in system.column.items():
+            delta.insert(key, d_g[c:c + d])
+        for key, i in system.local.items():
+            delta.insert(key, d_l[i])
+        return delta, change
