@@ -205,7 +205,8 @@ class ImageBlocks:
     rows J_c,i [-Ad_i, Ad_Z, (+Ad_i for its robot pose), d_k,i] with Ad_i = Ad(Z B_i):
     G = J_c^T J_c (n, 6, 6), g = J_c^T e (n, 6), P = d_k^T J_c (n, 9, 6), Q = d_k^T d_k
     (n, 9, 9), q = d_k^T e (n, 9) (the last three None without intrinsics), ad = Ad_i
-    (n, 6, 6), ad_z = Ad_Z (6, 6), e^T e and the points behind the camera per image."""
+    (n, 6, 6), ad_z = Ad_Z (6, 6), e^T e in all and per image (n,), and the points
+    behind the camera per image."""
 
     G: np.ndarray
     g: np.ndarray
@@ -216,6 +217,34 @@ class ImageBlocks:
     ad_z: np.ndarray
     total: float
     behind: np.ndarray
+    ee: np.ndarray
+
+    def normal_form(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each image's joint-factor normal equations over its keys [X, Z, B_i (, K)]:
+        (J^T J (n, p, p), J^T e (n, p)), J = J_c [-Ad_i, Ad_Z, Ad_i, d_k]."""
+        G, ad, ad_z = self.G, self.ad, self.ad_z
+        k = 0 if self.P is None else self.P.shape[1]
+        n = len(G)
+        N, Je = np.empty((n, 18 + k, 18 + k)), np.empty((n, 18 + k))
+        G_ad = G @ ad
+        L = ad.transpose(0, 2, 1) @ G_ad  # Ad^T G Ad
+        XZ = -(ad.transpose(0, 2, 1) @ G) @ ad_z
+        ZB = ad_z.T @ G_ad
+        N[:, :6, :6], N[:, 12:18, 12:18], N[:, :6, 12:18] = L, L, -L
+        N[:, 6:12, 6:12] = ad_z.T @ G @ ad_z
+        N[:, :6, 6:12], N[:, 6:12, 12:18] = XZ, ZB
+        adT_g = (ad.transpose(0, 2, 1) @ self.g[..., None])[..., 0]
+        Je[:, :6], Je[:, 6:12], Je[:, 12:18] = -adT_g, self.g @ ad_z, adT_g
+        if k:
+            P_ad = self.P @ ad
+            N[:, 18:, :6], N[:, 18:, 6:12], N[:, 18:, 12:18] = -P_ad, self.P @ ad_z, P_ad
+            N[:, 18:, 18:] = self.Q
+            Je[:, 18:] = self.q
+            N[:, :18, 18:] = N[:, 18:, :18].transpose(0, 2, 1)
+        N[:, 6:12, :6] = XZ.transpose(0, 2, 1)
+        N[:, 12:18, :6] = -L.transpose(0, 2, 1)
+        N[:, 12:18, 6:12] = ZB.transpose(0, 2, 1)
+        return N, Je
 
 
 def image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack, k3=0.0,
@@ -230,7 +259,7 @@ def image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack
         e, J_c = e * rows[:, 0], J_c * rows
         d_k = None if d_k is None else d_k * rows
     n = stack.n_images
-    G, g = np.empty((n, 6, 6)), np.empty((n, 6))
+    G, g, ee = np.empty((n, 6, 6)), np.empty((n, 6)), np.empty(n)
     P, Q, q = (np.empty((n, 9, 6)), np.empty((n, 9, 9)), np.empty((n, 9))) if intrinsics \
         else (None, None, None)
     for first, count, corners in stack.runs:
@@ -241,6 +270,7 @@ def image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack
         rows_e = e[a:b].reshape(count, -1, 1)
         G[here] = blockT @ block
         g[here] = (blockT @ rows_e)[..., 0]
+        ee[here] = np.einsum("nri,nri->n", rows_e, rows_e)
         if intrinsics:
             kT = d_k[a:b].reshape(count, -1, 9).transpose(0, 2, 1)
             P[here] = kT @ block
@@ -251,13 +281,14 @@ def image_blocks(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack
         s2 = float(scale) ** 2
         G *= s2
         g *= s2
+        ee *= s2
         total *= s2
         if intrinsics:
             P *= s2
             Q *= s2
             q *= s2
     return ImageBlocks(G, g, P, Q, q, _adjoints(camera_T_hand @ np.asarray(hand_T_bases)),
-                       _adjoints(camera_T_hand[None])[0], total, behind)
+                       _adjoints(camera_T_hand[None])[0], total, behind, ee)
 
 
 def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: ImageStack,
@@ -562,6 +593,8 @@ class SharedImages:
     blocks : ``blocks(values) -> ImageBlocks`` (stack's internal order), None likewise
     keys_b : each image's robot pose key, in the stack's internal order
     key_x, key_z, key_k : the keys of X, Z and the calibration (None when fixed)
+    order : the stack's internal order (each internal image's index in the order given)
+    rows : each image's residual rows, internal order
     """
 
     factors: list
@@ -571,6 +604,8 @@ class SharedImages:
     key_x: int
     key_z: int
     key_k: int | None
+    order: np.ndarray
+    rows: np.ndarray
 
 
 def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_hand_T_base,
@@ -599,7 +634,7 @@ def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_
             ([key_calibration] if key_calibration is not None else [])
         factors.append(gtsam.CustomFactor(noises[i], keys, _shared_error(shared, i, keys)))
     out = SharedImages(factors, None, None, shared.keys_b, key_world_T_base,
-                       key_camera_T_hand, key_calibration)
+                       key_camera_T_hand, key_calibration, stack.order, 2 * stack.counts)
     if not all(isinstance(n, gtsam.noiseModel.Isotropic) for n in noises):
         return out
     # Each row's 1 / sigma, rows in the stack's internal order.

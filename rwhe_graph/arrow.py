@@ -55,32 +55,20 @@ class ArrowSystem:
         H_ll, g_l = np.zeros((L, 6, 6)), np.zeros((L, 6))
         H_gl = np.zeros((L, n, 6))
         for im, where in zip(self.images, self.image_locals):
-            b = im.blocks(values)
-            error0 += 0.5 * b.total
-            x, z = self._span(im.key_x), self._span(im.key_z)
-            # Rows J_c [-Ad, Ad_Z, +Ad (B), d_k]: every product from G, P, Q per image.
-            adT = b.ad.transpose(0, 2, 1)
-            G_ad = b.G @ b.ad
-            local = adT @ G_ad  # Ad^T G Ad
-            H_ll[where] += local
-            H_gg[x, x] += local.sum(0)
-            H_gl[where, x, :] -= local
-            ZT_G_ad = b.ad_z.T @ G_ad  # (n, 6, 6)
-            H_gl[where, z, :] += ZT_G_ad
-            _add_pair(H_gg, z, x, -ZT_G_ad.sum(0))
-            H_gg[z, z] += b.ad_z.T @ b.G.sum(0) @ b.ad_z
-            adT_g = (adT @ b.g[..., None])[..., 0]
-            g_l[where] += adT_g
-            g_g[x] -= adT_g.sum(0)
-            g_g[z] += b.ad_z.T @ b.g.sum(0)
-            if im.key_k is not None and b.P is not None:
-                k = self._span(im.key_k)
-                P_ad = b.P @ b.ad
-                H_gl[where, k, :] += P_ad
-                _add_pair(H_gg, k, x, -P_ad.sum(0))
-                _add_pair(H_gg, k, z, b.P.sum(0) @ b.ad_z)
-                H_gg[k, k] += b.Q.sum(0)
-                g_g[k] += b.q.sum(0)
+            blocks = im.blocks(values)
+            error0 += 0.5 * blocks.total
+            N, Je = blocks.normal_form()  # per image over [X, Z, B (, K)]
+            spans = [(self._span(im.key_x), slice(0, 6)), (self._span(im.key_z), slice(6, 12))]
+            if im.key_k is not None and N.shape[1] > 18:
+                spans.append((self._span(im.key_k), slice(18, N.shape[1])))
+            local = slice(12, 18)
+            for gs, fs in spans:
+                g_g[gs] += Je[:, fs].sum(0)
+                H_gl[where, gs, :] += N[:, fs, local]
+                for gs2, fs2 in spans:
+                    H_gg[gs, gs2] += N[:, fs, fs2].sum(0)
+            H_ll[where] += N[:, local, local]
+            g_l[where] += Je[:, local]
         linear = self.rest.linearize(values)
         error0 += linear.error(values.zeroVectors()) if linear.size() else 0.0
         for f in range(linear.size()):
@@ -106,12 +94,6 @@ class ArrowSystem:
                 for gs, fs2 in spans:
                     H_gl[i, gs, :] += AtA[fs2, fs]
         return Linearized(self, H_gg, g_g, H_ll, g_l, H_gl, error0)
-
-
-def _add_pair(H: np.ndarray, rows: slice, cols: slice, block: np.ndarray) -> None:
-    """An off-diagonal block and its transpose."""
-    H[rows, cols] += block
-    H[cols, rows] += block.T
 
 
 class Linearized:

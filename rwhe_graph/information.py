@@ -39,6 +39,25 @@ class FactorRows:
     def matrix(self) -> np.ndarray:
         return self.A if self.A is not None else np.hstack(self.blocks)
 
+    @property
+    def widths(self) -> list[int]:
+        return [block.shape[1] for block in self.blocks]
+
+
+@dataclass
+class FactorNormal:
+    """One linearised factor in information form, for factors whose rows are never
+    formed (the joint method's images, :meth:`ImageBlocks.normal_form`): per key its
+    tangent width, N = A^T A (p, p), Atb = A^T b (p,) with b = -whitened error, b^T b and
+    the factor's row count - all that covariances, redundancies and Baarda's test need."""
+
+    keys: list[int]
+    widths: list[int]
+    N: np.ndarray
+    Atb: np.ndarray
+    ee: float
+    rows: int
+
 
 @dataclass
 class Covariances:
@@ -129,18 +148,25 @@ class _Stack:
     def __init__(self, index, factors, column, local_index):
         first = factors[0]
         self.index = np.asarray(index)
-        self.rows = np.array([len(f.b) for f in factors])
-        R = int(self.rows.max())
-        p = first.matrix.shape[1]
-        self.A = np.zeros((len(factors), R, p))
-        self.b = np.zeros((len(factors), R))
-        for k, f in enumerate(factors):
-            self.A[k, :len(f.b)] = f.matrix
-            self.b[k, :len(f.b)] = f.b
+        self.p = p = sum(first.widths)
+        if isinstance(first, FactorNormal):  # information form: no rows
+            self.A = self.b = None
+            self.rows = np.array([f.rows for f in factors])
+            self.N = np.array([f.N for f in factors])
+            self.Atb = np.array([f.Atb for f in factors])
+            self.ee = np.array([f.ee for f in factors])
+        else:
+            self.N = None
+            self.rows = np.array([len(f.b) for f in factors])
+            R = int(self.rows.max())
+            self.A = np.zeros((len(factors), R, p))
+            self.b = np.zeros((len(factors), R))
+            for k, f in enumerate(factors):
+                self.A[k, :len(f.b)] = f.matrix
+                self.b[k, :len(f.b)] = f.b
         self.global_parts, self.local_part, c = [], None, 0
         position = None
-        for k, (key, block) in enumerate(zip(first.keys, first.blocks)):
-            width = block.shape[1]
+        for k, (key, width) in enumerate(zip(first.keys, first.widths)):
             if key in column:
                 g0, _ = column[key]
                 self.global_parts.append((slice(g0, g0 + width), slice(c, c + width)))
@@ -152,13 +178,24 @@ class _Stack:
 
     def normal(self, rows: slice = slice(None)) -> np.ndarray:
         """(F, p, p) A^T A of each factor (over ``rows`` of it)."""
-        A = self.A[:, rows]
-        return np.matmul(A.transpose(0, 2, 1), A)
+        return self.group(slice(None), rows)[0]
+
+    def group(self, chunk, rows: slice):
+        """(A^T A (F, p, p), b^T b (F,), row counts (F,)) of the factors in ``chunk`` over
+        ``rows`` of each; a factor in information form only as a whole."""
+        if self.N is not None:
+            if rows != slice(None):
+                raise ValueError("a factor in information form has no rows to split")
+            return self.N[chunk], self.ee[chunk], self.rows[chunk]
+        A, b = self.A[chunk][:, rows], self.b[chunk][:, rows]
+        n = self.rows[chunk] if rows == slice(None) else \
+            np.array([len(range(*rows.indices(r))) for r in self.rows[chunk]])
+        return np.matmul(A.transpose(0, 2, 1), A), np.einsum("fr,fr->f", b, b), n
 
     def sigma(self, cov: Covariances, chunk: slice = slice(None)) -> np.ndarray:
         """(F, p, p) the joint covariance of each factor's variables, in its key order."""
         F = len(self.index[chunk])
-        p = self.A.shape[2]
+        p = self.p
         out = np.empty((F, p, p))
         for ga, fa in self.global_parts:
             for gb, fb in self.global_parts:
@@ -184,12 +221,12 @@ def _stacks(rows: list[FactorRows], column: dict, local_keys) -> tuple[list[_Sta
             raise ValueError("a factor on two local variables breaks the arrow structure")
         for key in locals_:
             local_index.setdefault(key, len(local_index))
-        shape = tuple((key if key in column else None, blk.shape[1])
-                      for key, blk in zip(f.keys, f.blocks)
+        shape = tuple((key if key in column else None, width)
+                      for key, width in zip(f.keys, f.widths)
                       if key in column or key in local_keys)
         if len(shape) != len(f.keys):
             raise KeyError(f"factor {k} touches a variable that is neither global nor local")
-        shapes.setdefault(shape, []).append(k)
+        shapes.setdefault((isinstance(f, FactorNormal),) + shape, []).append(k)
     stacks = [_Stack(index, [rows[k] for k in index], column, local_index)
               for index in shapes.values()]
     return stacks, list(local_index)
@@ -287,13 +324,8 @@ def redundancy(rows: list[FactorRows], cov: Covariances, groups) -> dict:
                 chunk = positions[start:start + CHUNK]
                 sigma = st.sigma(cov, chunk)
                 for j, (_, sl) in enumerate(parts):
-                    A = st.A[chunk][:, sl]
-                    N = np.matmul(A.transpose(0, 2, 1), A)
+                    N, ee, n = st.group(chunk, sl)
                     trace = np.einsum("fij,fji->f", sigma, N)
-                    b = st.b[chunk][:, sl]
-                    ee = np.einsum("fr,fr->f", b, b)
-                    n = st.rows[chunk] if sl == slice(None) else \
-                        np.array([len(range(*sl.indices(r))) for r in st.rows[chunk]])
                     for position, e, count, tr in zip(chunk, ee, n, trace):
                         name = groups[members[position]][j][0]
                         s = stats.setdefault(name, [0.0, 0, 0.0])
@@ -316,6 +348,9 @@ def standardised(rows: list[FactorRows], cov: Covariances, used) -> list[float |
     out: list[float | None] = [None] * len(rows)
     used = np.asarray(used, bool)
     for st in _system(rows, cov):
+        if st.N is not None:
+            _standardised_normal(st, cov, used, out)
+            continue
         R = st.A.shape[1]
         for start in range(0, len(st.index), CHUNK):
             chunk = np.arange(start, min(start + CHUNK, len(st.index)))
@@ -335,6 +370,31 @@ def standardised(rows: list[FactorRows], cov: Covariances, used) -> list[float |
                 if ok and t is not None:
                     out[k] = float(t)
     return out
+
+
+def _standardised_normal(st: _Stack, cov: Covariances, used, out) -> None:
+    """:func:`standardised` for factors in information form, by Woodbury: with
+    v = A^T b, e^T (I -+ A Sigma A^T)^-1 e = b^T b +- v^T (I -+ Sigma N)^-1 Sigma v (a
+    solve in the factor's variables, not its rows)."""
+    p = st.p
+    for start in range(0, len(st.index), CHUNK):
+        chunk = np.arange(start, min(start + CHUNK, len(st.index)))
+        sigma, N, v = st.sigma(cov, chunk), st.N[chunk], st.Atb[chunk]
+        inside = used[st.index[chunk]]
+        sign = np.where(inside, -1.0, 1.0)
+        trace = np.einsum("fij,fji->f", sigma, N)
+        testable = ((st.rows[chunk] - trace) / st.rows[chunk] >= MIN_TESTABLE_REDUNDANCY) \
+            | ~inside
+        system = np.eye(p) + sign[:, None, None] * (sigma @ N)
+        sigma_v = (sigma @ v[..., None])[..., 0]
+        for j, k in enumerate(st.index[chunk]):
+            if not testable[j]:
+                continue
+            try:
+                y = np.linalg.solve(system[j], sigma_v[j])
+            except np.linalg.LinAlgError:
+                continue
+            out[k] = float(st.ee[chunk][j] - sign[j] * (v[j] @ y))
 
 
 def _solve_one(Q, b):

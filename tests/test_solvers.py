@@ -21,8 +21,8 @@ def test_python_loop_takes_gtsams_steps():
                       covariance=False, options={"refine_intrinsics": True})
     joint = JointGraph(inp, True)
     c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    graph, _, _, _, solver = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03),
-                                                                0.2))
+    built = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2))
+    graph, solver = built.graph, built.solver
     error = solver["error"]
     values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
     np.testing.assert_allclose(error(values), graph.error(values), rtol=1e-12)
@@ -55,3 +55,48 @@ def test_python_loop_takes_gtsams_steps():
                                             joint.calibrations, [0.5, 0.5], kernel="huber",
                                             shared=True)
     assert len(shared) == 2 and all(s.error is None and s.blocks is None for s in shared)
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_information_form_statistics_equal_the_rows(refine):
+    """Covariances, variance-component redundancies and Baarda's statistics from the
+    images' information form (one pass per camera) equal those from gtsam's per-image
+    linearisation, for factors in the solution and left out; a wrong stop included."""
+    from rwhe_graph.faults import wrong_robot_poses
+    from rwhe_graph.information import covariances, linearise, redundancy, standardised
+    from rwhe_graph.keys import KEYS
+
+    problem = corner_problem(2, seed=6, n_stops=14, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5)
+    problem, _ = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(2),
+                                   rotation_deg=2.0, translation=20.0)
+    loops = loops_of(problem)
+    inp = MethodInput(problem, loops, closed_form_start(loops_per_camera(loops, 2)),
+                      covariance=False, options={"refine_intrinsics": refine})
+    joint = JointGraph(inp, refine)
+    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
+    built = joint.build_for_solver(NoiseLevels([0.4, 0.6], np.radians(0.05), 0.5))
+    values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
+    values = levenberg_marquardt(built.graph, values, python_loop=True, **built.solver).values
+    keys = joint.pose_keys + (joint.k_keys if refine else [])
+    local = {KEYS.b(i) for i in joint.stops}
+    rows_form = linearise(built.graph, values, joint.dims)
+    normal_form = built.linearise(values)
+    assert len(rows_form) == len(normal_form)
+    covs = [covariances(r, keys, joint.dims, local) for r in (rows_form, normal_form)]
+    scale = np.abs(covs[0].global_).max()
+    np.testing.assert_allclose(covs[1].global_, covs[0].global_, atol=1e-9 * scale)
+    np.testing.assert_allclose(covs[1].local_all, covs[0].local_all,
+                               atol=1e-9 * np.abs(covs[0].local_all).max())
+    stats = [redundancy(r, covs[0], built.groups) for r in (rows_form, normal_form)]
+    assert stats[0].keys() == stats[1].keys()
+    for name in stats[0]:
+        for what in ("ee", "n", "redundancy"):
+            np.testing.assert_allclose(stats[1][name][what], stats[0][name][what], rtol=1e-8,
+                                       atol=1e-9)
+    used = [k % 3 != 0 for k in range(len(rows_form))]  # some tested as left out
+    T = [standardised(r, covs[0], used) for r in (rows_form, normal_form)]
+    assert [t is None for t in T[0]] == [t is None for t in T[1]]
+    both = [(a, b) for a, b in zip(*T) if a is not None]
+    assert len(both) > len(rows_form) // 2
+    np.testing.assert_allclose([b for _, b in both], [a for a, _ in both], rtol=1e-6)

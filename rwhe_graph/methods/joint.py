@@ -48,7 +48,7 @@ from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_sk
                         calibration_of, pose_values)
 from ..covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
-from ..information import covariances, linearise, redundancy
+from ..information import FactorNormal, covariances, linearise, redundancy
 from ..information import standardised
 from ..keys import KEYS
 from ..measurements import require_stops
@@ -115,6 +115,26 @@ class Flags:
     tested_with: tuple | None = field(default=None, repr=False, compare=False)
 
 
+@dataclass
+class Built:
+    """A joint graph built for given noise levels and flags.
+
+    graph : the factor graph (per-image reprojection factors, robot priors, skew priors)
+    groups : per factor, its variance groups; kept : the images in it (factor order);
+    priors : the stops with a prior; solver : keyword arguments for
+    :func:`~rwhe_graph.solvers.levenberg_marquardt` (the error and the step from one pass
+    per camera, :class:`~rwhe_graph.arrow.ArrowSystem`); linearise : values -> the
+    factors linearised in order, for :mod:`~rwhe_graph.information`.
+    """
+
+    graph: gtsam.NonlinearFactorGraph
+    groups: list
+    kept: list
+    priors: list
+    solver: dict
+    linearise: object
+
+
 class JointGraph:
     """One joint problem: its measurements, and graphs built for given noise levels."""
 
@@ -136,16 +156,13 @@ class JointGraph:
     def build(self, noise: NoiseLevels, kernel=None, threshold=3.0, flags: Flags | None = None,
               refine: bool | None = None):
         """(graph, variance groups per factor, images kept, stops with a prior)."""
-        graph, groups, kept, priors, _ = self.build_for_solver(noise, kernel, threshold, flags,
-                                                               refine)
-        return graph, groups, kept, priors
+        built = self.build_for_solver(noise, kernel, threshold, flags, refine)
+        return built.graph, built.groups, built.kept, built.priors
 
     def build_for_solver(self, noise: NoiseLevels, kernel=None, threshold=3.0,
-                         flags: Flags | None = None, refine: bool | None = None):
-        """As :meth:`build`, and ``{"error": ..., "system": ...}`` for
-        :func:`~rwhe_graph.solvers.levenberg_marquardt`: the graph's error with each
-        camera's images in one pass, and its normal equations assembled from the same
-        passes and solved over the stops (:class:`~rwhe_graph.arrow.ArrowSystem`)."""
+                         flags: Flags | None = None, refine: bool | None = None) -> Built:
+        """As :meth:`build`, with what the solver and the statistics use instead of a
+        callback per image (:class:`Built`)."""
         refine = self.refine if refine is None else refine
         flags = flags or Flags()
         graph, groups = gtsam.NonlinearFactorGraph(), []
@@ -165,13 +182,32 @@ class JointGraph:
             groups += [[] for _ in range(self.n)]
         graph.push_back(rest)
         if any(im.error is None for im in images):  # robust images: gtsam's own passes
-            return graph, groups, kept, list(priors), {}
+            return Built(graph, groups, kept, list(priors), {},
+                         lambda values: linearise(graph, values, self.dims))
         solver = {"error": lambda values: sum(im.error(values) for im in images)
                   + rest.error(values),
                   "system": ArrowSystem(images, rest, self.pose_keys + (self.k_keys if refine
                                                                           else []),
                                         self.dims, [KEYS.b(i) for i in self.stops])}
-        return graph, groups, kept, list(priors), solver
+        return Built(graph, groups, kept, list(priors), solver,
+                     lambda values: self._linearise(kept, images, rest, values))
+
+    def _linearise(self, kept, images, rest, values) -> list:
+        """The graph's factors linearised in its order: the images in information form
+        from one pass per camera, gtsam's own factors as rows."""
+        out: list = [None] * len(kept)
+        for shared in images:
+            d = next(c for c in range(self.n) if KEYS.z(c) == shared.key_z)
+            positions = [p for p, im in enumerate(kept) if im.camera == d]
+            blocks = shared.blocks(values)
+            N, Je = blocks.normal_form()
+            widths = [6, 6, 6] + ([N.shape[1] - 18] if N.shape[1] > 18 else [])
+            tail = [shared.key_k] if len(widths) == 4 else []
+            for j, i in enumerate(shared.order):
+                out[positions[i]] = FactorNormal(
+                    [shared.key_x, shared.key_z, shared.keys_b[j]] + tail, widths, N[j],
+                    -Je[j], float(blocks.ee[j]), int(shared.rows[j]))
+        return out + linearise(rest, values, self.dims)
 
     def values(self, X, Zs, Bs) -> gtsam.Values:
         values = pose_values(X, Zs)
@@ -182,10 +218,11 @@ class JointGraph:
                 values.insert(key, cal)
         return values
 
-    def system(self, graph, values, refine: bool | None = None):
-        """(linearised factors, covariances) with the stops' poses eliminated."""
+    def system(self, linearised, values, refine: bool | None = None):
+        """(linearised factors, covariances) with the stops' poses eliminated;
+        ``linearised``: a :class:`Built`'s ``linearise``."""
         refine = self.refine if refine is None else refine
-        rows = linearise(graph, values, self.dims)
+        rows = linearised(values)
         return rows, covariances(rows, self.pose_keys + (self.k_keys if refine else []),
                                  self.dims, {KEYS.b(i) for i in self.stops})
 
@@ -256,11 +293,12 @@ MIN_OUTLIER_RMS_PX = 0.25
 def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
     """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
     covariance of the graph without ``flags``): the new flags, with the evidence."""
-    graph, _, kept, priors = joint.build(noise, flags=flags)
-    rows, cov = joint.system(graph, values)
+    built = joint.build_for_solver(noise, flags=flags)
+    rows, cov = joint.system(built.linearise, values)
+    kept, priors = built.kept, built.priors
     if flags.stops or flags.images:
-        everything, _, kept, priors = joint.build(noise)
-        rows = linearise(everything, values, joint.dims)
+        everything = joint.build_for_solver(noise)
+        rows, kept, priors = everything.linearise(values), everything.kept, everything.priors
     # else: the graph without flags is the one just linearised
     names = joint.inp.problem.camera_names
     out = Flags(tested_with=(_flag_sets(flags), _levels(noise), values, cov))
@@ -323,8 +361,8 @@ def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, f
     full = gtsam.Values(values)
     for key, (cal, _) in zip(joint.k_keys, joint.calibrations):
         full.insert(key, cal)
-    graph, _, _, _ = joint.build(noise, flags=flags, refine=True)
-    _, cov = joint.system(graph, full, refine=True)
+    _, cov = joint.system(joint.build_for_solver(noise, flags=flags, refine=True).linearise,
+                          full, refine=True)
     k_index = np.concatenate([cov.column[key][0] + np.array(FREE_INTRINSICS)
                               for key in joint.k_keys])
     sigma_k = np.zeros((len(k_index), len(k_index)))
@@ -410,17 +448,17 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         nonlocal values, noise, iterations
         previous = None
         for _ in range(rounds):
-            graph, groups, _, _, solver = joint.build_for_solver(
-                noise, kernel if robust_stage else None, threshold, flags)
+            built = joint.build_for_solver(noise, kernel if robust_stage else None, threshold,
+                                           flags)
             history.clear()
             # A variable per stop: the Python loop, with the images' passes vectorised and
             # the step solved over the stops, keeps it linear in the stops.
-            report = levenberg_marquardt(graph, values, on_iteration=history_recorder(
+            report = levenberg_marquardt(built.graph, values, on_iteration=history_recorder(
                 history, joint.n) if inp.record_history else None, python_loop=True,
-                **solver)
+                **built.solver)
             values, iterations = report.values, iterations + report.iterations
-            rows, cov = joint.system(graph, values)
-            noise, change = update_noise(noise, redundancy(rows, cov, groups), floors,
+            rows, cov = joint.system(built.linearise, values)
+            noise, change = update_noise(noise, redundancy(rows, cov, built.groups), floors,
                                          robust=robust_stage)
             state = _state(joint, values, cov)
             if change < VCE_TOLERANCE or (previous is not None and _settled(previous, state)):
@@ -441,13 +479,13 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             break
         flags = again
     used = flags if opts["drop_outliers"] else Flags()
-    graph, _, _, _ = joint.build(noise, flags=used)
+    final = joint.build_for_solver(noise, flags=used)
     tested = flags.tested_with
     if tested is not None and tested[0] == _flag_sets(used) and tested[1] == _levels(noise) \
             and tested[2] is values:
         cov = tested[3]  # the last outlier test's: the same graph at the same values
     else:
-        _, cov = joint.system(graph, values)
+        _, cov = joint.system(final.linearise, values)
     elapsed = time.perf_counter() - t0
     covariance = None
     if inp.covariance:
@@ -469,7 +507,7 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(joint.n)],
                     stages={"c2": c2.solve_s, "joint": elapsed - c2.solve_s},
-                    iterations=iterations, final_error=graph.error(values),
+                    iterations=iterations, final_error=final.graph.error(values),
                     covariance=covariance, history=list(history), values=values,
                     calibrations=[values.atCal3DS2(k) for k in joint.k_keys] if refine else None,
                     noise=noise.to_dict(), outliers=outliers,
