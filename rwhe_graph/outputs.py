@@ -57,6 +57,28 @@ class Terminated(BaseException):
         self.signum = signum
 
 
+#: Depth of :func:`deferred_signals` blocks open, and the signal that arrived inside them.
+_DEFERRAL = {"depth": 0, "pending": None}
+
+
+@contextlib.contextmanager
+def deferred_signals():
+    """An open plan's signals that arrive inside are raised when the block ends.
+
+    For code that a raise in the middle would leave broken: a fork's at-fork hooks
+    swallow the exception (the run then went on to the end, exit 0), and a process pool
+    interrupted while it starts its workers can hang at exit.
+    """
+    _DEFERRAL["depth"] += 1
+    try:
+        yield
+    finally:
+        _DEFERRAL["depth"] -= 1
+        if _DEFERRAL["depth"] == 0 and _DEFERRAL["pending"] is not None:
+            signum, _DEFERRAL["pending"] = _DEFERRAL["pending"], None
+            OutputPlan._raise(signum)
+
+
 def temporary_path(path: Path, pid: int | None = None) -> Path:
     """Where ``path`` is written before it is published: ``.<name>.rwhe-tmp-<pid>``."""
     return path.with_name(f".{path.name}{TMP_MARK}{os.getpid() if pid is None else pid}")
@@ -376,6 +398,9 @@ class OutputPlan:
     def _on_signal(self, signum, frame) -> None:
         if self._publishing:
             self._pending = signum  # the renames finish first; raised right after
+            return
+        if _DEFERRAL["depth"]:
+            _DEFERRAL["pending"] = signum
             return
         self._raise(signum)
 

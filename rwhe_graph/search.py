@@ -21,6 +21,7 @@ import cv2
 from . import images
 from .checks import shown
 from .errors import CalibrationError
+from .outputs import deferred_signals
 from .targets import Detection, Target
 
 #: Below this many images a pool costs more than it saves.
@@ -106,21 +107,30 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     # A fork server's children start from a process that never ran OpenCV's pool.
     setup = {} if context.get_start_method() == "fork" else \
         {"initializer": cv2.setNumThreads, "initargs": (1,)}
+    pool = None
     try:
         # A few images a task: one task costs ~1 ms of pickling and queueing, an image
         # 15-130 ms; small enough chunks keep both workers busy to the end.
         size = max(1, total // (8 * jobs))
         chunks = [list(range(k, min(k + size, total))) for k in range(0, total, size)]
-        with ProcessPoolExecutor(min(jobs, len(chunks)), mp_context=context, **setup) as pool:
+        # The workers fork inside submit: a Ctrl-C or SIGTERM there is raised after it.
+        with deferred_signals():
+            pool = ProcessPoolExecutor(min(jobs, len(chunks)), mp_context=context, **setup)
             futures = {pool.submit(_find_chunk, target, [paths[k] for k in chunk]): chunk
                        for chunk in chunks}
-            done = 0
-            for future in as_completed(futures):
-                for k, found in zip(futures[future], future.result()):
-                    results[k] = found
-                done += len(futures[future])
-                if progress:
-                    progress(done, total)
+        done = 0
+        for future in as_completed(futures):
+            for k, found in zip(futures[future], future.result()):
+                results[k] = found
+            done += len(futures[future])
+            if progress:
+                progress(done, total)
+    except BaseException:
+        if pool is not None:  # interrupted: the tasks not started are dropped
+            pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    else:
+        pool.shutdown(wait=True)
     finally:
         cv2.setNumThreads(threads)
     return results

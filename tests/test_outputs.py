@@ -349,3 +349,22 @@ def test_output_files_get_the_mode_of_a_plain_open(poses, tmp_path):
     assert stat.S_IMODE(os.stat(tmp_path / "r.json").st_mode) == 0o666 & ~umask
     # Pose-only data: the default method is c2-separable (calibrate.DEFAULT_POSE_ONLY).
     assert json.loads((tmp_path / "r.json").read_text())["method"] == "c2-separable"
+
+
+def test_a_signal_inside_deferred_signals_is_raised_after_it(tmp_path):
+    """A SIGTERM that lands where a raise would be lost or leave a broken state (a fork's
+    at-fork hooks, a process pool starting) is raised when the block ends, and the plan's
+    temporaries still go."""
+    from rwhe_graph.outputs import OutputPlan, Terminated, deferred_signals
+
+    reached = []
+    with pytest.raises(Terminated):
+        with OutputPlan() as plan:
+            plan.file("r", tmp_path / "r.json").write_text("x")
+            with deferred_signals():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)  # the handler runs here, and only records it
+                reached.append("end of block")
+            reached.append("after the block")
+    assert reached == ["end of block"]
+    assert list(tmp_path.iterdir()) == []

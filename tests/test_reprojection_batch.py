@@ -323,3 +323,25 @@ def test_shared_pass_error_is_the_sum_of_its_factors(rng):
     assert shared_joint_reprojection(robust, 1, 2, [10 + i for i in range(len(images))],
                                      [im[0] for im in images], [im[1] for im in images],
                                      calibration=CAL).error is None
+
+
+def test_shared_pass_in_pieces_equals_one_piece(rng, monkeypatch):
+    """The one-pass error and blocks cut into cache-sized pieces (here a few images
+    each) equal the uncut ones, with per-image sigmas and partial views."""
+    import factors.reprojection_batch as batch
+
+    x, z, images = _images(rng, n=9, partial=True)
+    noises = [gtsam.noiseModel.Isotropic.Sigma(2 * len(im[0]), 0.5 + 0.1 * i)
+              for i, im in enumerate(images)]
+    args = (noises, 1, 2, [10 + i for i in range(len(images))], [im[0] for im in images],
+            [im[1] for im in images])
+    kwargs = {"key_calibration": 3, "calibration_type": gtsam.Cal3DS2, "k3": 0.01}
+    whole = batch.shared_joint_reprojection(*args, **kwargs)
+    monkeypatch.setattr(batch, "CHUNK_CORNERS", 60)
+    cut = batch.shared_joint_reprojection(*args, **kwargs)
+    values = _values(x, z, [im[2] for im in images], CAL)
+    np.testing.assert_allclose(cut.error(values), whole.error(values), rtol=1e-12)
+    a, b = whole.blocks(values), cut.blocks(values)
+    for name in ("G", "g", "P", "Q", "q", "ad", "ee"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(b.total, a.total, rtol=1e-12)
