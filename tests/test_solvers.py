@@ -13,18 +13,24 @@ from rwhe_graph.simulate import corner_problem
 from rwhe_graph.solvers import levenberg_marquardt
 
 
+def _joint_graph(problem, refine, noise):
+    """(JointGraph, its graph built for ``noise``, values from c2) of a 2-camera problem."""
+    loops = loops_of(problem)
+    inp = MethodInput(problem, loops, closed_form_start(loops_per_camera(loops, 2)),
+                      covariance=False, options={"refine_intrinsics": refine})
+    joint = JointGraph(inp, refine)
+    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
+    return joint, joint.build_for_solver(noise), joint.values(c2.X, c2.Zs,
+                                                              joint.chain_starts(c2.X, c2.Zs))
+
+
 def test_python_loop_takes_gtsams_steps():
     problem = corner_problem(2, seed=4, n_stops=15, robot_rotation_noise_deg=0.03,
                              robot_translation_noise_mm=0.2)
-    loops = loops_of(problem)
-    inp = MethodInput(problem, loops, closed_form_start(loops_per_camera(loops, 2)),
-                      covariance=False, options={"refine_intrinsics": True})
-    joint = JointGraph(inp, True)
-    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    built = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2))
+    joint, built, values = _joint_graph(problem, True, NoiseLevels([0.5, 0.5],
+                                                                   np.radians(0.03), 0.2))
     graph, solver = built.graph, built.solver
     error = solver["error"]
-    values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
     np.testing.assert_allclose(error(values), graph.error(values), rtol=1e-12)
     paths = ([], [], [], [])
     # gtsam's LM; the Python loop; with the one-pass error; and with the step solved over
@@ -70,13 +76,8 @@ def test_information_form_statistics_equal_the_rows(refine):
                              robot_translation_noise_mm=0.5)
     problem, _ = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(2),
                                    rotation_deg=2.0, translation=20.0)
-    loops = loops_of(problem)
-    inp = MethodInput(problem, loops, closed_form_start(loops_per_camera(loops, 2)),
-                      covariance=False, options={"refine_intrinsics": refine})
-    joint = JointGraph(inp, refine)
-    c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    built = joint.build_for_solver(NoiseLevels([0.4, 0.6], np.radians(0.05), 0.5))
-    values = joint.values(c2.X, c2.Zs, joint.chain_starts(c2.X, c2.Zs))
+    joint, built, values = _joint_graph(problem, refine, NoiseLevels([0.4, 0.6],
+                                                                     np.radians(0.05), 0.5))
     values = levenberg_marquardt(built.graph, values, python_loop=True, **built.solver).values
     keys = joint.pose_keys + (joint.k_keys if refine else [])
     local = {KEYS.b(i) for i in joint.stops}
