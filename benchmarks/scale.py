@@ -10,7 +10,7 @@ size over the smallest, divided by the ratio of the sizes: 1.0 is linear, the is
 bound is 1.2 (CPU time, as the machine may be shared; the wall time is in the table).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/scale.py [--sizes 100,300,1000,3000]
-        [--multi 1000x4] [--methods rp1,joint,...]
+        [--multi 1000x4] [--methods rp1,joint,...] [--repeat 3]
 """
 
 import argparse
@@ -77,6 +77,10 @@ def main():
     ap.add_argument("--methods", default=",".join(method_names()))
     ap.add_argument("--timeout", type=float, default=900.0, help="per run, seconds")
     ap.add_argument("--json", help="also write the figures here")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each problem up to 300 stops, the least CPU kept: the growth"
+                         " divides by the smallest problem's 50-100 ms, which machine load"
+                         " moves by +-40%%")
     args = ap.parse_args()
     problems = [(int(s), 1) for s in args.sizes.split(",") if s]
     if args.multi:
@@ -90,7 +94,10 @@ def main():
             path = Path(tmp) / name
             print(f"# {name}: problem built in {build(stops, cameras, path):.1f} s", flush=True)
             for method in methods:
-                figures.setdefault(method, {})[name] = r = run(path, method, args.timeout)
+                runs = [run(path, method, args.timeout)
+                        for _ in range(args.repeat if stops <= 300 else 1)]
+                r = min(runs, key=lambda x: x.get("cpu", float("inf")))
+                figures.setdefault(method, {})[name] = r
                 print(f"#   {method:26s} {json.dumps(r)}", flush=True)
     names = [f"{s}x{c}" for s, c in problems]
     single = [n for n in names if n.endswith("x1")]
