@@ -5,8 +5,9 @@ reports a covariance conditional on them; when calibrateCamera estimated them fr
 same images, their error moves every board pose A_i the same way and bounds Z from
 below (the trust study: 0.2 deg / 1.2 mm, sigmas covering 0-6% of trials).  Here the
 intrinsics are moved along each principal direction of their covariance by one sigma
-each way, the board poses solved again by PnP (not for a method that does without them,
-``Method.resolve``) and the method solved again from its own answer; the spread of the
+each way, the board poses moved with them (PnP's first-order response,
+:class:`PnPResponse`; not for a method that does without them, ``Method.resolve``) and
+the method solved again from its own answer; the spread of the
 answers is added to the covariance (first order: Sigma += sum_j g_j g_j^T, g_j the
 half-difference along direction j).  A method that knows its own derivative by the
 intrinsics (``Method.intrinsics_sensitivity``, rp1) gives G directly: Sigma += G
@@ -39,9 +40,10 @@ MIN_DIRECTION_SHARE = 1e-6
 STEPS = (1.0, 0.1, 0.01)
 
 
-def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True):
+def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True,
+                     response: PnPResponse | None = None):
     """The problem with camera d's Cal3DS2 vector changed and (``pnp``) its board poses
-    solved again."""
+    solved again - by PnP, or moved along their first-order ``response``."""
     cam = problem.cameras[d]
     fx, fy, s, u0, v0, k1, k2, p1, p2 = vector
     K = np.array([[fx, s, u0], [0.0, fy, v0], [0.0, 0.0, 1.0]])
@@ -49,6 +51,8 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True):
         cam.dist) if cam.dist is not None else 5]
     cameras = list(problem.cameras)
     cameras[d] = Camera(cam.name, cam.image_size, K, dist, cam.intrinsics_from)
+    if pnp and response is not None:
+        return problem.with_board_poses(cameras, cam.name, response.poses(vector))
     points = problem.board.points
     poses = {}
     for i, stop in enumerate(problem.stops if pnp else []):
@@ -56,6 +60,46 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True):
         if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
             poses[i] = solve_pnp(points[obs.point_ids], obs.corners, K, dist)
     return problem.with_board_poses(cameras, cam.name, poses)
+
+
+class PnPResponse:
+    """How each board pose of one camera moves with its intrinsics, to first order.
+
+    PnP leaves J_c^T e = 0 at its pose, so as the intrinsics k move the pose moves by
+    xi = -(J_c^T J_c)^-1 J_c^T J_k dk (left tangent: camera_T_world -> Exp(xi)
+    camera_T_world), from one vectorised pass over the views (the reprojection factor's
+    own Jacobians): no PnP solved again.  The carry's difference quotients are first
+    order in the step, so this is what re-solving PnP gives them, to second order.
+    """
+
+    def __init__(self, problem, d: int):
+        from factors.reprojection import intrinsics_vector
+        from factors.reprojection_batch import ImageStack, image_blocks
+
+        cam = problem.cameras[d]
+        cal, k3 = calibration_of(cam.K, cam.dist)
+        self.k0 = intrinsics_vector(cal)
+        points = problem.board.points
+        views = [(i, s.observations[cam.name]) for i, s in enumerate(problem.stops)
+                 if cam.name in s.observations]
+        views = [(i, o) for i, o in views if o.corners is not None and o.camera_T_world is not None]
+        self.stops = [i for i, _ in views]
+        self.camera_T_world = np.array([o.camera_T_world for _, o in views]).reshape(-1, 4, 4)
+        self.D = np.zeros((len(views), 6, 9))
+        if not views:
+            return
+        stack = ImageStack([points[o.point_ids] for _, o in views], [o.corners for _, o in views])
+        # Chain Z B X^-1 with X = Z = I and B = camera_T_world: the view's own pose.
+        blocks = image_blocks(np.eye(4), np.eye(4), self.k0, self.camera_T_world[stack.order],
+                              stack, k3, intrinsics=True)
+        D = -np.linalg.solve(blocks.G, blocks.P.transpose(0, 2, 1))  # (n, 6, 9)
+        self.D[stack.order] = D
+
+    def poses(self, vector: np.ndarray) -> dict[int, np.ndarray]:
+        """{stop: camera_T_world} for the intrinsics ``vector``."""
+        xi = self.D @ (np.asarray(vector, float) - self.k0)
+        return {i: gtsam.Pose3.Expmap(x).matrix() @ pose
+                for i, x, pose in zip(self.stops, xi, self.camera_T_world)}
 
 
 def _tangent(solution, base) -> np.ndarray:
@@ -76,8 +120,13 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
     extra = np.zeros((n, n))
     warnings = []
 
+    responses: dict = {}
+
     def answer(d, vector):
-        moved = _with_intrinsics(problem, d, vector, pnp=entry.resolve is None)
+        pnp = entry.resolve is None
+        if pnp and d not in responses:
+            responses[d] = PnPResponse(problem, d)
+        moved = _with_intrinsics(problem, d, vector, pnp, responses.get(d))
         moved_inp = MethodInput(moved, loops_of(moved), (solution.X, list(solution.Zs)),
                                 inp.weights, inp.options, False, False)
         return _tangent((entry.resolve or entry.solve)(moved_inp), base)

@@ -111,3 +111,54 @@ def test_clustered_sandwich_equals_the_jackknife_in_rows(rng):
         o = slice(6 * k, 6 * k + 6)
         np.testing.assert_allclose(block, larger(H_inv[o, o] * variance, sandwich[o, o]),
                                    rtol=1e-9, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def exact_robot():
+    problem = corner_problem(2, seed=3, n_stops=20, robot_rotation_noise_deg=0.0,
+                             robot_translation_noise_mm=0.0)
+    return calibrate(problem, "c2", covariance=False).problem
+
+
+def test_pnp_response_is_pnps_derivative(exact_robot):
+    """Each view's first-order pose response to an intrinsic equals central differences
+    of PnP solved again (Gauss-Newton's derivative: 0.5% typical, a few % at worst with
+    0.3 px corners), whatever the step."""
+    import gtsam as g
+
+    from rwhe_graph.uncertainty import PnPResponse
+
+    problem = exact_robot
+    response = PnPResponse(problem, 0)
+    name = problem.cameras[0].name
+    for j, h in ((0, 0.5), (3, 0.5), (5, 1e-3), (7, 1e-4)):
+        step = np.zeros(9)
+        step[j] = h
+        plus = _with_intrinsics(problem, 0, response.k0 + step)
+        minus = _with_intrinsics(problem, 0, response.k0 - step)
+        errors = []
+        for n, i in enumerate(response.stops):
+            a = g.Pose3(plus.stops[i].observations[name].camera_T_world)
+            b = g.Pose3(minus.stops[i].observations[name].camera_T_world)
+            numeric = g.Pose3.Logmap(a * b.inverse()) / (2 * h)  # left tangent
+            errors.append(np.linalg.norm(response.D[n][:, j] - numeric)
+                          / np.linalg.norm(numeric))
+        assert np.median(errors) < 0.02 and max(errors) < 0.06
+        moved = response.poses(response.k0 + step)
+        i = response.stops[0]
+        np.testing.assert_allclose(
+            g.Pose3.Logmap(g.Pose3(moved[i]) * g.Pose3(response.camera_T_world[0]).inverse()),
+            h * response.D[0][:, j], rtol=1e-6, atol=1e-12)
+
+
+def test_linearised_pnp_carry_matches_the_pnp_one(exact_robot, monkeypatch):
+    """c2's carried sigmas with the board poses moved by PnP's response equal those with
+    PnP solved again for every move (within 3%)."""
+    import rwhe_graph.uncertainty as uncertainty
+
+    fast = calibrate(exact_robot, "c2")
+    monkeypatch.setattr(uncertainty, "PnPResponse", lambda problem, d: None)
+    slow = calibrate(exact_robot, "c2")
+    for name in ("X", "Z0", "Z1"):
+        np.testing.assert_allclose(np.sqrt(np.diag(fast.covariance.blocks[name])),
+                                   np.sqrt(np.diag(slow.covariance.blocks[name])), rtol=0.03)
