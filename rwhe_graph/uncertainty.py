@@ -10,8 +10,9 @@ each way, the board poses moved with them (PnP's first-order response,
 the method solved again from its own answer; the spread of the
 answers is added to the covariance (first order: Sigma += sum_j g_j g_j^T, g_j the
 half-difference along direction j).  A method that knows its own derivative by the
-intrinsics (``Method.intrinsics_sensitivity``, rp1) gives G directly: Sigma += G
-Sigma_K G^T, nothing solved again.
+intrinsics (``Method.intrinsics_sensitivity``, rp1), or by its board poses
+(``Method.board_pose_sensitivity``, c1 and c2: G is then that times each pose's PnP
+response), gives G directly: Sigma += G Sigma_K G^T, nothing solved again.
 """
 
 from __future__ import annotations
@@ -60,6 +61,22 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True,
         if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
             poses[i] = solve_pnp(points[obs.point_ids], obs.corners, K, dist)
     return problem.with_board_poses(cameras, cam.name, poses)
+
+
+def _through_board_poses(entry, inp, solution) -> list[np.ndarray]:
+    """Per camera d(answer)/d(its intrinsics): the method's derivative by each board pose
+    times that pose's PnP response."""
+    by_pose = entry.board_pose_sensitivity(inp, solution)
+    out = []
+    for d in range(inp.n_cameras):
+        response = PnPResponse(inp.problem, d)
+        place = {i: n for n, i in enumerate(response.stops)}
+        total = np.zeros((6 * (1 + inp.n_cameras), 9))
+        for lp, S in zip(inp.loops, by_pose):
+            if lp.camera == d and S is not None and lp.stop in place:
+                total += S @ response.D[place[lp.stop]]
+        out.append(total)
+    return out
 
 
 class PnPResponse:
@@ -133,6 +150,8 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
 
     sensitivity = None if entry.intrinsics_sensitivity is None else \
         entry.intrinsics_sensitivity(inp, solution)
+    if sensitivity is None and entry.board_pose_sensitivity is not None:
+        sensitivity = _through_board_poses(entry, inp, solution)
     for d, cam in enumerate(problem.cameras):
         if cam.intrinsics_from != "calibrateCamera":
             continue

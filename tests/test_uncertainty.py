@@ -152,13 +152,54 @@ def test_pnp_response_is_pnps_derivative(exact_robot):
 
 
 def test_linearised_pnp_carry_matches_the_pnp_one(exact_robot, monkeypatch):
-    """c2's carried sigmas with the board poses moved by PnP's response equal those with
-    PnP solved again for every move (within 3%)."""
+    """A re-solving carry's sigmas (c1-separable) with the board poses moved by PnP's
+    response equal those with PnP solved again for every move (within 3%; 0.2% seen)."""
     import rwhe_graph.uncertainty as uncertainty
 
-    fast = calibrate(exact_robot, "c2")
+    fast = calibrate(exact_robot, "c1-separable")
     monkeypatch.setattr(uncertainty, "PnPResponse", lambda problem, d: None)
-    slow = calibrate(exact_robot, "c2")
+    slow = calibrate(exact_robot, "c1-separable")
     for name in ("X", "Z0", "Z1"):
         np.testing.assert_allclose(np.sqrt(np.diag(fast.covariance.blocks[name])),
                                    np.sqrt(np.diag(slow.covariance.blocks[name])), rtol=0.03)
+
+
+@pytest.mark.parametrize("kind", ["c1", "c2"])
+def test_loop_methods_board_pose_sensitivity(exact_robot, kind):
+    """c1's / c2's derivative by one board pose equals central differences of the method
+    re-solved with that pose moved (Gauss-Newton level), and their carry through it the
+    re-solving one (0.3% seen; 2% bound)."""
+    import gtsam as g
+
+    from rwhe_graph.measurements import Loop
+
+    problem = exact_robot
+    entry = METHODS[kind]
+    result = calibrate(problem, kind, covariance=False)
+    loops = loops_of(problem)
+    inp = MethodInput(problem, loops, (result.X, list(result.Z)), covariance=False)
+    S = entry.board_pose_sensitivity(inp, Solution(result.X, list(result.Z)))
+    base = [result.X] + list(result.Z)
+    k = 3
+    for j in (0, 4):
+        h = 1e-4 if j < 3 else 1e-2
+        answers = []
+        for sign in (1, -1):
+            xi = np.zeros(6)
+            xi[j] = sign * h
+            moved = list(loops)
+            moved[k] = Loop(loops[k].camera, g.Pose3.Expmap(xi).matrix() @ loops[k].A,
+                            loops[k].B, loops[k].stop)
+            answers.append(_tangent(entry.solve(MethodInput(
+                problem, moved, (result.X, list(result.Z)), covariance=False)), base))
+        numeric = (answers[0] - answers[1]) / (2 * h)
+        assert np.linalg.norm(S[k][:, j] - numeric) < 0.02 * np.linalg.norm(numeric)
+    fast = calibrate(problem, kind)
+    try:
+        METHODS[kind] = replace(entry, board_pose_sensitivity=None)
+        slow = calibrate(problem, kind)
+    finally:
+        METHODS[kind] = entry
+    for name in ("X", "Z0", "Z1"):
+        np.testing.assert_allclose(np.sqrt(np.diag(fast.covariance.blocks[name])),
+                                   np.sqrt(np.diag(slow.covariance.blocks[name])), rtol=0.02)

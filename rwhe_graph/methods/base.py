@@ -71,6 +71,10 @@ class Method:
         derivative of the answer (right tangents of X, Z_1..Z_D) by that camera's Cal3DS2
         vector, from the method's own normal equations: the carry then solves nothing
         again; None: the carry moves the intrinsics and solves again
+    board_pose_sensitivity : (MethodInput, Solution) -> per loop (``inp.loops`` order) the
+        (6 (1 + D), 6) derivative of the answer by its board pose A_i (left tangent): the
+        carry then moves the board poses with the intrinsics to first order
+        (:class:`~rwhe_graph.uncertainty.PnPResponse`) and solves nothing again
     """
 
     name: str
@@ -85,6 +89,7 @@ class Method:
     holds_intrinsics: bool = False
     resolve: Callable[[MethodInput], Solution] | None = None
     intrinsics_sensitivity: Callable[[MethodInput, Solution], list[np.ndarray]] | None = None
+    board_pose_sensitivity: Callable[[MethodInput, Solution], list[np.ndarray]] | None = None
 
 
 @dataclass(frozen=True)

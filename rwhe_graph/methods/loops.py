@@ -52,6 +52,43 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
                     covariance=cov, history=history, values=values)
 
 
+def board_pose_sensitivity(kind: str):
+    """c1's / c2's derivative of (X, Z_1..Z_D) by each loop's A_i (left tangent) at the
+    answer: the optimum keeps J_t^T W r = 0 as A_i moves, so dt = -(J_t^T W J_t)^-1
+    J_t^T W (dr/dA_i) dA_i (Gauss-Newton, as the re-solves are to first order); r is
+    linear in A_i, dr/dA_i = top 3x4 of G_k A_i X (c1) or G_k A_i (c2)."""
+    from factors._lie import SE3_GENERATORS
+    from factors.loop_batch import _columns, c1_residuals, c2_residuals
+
+    residuals = {"c1": c1_residuals, "c2": c2_residuals}[kind]
+
+    def sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndarray]:
+        n = inp.n_cameras
+        dim = 6 * (1 + n)
+        information = np.zeros((dim, dim))
+        cross = [None] * len(inp.loops)
+        for d, w in enumerate(inp.loop_weights()):
+            index = [k for k, lp in enumerate(inp.loops) if lp.camera == d]
+            if w <= 0 or not index:
+                continue
+            As = np.array([inp.loops[k].A for k in index])
+            Bs = np.array([inp.loops[k].B for k in index])
+            _, d_x, d_z = residuals(solution.X, solution.Zs[d], As, Bs, jacobians=True)
+            J = np.zeros((len(d_x), dim))
+            J[:, :6], J[:, 6 + 6 * d:12 + 6 * d] = d_x, d_z
+            information += w * (J.T @ J)
+            moved = SE3_GENERATORS[None] @ As[:, None]  # (m, 6, 4, 4): G_k A_i
+            if kind == "c1":
+                moved = moved @ solution.X
+            d_a = _columns(moved).reshape(len(index), 12, 6)
+            per_loop = np.einsum("mrp,mrk->mpk", J.reshape(len(index), 12, dim), d_a) * w
+            for k, c in zip(index, per_loop):
+                cross[k] = c
+        return [None if c is None else -np.linalg.solve(information, c) for c in cross]
+
+    return sensitivity
+
+
 def _geodesic_sigmas(value):
     (lo_r, hi_r), (lo_t, hi_t) = ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
     try:
@@ -73,9 +110,11 @@ def _geodesic(inp: MethodInput) -> Solution:
 
 METHODS = [
     Method("c1", "sum ||A_i X - Z B_i||_F^2 over all loops, simultaneous", "loop", "paper",
-           lambda inp: solve_loops("c1", inp), reference="Eq. 5-6, 22", holds_intrinsics=True),
+           lambda inp: solve_loops("c1", inp), reference="Eq. 5-6, 22", holds_intrinsics=True,
+           board_pose_sensitivity=board_pose_sensitivity("c1")),
     Method("c2", "sum ||A_i - Z B_i X^-1||_F^2 over all loops, simultaneous", "loop", "paper",
-           lambda inp: solve_loops("c2", inp), reference="Eq. 9-10", holds_intrinsics=True),
+           lambda inp: solve_loops("c2", inp), reference="Eq. 9-10", holds_intrinsics=True,
+           board_pose_sensitivity=board_pose_sensitivity("c2")),
     Method("geodesic", "sum ||Log((A_i X)^-1 Z B_i)||^2 with rotation / translation sigmas:"
            " the unit-consistent loop error", "loop", "ours", _geodesic,
            options=(Option("geodesic_sigmas", (float(np.degrees(GEODESIC_SIGMAS[0])),
