@@ -164,9 +164,9 @@ def test_linearised_pnp_carry_matches_the_pnp_one(exact_robot, monkeypatch):
                                    np.sqrt(np.diag(slow.covariance.blocks[name])), rtol=0.03)
 
 
-@pytest.mark.parametrize("kind", ["c1", "c2"])
+@pytest.mark.parametrize("kind", ["c1", "c2", "geodesic"])
 def test_loop_methods_board_pose_sensitivity(exact_robot, kind):
-    """c1's / c2's derivative by one board pose equals central differences of the method
+    """A loop method's derivative by one board pose equals central differences of the method
     re-solved with that pose moved (Gauss-Newton level), and their carry through it the
     re-solving one (0.3% seen; 2% bound)."""
     import gtsam as g

@@ -53,40 +53,62 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
 
 
 def board_pose_sensitivity(kind: str):
-    """c1's / c2's derivative of (X, Z_1..Z_D) by each loop's A_i (left tangent) at the
-    answer: the optimum keeps J_t^T W r = 0 as A_i moves, so dt = -(J_t^T W J_t)^-1
-    J_t^T W (dr/dA_i) dA_i (Gauss-Newton, as the re-solves are to first order); r is
-    linear in A_i, dr/dA_i = top 3x4 of G_k A_i X (c1) or G_k A_i (c2)."""
+    """The loop methods' derivative of (X, Z_1..Z_D) by each loop's A_i (left tangent) at
+    the answer: the optimum keeps J_t^T W r = 0 as A_i moves, so dt = -(J_t^T W J_t)^-1
+    J_t^T W (dr/dA_i) dA_i (Gauss-Newton, as the re-solves are to first order), with
+    dr/dA_i the top 3x4 of G_k A_i X (c1) or G_k A_i (c2), and -dLog(r_i) Ad((Z B_i)^-1)
+    for geodesic's r_i = Log((A_i X)^-1 Z B_i)."""
     from factors._lie import SE3_GENERATORS
-    from factors.loop_batch import _columns, c1_residuals, c2_residuals
+    from factors.loop_batch import STACKED, _columns
 
-    residuals = {"c1": c1_residuals, "c2": c2_residuals}[kind]
+    residuals = STACKED[kind]
+    rows = 6 if kind == "geodesic" else 12
+
+    def by_board_pose(As, Bs, X, Z, residual):
+        if kind == "geodesic":
+            r = residual.reshape(-1, 6)
+            return np.array([-gtsam.Pose3.LogmapDerivative(ri)
+                             @ gtsam.Pose3(Z @ B).inverse().AdjointMap()
+                             for ri, B in zip(r, Bs)])
+        moved = SE3_GENERATORS[None] @ As[:, None]  # (m, 6, 4, 4): G_k A_i
+        if kind == "c1":
+            moved = moved @ X
+        return _columns(moved).reshape(len(As), 12, 6)
 
     def sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndarray]:
         n = inp.n_cameras
         dim = 6 * (1 + n)
+        models = loop_noise_models(kind, inp.loop_weights(), **_loop_sigmas(kind, inp))
         information = np.zeros((dim, dim))
         cross = [None] * len(inp.loops)
-        for d, w in enumerate(inp.loop_weights()):
+        for d, model in models.items():
             index = [k for k, lp in enumerate(inp.loops) if lp.camera == d]
-            if w <= 0 or not index:
+            if not index:
                 continue
             As = np.array([inp.loops[k].A for k in index])
             Bs = np.array([inp.loops[k].B for k in index])
-            _, d_x, d_z = residuals(solution.X, solution.Zs[d], As, Bs, jacobians=True)
+            residual, d_x, d_z = residuals(solution.X, solution.Zs[d], As, Bs, jacobians=True)
+            weight = np.tile(1.0 / model.sigmas() ** 2, len(index))[:, None]
             J = np.zeros((len(d_x), dim))
             J[:, :6], J[:, 6 + 6 * d:12 + 6 * d] = d_x, d_z
-            information += w * (J.T @ J)
-            moved = SE3_GENERATORS[None] @ As[:, None]  # (m, 6, 4, 4): G_k A_i
-            if kind == "c1":
-                moved = moved @ solution.X
-            d_a = _columns(moved).reshape(len(index), 12, 6)
-            per_loop = np.einsum("mrp,mrk->mpk", J.reshape(len(index), 12, dim), d_a) * w
+            information += J.T @ (weight * J)
+            d_a = by_board_pose(As, Bs, solution.X, solution.Zs[d], residual)
+            per_loop = np.einsum("mrp,mrk->mpk", (weight * J).reshape(len(index), rows, dim),
+                                 d_a)
             for k, c in zip(index, per_loop):
                 cross[k] = c
         return [None if c is None else -np.linalg.solve(information, c) for c in cross]
 
     return sensitivity
+
+
+def _loop_sigmas(kind: str, inp: MethodInput) -> dict:
+    """The loop noise models' sigmas a method solves with (geodesic's are options)."""
+    if kind != "geodesic":
+        return {}
+    rot_deg, trans = inp.options.get("geodesic_sigmas", (np.degrees(GEODESIC_SIGMAS[0]),
+                                                          GEODESIC_SIGMAS[1]))
+    return {"rotation_sigma": np.radians(rot_deg), "translation_sigma": trans}
 
 
 def _geodesic_sigmas(value):
@@ -103,9 +125,7 @@ def _geodesic_sigmas(value):
 
 
 def _geodesic(inp: MethodInput) -> Solution:
-    rot_deg, trans = inp.options["geodesic_sigmas"]
-    return solve_loops("geodesic", inp, rotation_sigma=np.radians(rot_deg),
-                       translation_sigma=trans)
+    return solve_loops("geodesic", inp, **_loop_sigmas("geodesic", inp))
 
 
 METHODS = [
@@ -122,5 +142,5 @@ METHODS = [
                            "geodesic: expected loop error per stop, rotation (deg) and"
                            " translation (dataset units)", nargs=2,
                            metavar=("ROT_DEG", "TRANS"), check=_geodesic_sigmas),),
-           holds_intrinsics=True),
+           holds_intrinsics=True, board_pose_sensitivity=board_pose_sensitivity("geodesic")),
 ]
