@@ -11,7 +11,7 @@ the method solved again from its own answer; the spread of the
 answers is added to the covariance (first order: Sigma += sum_j g_j g_j^T, g_j the
 half-difference along direction j).  A method that knows its own derivative by the
 intrinsics (``Method.intrinsics_sensitivity``, rp1), or by its board poses
-(``Method.board_pose_sensitivity``, c1 and c2: G is then that times each pose's PnP
+(``Method.board_pose_sensitivity``, c1, c2 and geodesic: G is that times each pose's PnP
 response), gives G directly: Sigma += G Sigma_K G^T, nothing solved again.
 """
 
