@@ -71,11 +71,16 @@ class ArrowSystem:
             g_l[where] += Je[:, local]
         linear = self.rest.linearize(values)
         error0 += linear.error(values.zeroVectors()) if linear.size() else 0.0
+        priors: list = []  # factors on one stop's pose alone (the robot priors): batched
         for f in range(linear.size()):
             factor = linear.at(f)
             A, rhs = factor.jacobian()  # rows A d - rhs, rhs = -whitened error
+            keys = factor.keys()
+            if len(keys) == 1 and keys[0] in self.local and A.shape == (6, 6):
+                priors.append((self.local[keys[0]], A, rhs))
+                continue
             spans, c, local = [], 0, None
-            for key in factor.keys():
+            for key in keys:
                 d = self.dims[key]
                 if key in self.local:
                     local = (self.local[key], slice(c, c + d))
@@ -93,6 +98,13 @@ class ArrowSystem:
                 g_l[i] -= Atb[fs]
                 for gs, fs2 in spans:
                     H_gl[i, gs, :] += AtA[fs2, fs]
+        if priors:
+            where = np.array([i for i, _, _ in priors])
+            A = np.array([a for _, a, _ in priors])
+            rhs = np.array([b for _, _, b in priors])
+            AT = A.transpose(0, 2, 1)
+            np.add.at(H_ll, where, AT @ A)
+            np.add.at(g_l, where, -(AT @ rhs[..., None])[..., 0])
         return Linearized(self, H_gg, g_g, H_ll, g_l, H_gl, error0)
 
 
