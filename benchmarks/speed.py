@@ -19,7 +19,9 @@ Then the floor of rp1 (``--floor``, corner-level problems at N = 30, 100, 300 st
   Jacobian times gtsam's ExpmapDerivative), ftol = xtol = 1e-12;
 
 and ``joint``'s solve beside rp1's, and ``calibrate()``'s wall time (detection excluded:
-the problem is detected beforehand) over its solve for rp1 and joint.  Best of --repeat.
+the problem is detected beforehand) over its solve for rp1 and joint.  rp1, numpy and
+scipy take turns for 3 x --repeat rounds, best of the rounds each; joint best of
+--repeat - 1.
 
 Then (``--stages-only`` for it alone) calibrate()'s wall time by stage (``Timing.stages``:
 checks, start, solve, intrinsics_uncertainty, metrics, outliers, covariance) for rp1 and
@@ -221,13 +223,21 @@ def floor(repeat: int):
         start = closed_form_start(loops_per_camera(loops, cameras))
         c2 = solve_loops("c2", MethodInput(problem, loops, start, covariance=False))
         system = Rp1System(problem, start)
-        rp1 = min((calibrate(problem, "rp1") for _ in range(repeat)),
-                  key=lambda r: r.timing.solve_stages["rp1"])
+        # The three solvers take turns, round by round (best of the rounds each): on a
+        # shared machine the load drifts, and blocks of one solver's runs would each see
+        # a different load.
+        rp1, t_np, t_sp = None, np.inf, np.inf
+        for _ in range(3 * repeat):
+            run = calibrate(problem, "rp1")
+            if rp1 is None or run.timing.solve_stages["rp1"] < rp1.timing.solve_stages["rp1"]:
+                rp1 = run
+            t, (_, cost_np) = _best(lambda s=system, c=c2: numpy_lm(s, c.X, c.Zs), 1)
+            t_np = min(t_np, t)
+            t, (_, cost_sp) = _best(lambda s=system, c=c2: scipy_analytic(s, c.X, c.Zs), 1)
+            t_sp = min(t_sp, t)
         joint = min((calibrate(problem, "joint") for _ in range(max(1, repeat - 1))),
                     key=lambda r: r.timing.solve)
         t_rp1 = rp1.timing.solve_stages["rp1"]
-        t_np, (_, cost_np) = _best(lambda s=system, c=c2: numpy_lm(s, c.X, c.Zs), repeat)
-        t_sp, (_, cost_sp) = _best(lambda s=system, c=c2: scipy_analytic(s, c.X, c.Zs), repeat)
         r_graph = system.evaluate(rp1.X, rp1.Z, jacobians=False)
         cost_graph = 0.5 * r_graph @ r_graph
         label = f"{stops}" + (f" x {cameras} cams" if cameras > 1 else "")
