@@ -101,3 +101,27 @@ def test_information_form_statistics_equal_the_rows(refine):
     both = [(a, b) for a, b in zip(*T) if a is not None]
     assert len(both) > len(rows_form) // 2
     np.testing.assert_allclose([b for _, b in both], [a for a, _ in both], rtol=1e-6)
+
+
+def test_arrow_step_with_robust_priors_and_wrong_stops():
+    """With a Cauchy kernel on the robot priors (gtsam reweights their rows) and wrong
+    stops pulling on it, the step solved over the stops is still gtsam's own LM's."""
+    from rwhe_graph.faults import wrong_robot_poses
+
+    problem = corner_problem(2, seed=4, n_stops=15, robot_rotation_noise_deg=0.03,
+                             robot_translation_noise_mm=0.2)
+    problem, _ = wrong_robot_poses(problem, 0.15, "offset", np.random.default_rng(3),
+                                   rotation_deg=3.0, translation=30.0)
+    joint, _, values = _joint_graph(problem, True, NoiseLevels([0.5, 0.5], np.radians(0.03),
+                                                               0.2))
+    built = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2),
+                                   kernel="cauchy", threshold=3.0)
+    paths = ([], [])
+    reports = [levenberg_marquardt(built.graph, values, python_loop=loop,
+                                   on_iteration=lambda i, v, e, p=path: p.append(e), **extra)
+               for (loop, extra), path in zip(((False, {}), (True, built.solver)), paths)]
+    assert reports[0].iterations == reports[1].iterations > 2
+    np.testing.assert_allclose(paths[1], paths[0], rtol=1e-9)
+    for key in joint.pose_keys:
+        step = reports[0].values.atPose3(key).between(reports[1].values.atPose3(key))
+        assert np.abs(gtsam.Pose3.Logmap(step)).max() < 1e-9
