@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from ._lie import invert
 from .reprojection import (CALIBRATION_DIMS, CALIBRATION_READERS, CheiralityError, Lens,
                            _reader_for, intrinsics_vector)
 
@@ -171,7 +172,7 @@ def _camera_terms(world_T_base, camera_T_hand, k, hand_T_bases, stack, k3, jacob
                   intrinsics):
     """stack_residual's residual, behind counts and, with ``jacobians``, the Jacobian J_c
     (2M, 6) by a left perturbation of each image's camera and d/dk (or None)."""
-    camera_T_world = camera_T_hand @ np.asarray(hand_T_bases) @ _inverse(world_T_base)
+    camera_T_world = camera_T_hand @ np.asarray(hand_T_bases) @ invert(world_T_base)
     R_c = np.ascontiguousarray(camera_T_world[:, :3, :3].transpose(0, 2, 1))
     cam = stack.rotate(R_c, stack.points) + stack.repeat(camera_T_world[:, :3, 3])
     X, Y, Z = np.ascontiguousarray(cam.T)  # elementwise work on contiguous columns
@@ -337,13 +338,6 @@ def stack_normal_equations(world_T_base, camera_T_hand, k, hand_T_bases, stack: 
     return information, gradient, blocks.total, blocks.behind
 
 
-def _inverse(a_T_b: np.ndarray) -> np.ndarray:
-    b_T_a = np.eye(4)
-    b_T_a[:3, :3] = a_T_b[:3, :3].T
-    b_T_a[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
-    return b_T_a
-
-
 def _check_calibration(calibration, key_calibration, cheirality):
     if (calibration is None) == (key_calibration is None):
         raise ValueError("pass exactly one of calibration (fixed) or key_calibration (variable)")
@@ -391,7 +385,8 @@ def make_camera_reprojection_factor(noise, key_world_T_base, key_camera_T_hand, 
     calibration, key_calibration, k3, calibration_type, cheirality : as for
         :func:`factors.make_reprojection_factor`
     reduced : return the rows' square-root information form instead of the rows
-        (:func:`reduce_rows`): p + 1 rows for p unknowns instead of two per corner, the
+        (:func:`square_root_form` of :func:`stack_normal_equations`): p + 1 rows for p
+        unknowns instead of two per corner, the
         same error and the same linearised cost, so gtsam's optimizer moves the same way
         but handles a (p + 1) x p Jacobian instead of one with two rows per corner.
         Needs a diagonal ``noise`` (whitened inside; the factor's own model is unit) and,
