@@ -142,9 +142,7 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hess
             except np.linalg.LinAlgError:
                 M[j] = 0.0
     scores = v + (M @ x[..., None])[..., 0]
-    meat = np.zeros((n, n))
-    for g in scores:
-        meat += np.outer(g, g)
+    meat = scores.T @ scores  # sum of the clusters' score outer products
     clusters = len(M_list)
     covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
     offsets = [column[k] for k in keys]
