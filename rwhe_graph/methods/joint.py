@@ -189,16 +189,17 @@ class JointGraph:
                   "system": ArrowSystem(images, rest, self.pose_keys + (self.k_keys if refine
                                                                           else []),
                                         self.dims, [KEYS.b(i) for i in self.stops])}
+        # Each camera's images' places among the factors (the builder's camera order).
+        places = [[p for p, im in enumerate(kept) if im.camera == d]
+                  for d in sorted({im.camera for im in kept})]
         return Built(graph, groups, kept, list(priors), solver,
-                     lambda values: self._linearise(kept, images, rest, values))
+                     lambda values: self._linearise(len(kept), places, images, rest, values))
 
-    def _linearise(self, kept, images, rest, values) -> list:
+    def _linearise(self, n_images, places, images, rest, values) -> list:
         """The graph's factors linearised in its order: the images in information form
         from one pass per camera, gtsam's own factors as rows."""
-        out: list = [None] * len(kept)
-        for shared in images:
-            d = next(c for c in range(self.n) if KEYS.z(c) == shared.key_z)
-            positions = [p for p, im in enumerate(kept) if im.camera == d]
+        out: list = [None] * n_images
+        for shared, positions in zip(images, places):
             blocks = shared.blocks(values)
             N, Je = blocks.normal_form()
             widths = [6, 6, 6] + ([N.shape[1] - 18] if N.shape[1] > 18 else [])
