@@ -63,19 +63,19 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True,
     return problem.with_board_poses(cameras, cam.name, poses)
 
 
-def _through_board_poses(entry, inp, solution) -> list[np.ndarray]:
-    """Per camera d(answer)/d(its intrinsics): the method's derivative by each board pose
-    times that pose's PnP response."""
+def _through_board_poses(entry, inp, solution, cameras) -> dict[int, np.ndarray]:
+    """For each camera in ``cameras``, d(answer)/d(its intrinsics): the method's
+    derivative by each board pose times that pose's PnP response."""
     by_pose = entry.board_pose_sensitivity(inp, solution)
-    out = []
-    for d in range(inp.n_cameras):
+    out = {}
+    for d in cameras:
         response = PnPResponse(inp.problem, d)
         place = {i: n for n, i in enumerate(response.stops)}
         total = np.zeros((6 * (1 + inp.n_cameras), 9))
         for lp, S in zip(inp.loops, by_pose):
             if lp.camera == d and S is not None and lp.stop in place:
                 total += S @ response.D[place[lp.stop]]
-        out.append(total)
+        out[d] = total
     return out
 
 
@@ -148,13 +148,14 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
                                 inp.weights, inp.options, False, False)
         return _tangent((entry.resolve or entry.solve)(moved_inp), base)
 
+    carried = [d for d, cam in enumerate(problem.cameras)
+               if cam.intrinsics_from == "calibrateCamera"]
     sensitivity = None if entry.intrinsics_sensitivity is None else \
         entry.intrinsics_sensitivity(inp, solution)
     if sensitivity is None and entry.board_pose_sensitivity is not None:
-        sensitivity = _through_board_poses(entry, inp, solution)
-    for d, cam in enumerate(problem.cameras):
-        if cam.intrinsics_from != "calibrateCamera":
-            continue
+        sensitivity = _through_board_poses(entry, inp, solution, carried)
+    for d in carried:
+        cam = problem.cameras[d]
         sigma_k = intrinsics_covariance(problem, cam.name)[np.ix_(FREE_INTRINSICS,
                                                                      FREE_INTRINSICS)]
         if sensitivity is not None:
