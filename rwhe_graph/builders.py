@@ -286,10 +286,10 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
     camera (their ``error`` and ``blocks`` evaluate every image at once; None with a
     kernel); otherwise None.
     """
-    noises = {}
     if shared:
         return _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas,
                                          refine_intrinsics, keys, kernel, threshold)
+    noises = {}
     for im in images:
         kwargs, k3 = _calibration(calibrations, im.camera, refine_intrinsics, keys)
         graph.add(make_joint_reprojection_factor(_image_noise(noises, im, pixel_sigmas, kernel,
@@ -300,7 +300,7 @@ def add_joint_reprojection_factors(graph: gtsam.NonlinearFactorGraph,
 
 
 def _add_shared_joint_factors(graph, images, calibrations, pixel_sigmas, refine_intrinsics,
-                              keys, kernel, threshold) -> None:
+                              keys, kernel, threshold) -> list:
     noises: dict = {}
     made: dict = {}
     shared: dict = {}

@@ -8,7 +8,8 @@ seen, and pybind11 copies them for every call: on a graph with a variable per st
 joint method) a pass over the factors costs O(N^2).  :func:`levenberg_marquardt` with
 ``python_loop`` runs the same algorithm (gtsam's LM: its damping, lambda schedule, model
 fidelity and convergence tests) from Python over Values that Python owns, so that the
-callbacks see them without a copy; the linear algebra is still gtsam's.
+callbacks see them without a copy; the damped step is gtsam's elimination unless the
+caller gives a ``system`` that solves it (the joint's, :mod:`.arrow`).
 """
 
 from __future__ import annotations

@@ -48,8 +48,7 @@ from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_sk
                         calibration_of, pose_values)
 from ..covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
-from ..information import FactorNormal, covariances, linearise, redundancy
-from ..information import standardised
+from ..information import FactorNormal, covariances, linearise, redundancy, standardised
 from ..keys import KEYS
 from ..measurements import require_stops
 from ..solvers import levenberg_marquardt
