@@ -94,6 +94,25 @@ def c2_rotation_residuals(world_R_base, camera_R_hand, camera_R_worlds, hand_R_b
             -_columns((camera_R_hand @ SO3_GENERATORS)[None] @ hand_R_world[:, None]))
 
 
+def by_board_poses(kind: str, world_T_base, camera_T_hand, camera_T_worlds, hand_T_bases,
+                   residual=None) -> np.ndarray:
+    """(n, rows, 6) each loop's residual by a left perturbation of its board pose A_i
+    (A_i -> Exp(xi) A_i): the top 3x4 of G_k A_i X (c1) or G_k A_i (c2), both linear in
+    A_i; -dLog(r_i) Ad((Z B_i)^-1) for geodesic (``residual``: its (6 n,) residual, when
+    already at hand)."""
+    if kind == "geodesic":
+        if residual is None:
+            residual = geodesic_residuals(world_T_base, camera_T_hand, camera_T_worlds,
+                                          hand_T_bases)
+        return np.array([-gtsam.Pose3.LogmapDerivative(r)
+                         @ gtsam.Pose3(camera_T_hand @ b).inverse().AdjointMap()
+                         for r, b in zip(np.reshape(residual, (-1, 6)), hand_T_bases)])
+    moved = SE3_GENERATORS[None] @ np.asarray(camera_T_worlds)[:, None]  # G_k A_i
+    if kind == "c1":
+        moved = moved @ world_T_base
+    return _columns(moved).reshape(len(camera_T_worlds), 12, 6)
+
+
 STACKED = {"c1": c1_residuals, "c2": c2_residuals, "geodesic": geodesic_residuals}
 STACKED_ROTATION = {"c1": c1_rotation_residuals, "c2": c2_rotation_residuals}
 
@@ -143,4 +162,4 @@ def stacked_noise(per_loop: gtsam.noiseModel.Base, n: int) -> gtsam.noiseModel.B
 
 __all__ = ["make_stacked_loop_factor", "make_stacked_rotation_factor", "stacked_noise",
            "c1_residuals", "c2_residuals", "geodesic_residuals", "c1_rotation_residuals",
-           "c2_rotation_residuals"]
+           "c2_rotation_residuals", "by_board_poses"]

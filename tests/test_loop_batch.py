@@ -6,8 +6,9 @@ import pytest
 
 from factor_checks import check_factor_jacobians, random_pose
 from factors.loop import RESIDUALS
-from factors.loop_batch import (STACKED, STACKED_ROTATION, make_stacked_loop_factor,
-                                make_stacked_rotation_factor, stacked_noise)
+from factors.loop_batch import (STACKED, STACKED_ROTATION, by_board_poses,
+                                make_stacked_loop_factor, make_stacked_rotation_factor,
+                                stacked_noise)
 from factors.rotation import ROTATION_RESIDUALS
 
 
@@ -66,3 +67,23 @@ def test_stacked_rotation_factor_jacobians(rng):
 def test_stacked_noise_refuses_what_it_cannot_stack():
     with pytest.raises(TypeError):
         stacked_noise(gtsam.noiseModel.Gaussian.Covariance(np.eye(6) + 0.1), 3)
+
+
+@pytest.mark.parametrize("kind", sorted(RESIDUALS))
+def test_residual_by_board_pose_is_the_numerical_one(rng, kind):
+    """Each loop's residual by a left perturbation of its A_i equals central differences
+    (the carry's derivative of the loop methods through their board poses)."""
+    x, z, As, Bs = _loops(rng, n=4)
+    analytic = by_board_poses(kind, x, z, As, Bs)
+    rows = analytic.shape[1]
+    h = 1e-6
+    for j in range(6):
+        xi = np.zeros(6)
+        xi[j] = h
+        plus = np.array([gtsam.Pose3.Expmap(xi).matrix() @ a for a in As])
+        minus = np.array([gtsam.Pose3.Expmap(-xi).matrix() @ a for a in As])
+        numeric = (STACKED[kind](x, z, plus, Bs) - STACKED[kind](x, z, minus, Bs)) / (2 * h)
+        np.testing.assert_allclose(analytic[:, :, j], numeric.reshape(-1, rows), rtol=1e-5,
+                                   atol=1e-6 * max(1.0, np.abs(numeric).max()))
+    np.testing.assert_allclose(by_board_poses(kind, x, z, As, Bs, STACKED[kind](x, z, As, Bs)),
+                               analytic, rtol=0, atol=0)

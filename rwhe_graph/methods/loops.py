@@ -58,22 +58,10 @@ def board_pose_sensitivity(kind: str):
     J_t^T W (dr/dA_i) dA_i (Gauss-Newton, as the re-solves are to first order), with
     dr/dA_i the top 3x4 of G_k A_i X (c1) or G_k A_i (c2), and -dLog(r_i) Ad((Z B_i)^-1)
     for geodesic's r_i = Log((A_i X)^-1 Z B_i)."""
-    from factors._lie import SE3_GENERATORS
-    from factors.loop_batch import STACKED, _columns
+    from factors.loop_batch import STACKED, by_board_poses
 
     residuals = STACKED[kind]
     rows = 6 if kind == "geodesic" else 12
-
-    def by_board_pose(As, Bs, X, Z, residual):
-        if kind == "geodesic":
-            r = residual.reshape(-1, 6)
-            return np.array([-gtsam.Pose3.LogmapDerivative(ri)
-                             @ gtsam.Pose3(Z @ B).inverse().AdjointMap()
-                             for ri, B in zip(r, Bs)])
-        moved = SE3_GENERATORS[None] @ As[:, None]  # (m, 6, 4, 4): G_k A_i
-        if kind == "c1":
-            moved = moved @ X
-        return _columns(moved).reshape(len(As), 12, 6)
 
     def sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndarray]:
         n = inp.n_cameras
@@ -92,7 +80,7 @@ def board_pose_sensitivity(kind: str):
             J = np.zeros((len(d_x), dim))
             J[:, :6], J[:, 6 + 6 * d:12 + 6 * d] = d_x, d_z
             information += J.T @ (weight * J)
-            d_a = by_board_pose(As, Bs, solution.X, solution.Zs[d], residual)
+            d_a = by_board_poses(kind, solution.X, solution.Zs[d], As, Bs, residual)
             per_loop = np.einsum("mrp,mrk->mpk", (weight * J).reshape(len(index), rows, dim),
                                  d_a)
             for k, c in zip(index, per_loop):
