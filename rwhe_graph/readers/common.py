@@ -28,6 +28,7 @@ from .. import checks, inputs, limits
 from ..checks import Where, shown
 from ..errors import CalibrationError
 from ..geometry import make_pose, quaternion_to_rotation
+from .validate import decimal, load_json, spells_number, text_number
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
 SETTINGS_FILE = "rwhe.json"
@@ -239,37 +240,13 @@ def matching(folder: Path, patterns) -> list[Path]:
 
 # -- numbers and poses ---------------------------------------------------------------
 
-#: A decimal number as people and programs write it: 12, -0.5, .5, 1e-05, 1.5E+3.  Not
-#: what Python's float() also takes ("1_000", "\u0661\u0662", "infinity", " 1 ").
-_DECIMAL = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
-_NOT_FINITE = re.compile(r"[-+]?(?:nan|inf|infinity|\.nan|\.inf)", re.IGNORECASE)
-
-
-def _decimal(token: str) -> float | None:
-    """The value of a decimal number (inf for 1e400), None when ``token`` is not one."""
-    if len(token) > 400 or not _DECIMAL.fullmatch(token):
-        return None
-    return float(token)
-
-
-def text_number(token: str, where, what: str = "a number") -> float:
-    """A finite number written as text (``nan``, ``inf``, ``1e400``, ``0x10``, ``1_000``
-    refused, each with what it is)."""
-    value = _decimal(token)
-    if value is None or not math.isfinite(value):
-        why = " (NaN and infinity are not allowed)" if value is not None or \
-            _NOT_FINITE.fullmatch(token) else ""
-        checks.fail(where, f"{shown(token[:40])!r} is not {what}{why}")
-    return value
-
-
 def yaml_number(value, where, what: str = "a number") -> float:
     """A number of a YAML file.  PyYAML reads YAML 1.1, where ``1e-05`` (what a C++
     stream writes, ViSP's files among them) is a string: such a string is read as the
     number it spells (:func:`text_number`); anything else goes to :func:`checks.real`."""
     if isinstance(value, str):
         token = value.strip()
-        if _decimal(token) is None and not _NOT_FINITE.fullmatch(token):
+        if not spells_number(token):
             checks.fail(where, f"expected {what}, got {checks.kind(value)}")
         return text_number(token, where, what)
     return checks.real(value, where, what=what)
@@ -286,9 +263,9 @@ def line_numbers(line: str, where, split=None) -> list[float] | None:
     fields = [f for f in (split(line) if split else line.split()) if f]
     values = []
     for f in fields:
-        value = _decimal(f)
+        value = decimal(f)
         if value is None:
-            if _NOT_FINITE.fullmatch(f):
+            if spells_number(f):
                 text_number(f, where)  # says NaN and infinity are not allowed
             return None
         if not math.isfinite(value):
@@ -439,8 +416,6 @@ def settings(folder: Path, given: dict | None = None) -> Settings:
     ``load_dataset``'s keywords), each value checked (:data:`SETTING_CHECKS`): ``board``
     (dataset.json's board entry), ``mount``, ``units`` (mm), ``source_units``, and the
     bags' ``base_frame``, ``hand_frame``, ``image_topic``, ``tolerance``, ``stops``."""
-    from .validate import load_json
-
     folder = Path(folder)
     path = folder / SETTINGS_FILE
     values: dict = {}

@@ -37,6 +37,7 @@ from ..geometry import invert, rotation_to_quaternion
 from ..problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
+from .validate import spells_number
 from .common import (SETTINGS_FILE, board_of, images_in, line_numbers, lines_of, matrix_pose,
                      pose_from_quaternion, scaled, settings, subfolders, unit_factor,
                      write_settings)
@@ -86,7 +87,7 @@ def read_poses(path: Path, root: Path | None = None) -> tuple[list[np.ndarray], 
         here = f"{where}: line {k}"
         values = line_numbers(fields, here, _SPLIT.split)
         if values is None:
-            if not poses and not any(_is_number(f) for f in _SPLIT.split(fields) if f):
+            if not poses and not any(spells_number(f) for f in _SPLIT.split(fields) if f):
                 continue  # the header row of column names (none of them a number)
             raise CalibrationError(f"{here}: not numbers: {shown(fields[:60])!r}")
         if len(values) == 7:
@@ -101,14 +102,6 @@ def read_poses(path: Path, root: Path | None = None) -> tuple[list[np.ndarray], 
     if not poses:
         raise CalibrationError(f"{where}: no poses after its first line")
     return poses, direction, unit
-
-
-def _is_number(field: str) -> bool:
-    try:
-        float(field)
-    except ValueError:
-        return False
-    return True
 
 
 def read(folder: Path, **given) -> Problem:

@@ -16,6 +16,8 @@ here are a few functions, and one dependency fewer.
 from __future__ import annotations
 
 import json
+import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -46,16 +48,39 @@ def numbers_by_line(text: str):
     return [(n, token) for n, line in enumerate(text.splitlines(), 1) for token in line.split()]
 
 
-def number_token(token: str, line: int, where, what: str = "a number") -> float:
-    """A finite number written as text (``nan``, ``inf``, ``1e400`` refused)."""
-    try:
-        value = float(token)
-    except ValueError:
-        raise CalibrationError(f"{where}: line {line}: {shown(token)!r} is not {what}") from None
-    if not np.isfinite(value):
-        raise CalibrationError(f"{where}: line {line}: {shown(token)!r} is not {what} (NaN and"
-                               " infinity are not allowed)")
+#: A decimal number as people and programs write it: 12, -0.5, .5, 1e-05, 1.5E+3.  Not
+#: what Python's float() also takes ("1_000", "\u0661\u0662", "infinity", " 1 ").
+_DECIMAL = re.compile(r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?")
+_NOT_FINITE = re.compile(r"[-+]?(?:nan|inf|infinity|\.nan|\.inf)", re.IGNORECASE)
+
+
+def decimal(token: str) -> float | None:
+    """The value of a decimal number (inf for 1e400), None when ``token`` is not one."""
+    if len(token) > 400 or not _DECIMAL.fullmatch(token):
+        return None
+    return float(token)
+
+
+def text_number(token: str, where, what: str = "a number") -> float:
+    """A finite number written as text (``nan``, ``inf``, ``1e400``, ``0x10``, ``1_000``
+    refused, each with what it is)."""
+    value = decimal(token)
+    if value is None or not math.isfinite(value):
+        why = " (NaN and infinity are not allowed)" if value is not None or \
+            _NOT_FINITE.fullmatch(token) else ""
+        checks.fail(where, f"{shown(token[:40])!r} is not {what}{why}")
     return value
+
+
+def spells_number(token: str) -> bool:
+    """``token`` is a decimal number or spells NaN / infinity (what :func:`text_number`
+    reads or refuses as not finite, rather than as not a number)."""
+    return decimal(token) is not None or bool(_NOT_FINITE.fullmatch(token))
+
+
+def number_token(token: str, line: int, where, what: str = "a number") -> float:
+    """:func:`text_number` of a token on ``line`` of a text file."""
+    return text_number(token, f"{where}: line {line}", what)
 
 
 def relative_file(value, folder: Path, where) -> Path:
