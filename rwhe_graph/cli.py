@@ -251,7 +251,6 @@ def _calibrate_online(args, problem, own, log_update=None):
 
 def cmd_suggest(args) -> int:
     """``rwhe suggest``: rank candidate robot poses by what they would add."""
-    import json
 
     import numpy as np
 
@@ -263,18 +262,18 @@ def cmd_suggest(args) -> int:
     if args.count < 1:
         raise CalibrationError(f"--count: give a positive number of picks, not {args.count}")
     with _plan(args) as plan:
+        if args.candidates:  # an input: no output may overwrite it
+            plan.add_inputs([args.candidates])
         order_file = plan.file("--output", args.output) if args.output else None
         sink = _planned_sink(plan, sink)
         problem = _loaded(args, plan)
         problem, _ = detect(problem, distortion=args.distortion, jobs=args.jobs)
         state = state_of(problem, robot_noise=args.robot_noise, pixel_noise=args.pixel_noise)
         if args.candidates:
+            from .readers.validate import load_json
+
             path = Path(args.candidates)
-            try:
-                document = json.loads(path.read_text())
-            except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise CalibrationError(f"{path}: not a candidates JSON file ({exc})") from None
-            candidates = read_candidates(document, str(path))
+            candidates = read_candidates(load_json(path), str(path))
             sampled = False
         else:
             n = args.samples or max(60, 6 * args.count)

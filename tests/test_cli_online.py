@@ -106,3 +106,11 @@ def test_suggest_samples_candidates_and_refuses_bad_files(collected, tmp_path):
     (tmp_path / "bad.json").write_text('{"poses": []}')
     proc = _run("suggest", collected, "--candidates", tmp_path / "bad.json")
     assert proc.returncode == 2 and "hand_T_base" in proc.stderr
+    # The candidates file is an input: -o onto it is refused before any work, untouched.
+    proc = _run("suggest", collected, "--candidates", tmp_path / "bad.json", "-o",
+                tmp_path / "bad.json")
+    assert proc.returncode == 2 and "input" in proc.stderr
+    assert (tmp_path / "bad.json").read_text() == '{"poses": []}'
+    (tmp_path / "broken.json").write_text('{"hand_T_base": [')
+    proc = _run("suggest", collected, "--candidates", tmp_path / "broken.json")
+    assert proc.returncode == 2 and "broken.json" in proc.stderr and "JSON" in proc.stderr
