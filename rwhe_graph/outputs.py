@@ -63,20 +63,25 @@ _DEFERRAL = {"depth": 0, "pending": None}
 
 @contextlib.contextmanager
 def deferred_signals():
-    """An open plan's signals that arrive inside are raised when the block ends.
+    """An open plan's signals that arrive inside are raised when the block ends normally
+    (if it raises, its own error goes on and the signal is dropped: the run fails anyway).
 
-    For code that a raise in the middle would leave broken: a fork's at-fork hooks
-    swallow the exception (the run then went on to the end, exit 0), and a process pool
-    interrupted while it starts its workers can hang at exit.
+    For code that a raise in the middle would leave broken: publishing the outputs (the
+    renames finish first), a fork's at-fork hooks (they swallow the exception: the run
+    went on to the end, exit 0), a process pool starting its workers (it can hang at
+    exit).
     """
     _DEFERRAL["depth"] += 1
+    finished = False
     try:
         yield
+        finished = True
     finally:
         _DEFERRAL["depth"] -= 1
-        if _DEFERRAL["depth"] == 0 and _DEFERRAL["pending"] is not None:
+        if _DEFERRAL["depth"] == 0:
             signum, _DEFERRAL["pending"] = _DEFERRAL["pending"], None
-            OutputPlan._raise(signum)
+            if finished and signum is not None:
+                OutputPlan._raise(signum)
 
 
 def temporary_path(path: Path, pid: int | None = None) -> Path:
@@ -212,8 +217,6 @@ class OutputPlan:
         self._folders: list[Path] = []   # folders with outputs, swept once each
         self._created: list[Path] = []   # folders this plan made (removed if it fails)
         self._published = False
-        self._publishing = False
-        self._pending: int | None = None
         self._handlers: dict = {}
         self.add_inputs(inputs, input_folders)
 
@@ -396,9 +399,6 @@ class OutputPlan:
             self._handlers.clear()
 
     def _on_signal(self, signum, frame) -> None:
-        if self._publishing:
-            self._pending = signum  # the renames finish first; raised right after
-            return
         if _DEFERRAL["depth"]:
             _DEFERRAL["pending"] = signum
             return
@@ -424,7 +424,10 @@ class OutputPlan:
         swept) none."""
         if self._published:
             return
-        self._publishing = True
+        with deferred_signals():  # the renames finish first; a signal is raised after
+            self._publish()
+
+    def _publish(self) -> None:
         try:
             folders = sorted({out.path.parent for out in self.outputs})
             with _locked(folders):
@@ -453,11 +456,6 @@ class OutputPlan:
         except OSError as exc:
             raise CalibrationError(f"cannot publish the outputs ({exc.strerror}: "
                                    f"{shown(exc.filename or '')})") from None
-        finally:
-            self._publishing = False
-        if self._pending is not None:
-            signum, self._pending = self._pending, None
-            self._raise(signum)
 
 
 def _absolute(path) -> Path:
