@@ -256,11 +256,15 @@ def test_bag_tf_numbers(copy, layout, value, needle):
      "rows"),
     ("tolerance", float("nan"), "NaN"), ("tolerance", 1e308, "out of range")])
 def test_settings_numbers(copy, layout, key, value, needle):
-    folder = copy(layout)
+    refused(_with_setting(copy(layout), key, value), "rwhe.json", key, needle)
+
+
+def _with_setting(folder, key, value):
+    """The folder with ``key`` of its rwhe.json set to ``value``."""
     doc = json.loads((folder / "rwhe.json").read_text())
     doc[key] = value
     (folder / "rwhe.json").write_text(json.dumps(doc))
-    refused(folder, "rwhe.json", key, needle)
+    return folder
 
 
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -1.0, 1e308])
@@ -350,11 +354,7 @@ def test_csv_first_row_that_is_no_header_is_not_skipped(copy):
     ("base_frame", ["base"], "expected a string"), ("units", "m", "mm"),
     ("moutn", "eye-to-hand", "unknown setting"), ("stops", 3, "expected a string")])
 def test_settings_wrong_types(copy, layout, key, value, needle):
-    folder = copy(layout)
-    doc = json.loads((folder / "rwhe.json").read_text())
-    doc[key] = value
-    (folder / "rwhe.json").write_text(json.dumps(doc))
-    refused(folder, "rwhe.json", key, needle)
+    refused(_with_setting(copy(layout), key, value), "rwhe.json", key, needle)
 
 
 @pytest.mark.parametrize("document,needle", [("[1, 2]", "expected an object"),
