@@ -13,17 +13,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ._lie import SE3_GENERATORS, SO3_GENERATORS
+from ._lie import SE3_GENERATORS, SO3_GENERATORS, invert
 from .loop import geodesic_residual
-
-
-def _inverses(poses: np.ndarray) -> np.ndarray:
-    out = np.zeros_like(poses)
-    R_t = poses[..., :3, :3].swapaxes(-1, -2)
-    out[..., :3, :3] = R_t
-    out[..., :3, 3] = -(R_t @ poses[..., :3, 3:4])[..., 0]
-    out[..., 3, 3] = 1.0
-    return out
 
 
 def _columns(products: np.ndarray, rows: int = 3) -> np.ndarray:
@@ -47,7 +38,7 @@ def c1_residuals(world_T_base, camera_T_hand, camera_T_worlds, hand_T_bases, jac
 
 def c2_residuals(world_T_base, camera_T_hand, camera_T_worlds, hand_T_bases, jacobians=False):
     """c2 (A_i - Z B_i X^-1, top 3x4 of each): (12 n,) [, d/dX, d/dZ]."""
-    base_T_world = _inverses(world_T_base[None])[0]
+    base_T_world = invert(world_T_base)
     hand_T_world = hand_T_bases @ base_T_world
     chain = camera_T_hand @ hand_T_world
     residual = (camera_T_worlds - chain)[:, :3].reshape(-1)

@@ -157,7 +157,6 @@ def reprojection_residual(world_T_base, camera_T_hand, k, hand_T_base, world_t_c
 
 #: How a calibration variable is read from gtsam.Values, by its type.
 CALIBRATION_READERS = {gtsam.Cal3DS2: gtsam.Values.atCal3DS2, gtsam.Cal3_S2: gtsam.Values.atCal3_S2}
-CALIBRATION_DIMS = {gtsam.Cal3DS2: 9, gtsam.Cal3_S2: 5}
 
 
 def _reader_for(values, key):

@@ -30,7 +30,7 @@ import gtsam
 import numpy as np
 
 from ._lie import invert
-from .reprojection import (CALIBRATION_DIMS, CALIBRATION_READERS, CheiralityError, Lens,
+from .reprojection import (CALIBRATION_READERS, CheiralityError, Lens,
                            _reader_for, intrinsics_vector)
 
 
@@ -462,7 +462,7 @@ def _calibration_dim(key_calibration, calibration_type) -> int:
         return 0
     if calibration_type is None:
         raise ValueError("a reduced factor with key_calibration needs its calibration_type")
-    return CALIBRATION_DIMS[calibration_type]
+    return calibration_type.Dim()
 
 
 def square_root_form(information: np.ndarray, gradient: np.ndarray, total: float):

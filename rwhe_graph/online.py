@@ -838,7 +838,8 @@ class OnlineCalibrator:
         the held noise levels and the information of X, the Z_d and (refined) the
         intrinsics - the inverse of ISAM2's joint marginal covariance (every stop's pose,
         marginalised ones included, eliminated; the skew, held by its prior, dropped)."""
-        from .suggest import FREE_INTRINSICS, CalibrationState, _inverse
+        from .covariance import FREE_INTRINSICS
+        from .suggest import CalibrationState, _inverse
 
         if self._isam is None:
             raise CalibrationError(f"{self.source}: the online calibration has not started"

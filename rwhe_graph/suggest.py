@@ -26,6 +26,7 @@ import numpy as np
 
 from factors.reprojection import intrinsics_vector, reprojection_residual
 
+from .covariance import FREE_INTRINSICS
 from .errors import CalibrationError
 from .frames import Mount
 from .geometry import invert, make_pose
@@ -39,8 +40,6 @@ MAX_VIEW_ANGLE_DEG = 60.0
 IMAGE_MARGIN_PX = 12.0
 #: The paper's ordering rule needs corner 0 this much below the last corner, pixels.
 ORDERING_MARGIN_PX = 15.0
-#: Every Cal3DS2 parameter but the skew (held at 0 as in OpenCV's model).
-FREE_INTRINSICS = [0, 1, 3, 4, 5, 6, 7, 8]
 
 
 @dataclass(frozen=True)
