@@ -38,22 +38,22 @@ def _least_squares(A, b):
 
 
 def translation_system(kind, loops, n_cameras, camera_R_hands, weights):
-    """The weighted linear system (A, b) of :func:`solve_translations`: 3 rows a loop."""
+    """The weighted linear system (A, b) of :func:`solve_translations`: 3 rows a loop,
+    built for all loops at once (the separable covariance and the intrinsics carry build
+    it a few dozen times per call)."""
     n_unknowns = 3 + 3 * n_cameras
-    rows, rhs = [], []
-    for lp in loops:
-        r_a, t_a = lp.A[:3, :3], lp.A[:3, 3]
-        r_b, t_b = lp.B[:3, :3], lp.B[:3, 3]
-        r_z = camera_R_hands[lp.camera]
-        block = np.zeros((3, n_unknowns))
-        zc = slice(3 + 3 * lp.camera, 6 + 3 * lp.camera)
-        if kind == "c1":
-            block[:, :3], block[:, zc] = r_a, -np.eye(3)
-            target = r_z @ t_b - t_a
-        else:
-            block[:, :3], block[:, zc] = r_z @ r_b, np.eye(3)
-            target = t_a - r_z @ t_b
-        w = np.sqrt(weights[lp.camera])
-        rows.append(w * block)
-        rhs.append(w * target)
-    return np.vstack(rows), np.concatenate(rhs)
+    As = np.array([lp.A for lp in loops])
+    Bs = np.array([lp.B for lp in loops])
+    cameras = np.array([lp.camera for lp in loops])
+    R_z = np.asarray(camera_R_hands)[cameras]
+    z_t_b = (R_z @ Bs[:, :3, 3:4])[..., 0]
+    blocks = np.zeros((len(loops), 3, n_unknowns))
+    if kind == "c1":
+        blocks[:, :, :3], sign, target = As[:, :3, :3], -1.0, z_t_b - As[:, :3, 3]
+    else:
+        blocks[:, :, :3], sign, target = R_z @ Bs[:, :3, :3], 1.0, As[:, :3, 3] - z_t_b
+    loop = np.arange(len(loops))
+    for j in range(3):  # +-I in each loop's camera columns
+        blocks[loop, j, 3 + 3 * cameras + j] = sign
+    w = np.sqrt(np.asarray(weights, float))[cameras]
+    return (w[:, None, None] * blocks).reshape(-1, n_unknowns), (w[:, None] * target).reshape(-1)
