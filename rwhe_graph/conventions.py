@@ -27,6 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from . import metrics
 from .errors import CalibrationError
 from .geometry import invert, rotation_angle_deg
 from .init import opencv_robot_world_hand_eye
@@ -150,25 +151,10 @@ def _loop_errors(problem: Problem, inverted: bool, order: dict | None):
     kept = [(d, i, a, b) for d, i, a, b in loops if Zs[d] is not None]
     if not kept:
         return []
-    # All loops at once: (A X)^-1 Z_d B per loop, its angle as rotation_angle_deg takes it.
-    A = np.array([a for _, _, a, _ in kept])
-    B = np.array([b for _, _, _, b in kept])
-    Z = np.array([Zs[d] for d, _, _, _ in kept])
-    AX = A @ X
-    R_t = AX[:, :3, :3].transpose(0, 2, 1)
-    inverse = np.zeros_like(AX)
-    inverse[:, :3, :3] = R_t
-    inverse[:, :3, 3] = -(R_t @ AX[:, :3, 3:])[..., 0]
-    inverse[:, 3, 3] = 1.0
-    error = inverse @ Z @ B
-    R = error[:, :3, :3]
-    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    sin = np.linalg.norm(np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
-                                   R[:, 1, 0] - R[:, 0, 1]], axis=1), axis=1) / 2.0
-    angles = np.degrees(np.arctan2(sin, cos))
-    distances = np.linalg.norm(error[:, :3, 3], axis=1)
-    return [(d, i, float(r), float(t))
-            for (d, i, _, _), r, t in zip(kept, angles, distances)]
+    errors = metrics.loop_errors(np.array([a for _, _, a, _ in kept]),
+                                 np.array([b for _, _, _, b in kept]), X,
+                                 np.array([Zs[d] for d, _, _, _ in kept]))
+    return [(d, i, r, t) for (d, i, _, _), (r, t) in zip(kept, errors)]
 
 
 def _median_deg(errors) -> float:

@@ -67,7 +67,8 @@ def e_t(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand, squared=Fals
 
 
 def loop_errors(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand):
-    """Per loop, (rotation deg, translation in dataset units) of (A_i X)^-1 Z B_i."""
+    """Per loop, (rotation deg, translation in dataset units) of (A_i X)^-1 Z B_i (Z one
+    (4, 4), or one per loop (n, 4, 4))."""
     left, right = _loops(camera_T_worlds, hand_T_bases, world_T_base, camera_T_hand)
     if not len(left):
         return []
