@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import gtsam
 import numpy as np
 
@@ -204,51 +206,70 @@ def _grouped(linear, all_keys, keys, h_inverse, groups, variance) -> dict:
 FREE_INTRINSICS = [0, 1, 3, 4, 5, 6, 7, 8]
 
 
-def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None) -> np.ndarray:
-    """(9, 9) covariance of a camera's calibrateCamera intrinsics [fx, fy, s, u0, v0, k1,
-    k2, p1, p2] (skew and k3 held: zero rows), from its views in ``problem``.
+@dataclass
+class ViewBlocks:
+    """A camera's views (board corners and a board pose) as its own calibrateCamera
+    bundle sees them: the stops, their camera_T_world (n, 4, 4), the intrinsics vector k
+    and k3, and per view the normal-equation pieces of its corners by a left perturbation
+    of its pose and by k (:class:`factors.reprojection_batch.ImageBlocks`, in the views'
+    order), with the views' residual rows."""
 
-    calibrateCamera solves K with a free pose per view; its information is that
-    bundle's, the poses eliminated (Schur complement), at ``pixel_sigma`` per coordinate
-    (default: the views' own residuals over their redundancy).  The views are the
-    problem's (extra intrinsics-only images are not kept after detection), so this errs
-    on the large side when there were any.
-    """
-    from factors.reprojection import intrinsics_vector, project_with_jacobians
+    stops: list[int]
+    camera_T_world: np.ndarray
+    k: np.ndarray
+    blocks: object
+    rows: int
+
+
+def view_blocks(problem, camera: str) -> ViewBlocks:
+    """:class:`ViewBlocks` of ``camera`` in ``problem``, from one vectorised pass."""
+    from factors.reprojection import intrinsics_vector
+    from factors.reprojection_batch import ImageStack, image_blocks
 
     from .builders import calibration_of
 
     cam = problem.camera(camera)
     cal, k3 = calibration_of(cam.K, cam.dist)
     k = intrinsics_vector(cal)
-    free = FREE_INTRINSICS
-    information = np.zeros((8, 8))
     points = problem.board.points
-    seen = [problem.stops[i].observations[camera] for i in problem.corner_stops(camera)]
-    seen = [obs for obs in seen if obs.camera_T_world is not None]
-    # Every view's points in its camera, projected in one pass (the projection is per
-    # point); the sums stay per view, in the views' order.
-    boards = [points[obs.point_ids] for obs in seen]
-    rotations = [obs.camera_T_world[:3, :3] for obs in seen]
-    cameras = [b @ R.T + obs.camera_T_world[:3, 3] for b, R, obs in zip(boards, rotations, seen)]
-    if seen:
-        all_pixels, all_d_point, all_d_k = project_with_jacobians(k, np.concatenate(cameras), k3)
-    squares, rows, views, start = 0.0, 0, 0, 0
-    for obs, board_t, R in zip(seen, boards, rotations):
-        end = start + len(board_t)
-        pixels, d_point, d_k = all_pixels[start:end], all_d_point[start:end], all_d_k[start:end]
-        start = end
-        squares += float(np.sum((pixels - obs.corners) ** 2))
-        rows += pixels.size
-        views += 1
-        # camera_T_world Exp(xi): a point moves by R (w x p + v).
-        d_pose = np.concatenate([-np.einsum("mij,mjk->mik", d_point @ R, _skews(board_t)),
-                                 d_point @ R], axis=2).reshape(-1, 6)
-        d_k = d_k.reshape(-1, 9)[:, free]
-        Jpp, Jpk, Jkk = d_pose.T @ d_pose, d_pose.T @ d_k, d_k.T @ d_k
-        information += Jkk - Jpk.T @ np.linalg.solve(Jpp, Jpk)
+    views = [(i, problem.stops[i].observations[camera]) for i in problem.corner_stops(camera)]
+    views = [(i, obs) for i, obs in views if obs.camera_T_world is not None]
+    poses = np.array([obs.camera_T_world for _, obs in views]).reshape(-1, 4, 4)
+    if not views:
+        return ViewBlocks([], poses, k, None, 0)
+    stack = ImageStack([points[obs.point_ids] for _, obs in views],
+                       [obs.corners for _, obs in views])
+    # The chain Z B X^-1 with X = Z = I and B = camera_T_world: each view's own pose.
+    blocks = image_blocks(np.eye(4), np.eye(4), k, poses[stack.order], stack, k3,
+                          intrinsics=True)
+    back = np.argsort(stack.order)  # internal order -> the views' order
+    for name in ("G", "g", "P", "Q", "q", "ad", "behind", "ee"):
+        setattr(blocks, name, getattr(blocks, name)[back])
+    return ViewBlocks([i for i, _ in views], poses, k, blocks, stack.rows)
+
+
+def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None) -> np.ndarray:
+    """(9, 9) covariance of a camera's calibrateCamera intrinsics [fx, fy, s, u0, v0, k1,
+    k2, p1, p2] (skew and k3 held: zero rows), from its views in ``problem``.
+
+    calibrateCamera solves K with a free pose per view; its information is that
+    bundle's, the poses eliminated (Schur complement, 6x6 per view), at ``pixel_sigma``
+    per coordinate (default: the views' own residuals over their redundancy).  The views
+    are the problem's (extra intrinsics-only images are not kept after detection), so
+    this errs on the large side when there were any.
+    """
+    free = FREE_INTRINSICS
+    views = view_blocks(problem, camera)
+    information = np.zeros((8, 8))
+    if views.blocks is not None:
+        b = views.blocks
+        P = b.P[:, free]  # (n, 8, 6): d_k^T J_pose per view
+        information = b.Q[:, free][:, :, free].sum(0) - \
+            (P @ np.linalg.solve(b.G, P.transpose(0, 2, 1))).sum(0)
     if pixel_sigma is None:
-        pixel_sigma = np.sqrt(squares / max(rows - 6 * views - 8, 1))
+        n_views = len(views.stops)
+        pixel_sigma = np.sqrt((views.blocks.total if n_views else 0.0)
+                              / max(views.rows - 6 * n_views - 8, 1))
     covariance = np.zeros((9, 9))
     scale = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))
     try:
@@ -258,15 +279,6 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None
                                " (too few or too alike)") from None
     covariance[np.ix_(free, free)] = inverse * pixel_sigma ** 2
     return covariance
-
-
-def _skews(points: np.ndarray) -> np.ndarray:
-    """(m, 3, 3) [p]x of each point."""
-    out = np.zeros((len(points), 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -points[:, 2], points[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = points[:, 2], -points[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -points[:, 1], points[:, 0]
-    return out
 
 
 _SCALE = ("the data's scales are out of range (translations far larger than the board, or"

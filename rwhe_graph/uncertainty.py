@@ -21,7 +21,7 @@ import gtsam
 import numpy as np
 
 from .builders import calibration_of
-from .covariance import FREE_INTRINSICS, intrinsics_covariance
+from .covariance import FREE_INTRINSICS, intrinsics_covariance, view_blocks
 from .detect import solve_pnp
 from .errors import CalibrationError
 from .measurements import loops_of
@@ -90,27 +90,11 @@ class PnPResponse:
     """
 
     def __init__(self, problem, d: int):
-        from factors.reprojection import intrinsics_vector
-        from factors.reprojection_batch import ImageStack, image_blocks
-
-        cam = problem.cameras[d]
-        cal, k3 = calibration_of(cam.K, cam.dist)
-        self.k0 = intrinsics_vector(cal)
-        points = problem.board.points
-        views = [(i, s.observations[cam.name]) for i, s in enumerate(problem.stops)
-                 if cam.name in s.observations]
-        views = [(i, o) for i, o in views if o.corners is not None and o.camera_T_world is not None]
-        self.stops = [i for i, _ in views]
-        self.camera_T_world = np.array([o.camera_T_world for _, o in views]).reshape(-1, 4, 4)
-        self.D = np.zeros((len(views), 6, 9))
-        if not views:
-            return
-        stack = ImageStack([points[o.point_ids] for _, o in views], [o.corners for _, o in views])
-        # Chain Z B X^-1 with X = Z = I and B = camera_T_world: the view's own pose.
-        blocks = image_blocks(np.eye(4), np.eye(4), self.k0, self.camera_T_world[stack.order],
-                              stack, k3, intrinsics=True)
-        D = -np.linalg.solve(blocks.G, blocks.P.transpose(0, 2, 1))  # (n, 6, 9)
-        self.D[stack.order] = D
+        views = view_blocks(problem, problem.cameras[d].name)
+        self.k0, self.stops, self.camera_T_world = views.k, views.stops, views.camera_T_world
+        self.D = np.zeros((len(self.stops), 6, 9))
+        if views.blocks is not None:
+            self.D = -np.linalg.solve(views.blocks.G, views.blocks.P.transpose(0, 2, 1))
 
     def poses(self, vector: np.ndarray) -> dict[int, np.ndarray]:
         """{stop: camera_T_world} for the intrinsics ``vector``."""
