@@ -168,6 +168,7 @@ def cmd_calibrate(args) -> int:
 
     sink = _sink(args)
     own = _method_options(args)
+    online_options = _online_options(args, own)  # flags only: refused before any work
     with _plan(args) as plan:
         result_file = plan.file("--output", args.output) if args.output else None
         sink = _planned_sink(plan, sink)
@@ -176,21 +177,19 @@ def cmd_calibrate(args) -> int:
         from .search import ProgressBar
         method = None if args.method == "auto" else args.method
         online = None
-        if not args.online and (args.window is not None or args.min_stops is not None):
-            raise CalibrationError("--window and --min-stops apply to --online only")
         if args.online and sink:
             from .viz import log_calibration_live
             preload.join()
             runs = []
 
             def run(log_update):
-                runs.append(_calibrate_online(args, problem, own, log_update))
+                runs.append(_calibrate_online(args, problem, online_options, log_update))
                 return runs[0][1]
 
             log_calibration_live(problem, sink, run)
             online, result = runs[0]
         elif args.online:
-            online, result = _calibrate_online(args, problem, own)
+            online, result = _calibrate_online(args, problem, online_options)
         else:
             result = calibrate(problem, method, start=args.start, weights=not args.no_weights,
                                distortion=args.distortion, record_history=sink is not None,
@@ -214,14 +213,13 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
-def _calibrate_online(args, problem, own, log_update=None):
-    """``calibrate --online``: the stops replayed one by one through an OnlineCalibrator
-    (``log_update(document)`` after each: the live recording)."""
-    import time
-
-    from .online import replay
-
-    t0 = time.perf_counter()
+def _online_options(args, own: dict) -> dict | None:
+    """``calibrate --online``'s options for the OnlineCalibrator, checked from the flags
+    alone (None without --online)."""
+    if not args.online:
+        if args.window is not None or args.min_stops is not None:
+            raise CalibrationError("--window and --min-stops apply to --online only")
+        return None
     if args.method not in ("auto", "joint"):
         raise CalibrationError(f"--online runs the joint method, not {args.method}: drop"
                                " --method or give --method joint")
@@ -238,6 +236,17 @@ def _calibrate_online(args, problem, own, log_update=None):
         options["window"] = None if args.window == 0 else args.window
     if args.min_stops is not None:
         options["min_stops"] = args.min_stops
+    return options
+
+
+def _calibrate_online(args, problem, options: dict, log_update=None):
+    """``calibrate --online``: the stops replayed one by one through an OnlineCalibrator
+    (``log_update(document)`` after each: the live recording)."""
+    import time
+
+    from .online import replay
+
+    t0 = time.perf_counter()
 
     def progress(update):
         if log_update is not None:

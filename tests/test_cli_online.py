@@ -66,6 +66,12 @@ def test_online_refuses_what_it_does_not_do(collected):
     assert proc.returncode == 2 and "--online runs the joint method" in proc.stderr
     proc = _run("calibrate", collected, "--window", "5")
     assert proc.returncode == 2 and "apply to --online only" in proc.stderr
+    # Flags alone decide these: refused before the dataset is read (none here at all).
+    for flags, needle in ((["--online", "--method", "rp1"], "--online runs the joint method"),
+                          (["--online", "--start", "identity"], "starts from the closed form"),
+                          (["--window", "5"], "apply to --online only")):
+        proc = _run("calibrate", collected.parent / "no-such-dataset", *flags)
+        assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
 
 
 def test_suggest_ranks_a_candidates_file_either_way(collected, tmp_path):
