@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import uuid
 from dataclasses import dataclass
 
@@ -92,7 +91,10 @@ class Runner:
     def _map_pool(self, fn, jobs, progress):
         from concurrent.futures import as_completed
 
-        futures = {self.pool.submit(fn, job): k for k, job in enumerate(jobs)}
+        from .outputs import deferred_signals
+
+        with deferred_signals():  # the workers fork inside submit (as for detection)
+            futures = {self.pool.submit(fn, job): k for k, job in enumerate(jobs)}
         outcomes: list = [None] * len(jobs)
         try:
             for done, future in enumerate(as_completed(futures), 1):
@@ -128,7 +130,9 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
     ------
     CalibrationError : ``scheduler`` without Dask installed, or not reachable
     """
-    workers = workers or os.cpu_count() or 1
+    from .search import default_jobs
+
+    workers = workers or default_jobs()
     if scheduler is not None:
         if not dask_available():
             raise _no_dask("--scheduler")
@@ -162,7 +166,9 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
     elif backend == "processes":
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        from .search import worker_context  # fork only while one thread runs
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
             yield Runner("processes", workers, pool=pool)
     else:
         if not dask_available():

@@ -103,7 +103,7 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     # run OpenCV on one thread each, and restarted after.
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    context = _context()
+    context = worker_context()
     # A fork server's children start from a process that never ran OpenCV's pool.
     setup = {} if context.get_start_method() == "fork" else \
         {"initializer": cv2.setNumThreads, "initargs": (1,)}
@@ -140,7 +140,7 @@ def _find_chunk(target: Target, paths: list[Path]) -> list[Found]:
     return [find_in_image(target, path) for path in paths]
 
 
-def _context():
+def worker_context():
     """fork starts a worker in milliseconds; it is safe only while this process runs one
     thread (a thread holding a lock at the fork leaves it held in the child), so with
     other threads alive (the CLI imports rerun in one) the workers come from a fork
