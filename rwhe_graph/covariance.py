@@ -125,25 +125,10 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hess
             A_c, b_c = A[rows], b[rows]
             M_list[g][block] += A_c.T @ A_c
             v_list[g][cols] += A_c.T @ b_c
-    M, v = np.array(M_list).reshape(-1, n, n), np.array(v_list).reshape(-1, n)
     # The cluster's residual as if it had been left out (jackknife, "CR3"): a few
-    # clusters (20 stops) leave the plain sandwich far too small.  By Woodbury,
-    # J^T (I - J H^-1 J^T)^-1 b = v + M (H - M)^-1 v: a solve in the parameters, not
-    # in the cluster's rows (96 a stop and camera for rp1).
-    unit = 1.0 / np.sqrt(np.maximum(np.diag(hessian), 1e-300))  # Jacobi scaling
-    systems = (hessian - M) * np.outer(unit, unit)
-    try:
-        x = np.linalg.solve(systems, (v * unit)[..., None])[..., 0] * unit
-    except np.linalg.LinAlgError:
-        # A cluster that alone determines some direction cannot be left out: its plain
-        # score (the others jackknifed one by one).
-        x = np.zeros_like(v)
-        for j in range(len(v)):
-            try:
-                x[j] = np.linalg.solve(systems[j], v[j] * unit) * unit
-            except np.linalg.LinAlgError:
-                M[j] = 0.0
-    scores = v + (M @ x[..., None])[..., 0]
+    # clusters (20 stops) leave the plain sandwich far too small.
+    scores = left_out_scores(hessian, np.array(M_list).reshape(-1, n, n),
+                             np.array(v_list).reshape(-1, n))
     meat = scores.T @ scores  # sum of the clusters' score outer products
     clusters = len(M_list)
     covariance = h_inverse @ meat @ h_inverse * (clusters - 1) / max(clusters, 1)
@@ -155,6 +140,27 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hess
     return {"variance_scale": variance, "blocks": blocks,
             "basis": "larger of the model-based and the cluster-robust sandwich"
                      " (one cluster a stop, CR3)"}
+
+
+def left_out_scores(information: np.ndarray, M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Per cluster c, J_c^T (I - J_c H^-1 J_c^T)^-1 b_c: its score with its residuals as
+    if it had been left out (CR3), from M_c = J_c^T J_c (C, p, p), v_c = J_c^T b_c (C, p)
+    and H = ``information``.  By Woodbury it is v + M (H - M)^-1 v: a solve in the
+    parameters, not in the cluster's rows.  A cluster that alone determines a direction
+    cannot be left out: its plain score v."""
+    M = np.array(M, float)
+    unit = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))  # Jacobi scaling
+    systems = (information - M) * np.outer(unit, unit)
+    try:
+        x = np.linalg.solve(systems, (v * unit)[..., None])[..., 0] * unit
+    except np.linalg.LinAlgError:
+        x = np.zeros_like(v)
+        for j in range(len(v)):
+            try:
+                x[j] = np.linalg.solve(systems[j], v[j] * unit) * unit
+            except np.linalg.LinAlgError:
+                M[j] = 0.0
+    return v + (M @ x[..., None])[..., 0]
 
 
 def larger(a: np.ndarray, b: np.ndarray) -> np.ndarray:

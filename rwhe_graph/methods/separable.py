@@ -9,7 +9,7 @@ import gtsam
 import numpy as np
 
 from ..builders import add_rotation_factors, loop_row_stops, rotation_values
-from ..covariance import larger
+from ..covariance import larger, left_out_scores
 from ..geometry import make_pose
 from ..keys import KEYS
 from ..solvers import levenberg_marquardt
@@ -113,22 +113,17 @@ def _stop_sandwich(rotation, translation, G) -> np.ndarray:
     """Covariance of (delta, tau) from each stop's influence on both stages, jackknifed:
     stage k gives (J, residual b, row stops, J^T J); tau's error is its own stage's plus
     G times delta's."""
-    J1, b1, stops1, H1 = rotation
-    J2, r2, stops2, H2 = translation
-    H1_inv, H2_inv = np.linalg.pinv(H1), np.linalg.pinv(H2)
-    labels = np.union1d(stops1, stops2)
-    influence = np.zeros((len(labels), H1.shape[0] + H2.shape[0]))
-    for row, stop in enumerate(labels):
-        g = []
-        for J, b, stops, H_inv in ((J1, b1, stops1, H1_inv), (J2, r2, stops2, H2_inv)):
-            rows = stops == stop
-            Jc, bc = J[rows], b[rows]
-            try:
-                bc = np.linalg.solve(np.eye(len(bc)) - Jc @ H_inv @ Jc.T, bc)
-            except np.linalg.LinAlgError:
-                pass
-            g.append(H_inv @ (Jc.T @ bc))
-        influence[row] = np.r_[g[0], g[1] + G @ g[0]]
+    labels = np.union1d(rotation[2], translation[2])
+    influence = []
+    for J, b, stops, H in (rotation, translation):
+        # Per stop, J_c^T J_c and J_c^T b_c, then its score as if left out (CR3).
+        index = np.searchsorted(labels, stops)
+        M = np.zeros((len(labels), H.shape[0], H.shape[0]))
+        v = np.zeros((len(labels), H.shape[0]))
+        np.add.at(M, index, J[:, :, None] * J[:, None, :])
+        np.add.at(v, index, J * b[:, None])
+        influence.append(left_out_scores(H, M, v) @ np.linalg.pinv(H).T)
+    influence = np.hstack([influence[0], influence[1] + influence[0] @ G.T])
     n = len(labels)
     return influence.T @ influence * (n - 1) / max(n, 1)
 
