@@ -19,7 +19,6 @@ of numbers wherever they stand and of YAML structure besides.
 
 import argparse
 import collections
-import random
 import sys
 import tempfile
 import time
@@ -34,12 +33,7 @@ import fuzzing  # noqa: E402 (the engine the test suite uses)
 def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: float):
     codes, failures = collections.Counter(), []
     t0 = time.perf_counter()
-    for k in range(count):
-        rng = random.Random(seed0 + k)
-        name = sorted(seeds)[k % len(seeds)]
-        folder, what = fuzzing.mutated_copy(seeds[name], work, rng)
-        out = work / "out" / "result.json"
-        out.parent.mkdir()
+    for seed, name, what, folder, out, rng in fuzzing.cases(seeds, work, count, seed0):
         if kind == "loader":
             why = fuzzing.load_case(folder)
             code = "CalibrationError or loaded" if why is None else "other exception"
@@ -49,8 +43,8 @@ def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: f
             code, why = case(args, out)
         codes[code] += 1
         if why:
-            failures.append((seed0 + k, name, what, why))
-            print(f"  FAIL seed {seed0 + k} {name} {what}: {why[:300]}", flush=True)
+            failures.append((seed, name, what, why))
+            print(f"  FAIL seed {seed} {name} {what}: {why[:300]}", flush=True)
     return codes, failures, time.perf_counter() - t0
 
 

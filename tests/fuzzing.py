@@ -543,6 +543,21 @@ FOREIGN_MUTATIONS = (mutate_bytes, mutate_token, mutate_number, mutate_json, mut
                      mutate_file)
 
 
+def cases(seeds: dict, work: Path, count: int, seed0: int, names=None):
+    """``count`` seeded mutations, case k from ``random.Random(seed0 + k)`` of the seed
+    folder ``names[k % len(names)]`` (default: every seed, sorted), each copied into
+    ``work`` (replaced case by case) with an empty ``out/`` beside it: yields (seed, name,
+    what was mutated, folder, out/result.json, the case's rng)."""
+    names = list(names or sorted(seeds))
+    for k in range(count):
+        rng = random.Random(seed0 + k)
+        name = names[k % len(names)]
+        folder, what = mutated_copy(seeds[name], work, rng)
+        out = work / "out" / "result.json"
+        out.parent.mkdir()
+        yield seed0 + k, name, what, folder, out, rng
+
+
 def mutated_copy(seed_folder: Path, work: Path, rng: random.Random,
                  mutations=None) -> tuple[Path, str]:
     """A copy of ``seed_folder`` under ``work`` with one to three of ``mutations``

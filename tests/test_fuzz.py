@@ -22,13 +22,7 @@ def seeds(tmp_path_factory):
 
 
 def _cases(seeds, tmp_path, count, seed0):
-    for k in range(count):
-        rng = random.Random(seed0 + k)
-        name = sorted(seeds)[k % len(seeds)]
-        folder, what = fuzzing.mutated_copy(seeds[name], tmp_path / "work", rng)
-        out = tmp_path / "work" / "out" / "result.json"
-        out.parent.mkdir()
-        yield seed0 + k, name, what, folder, out, rng
+    return fuzzing.cases(seeds, tmp_path / "work", count, seed0)
 
 
 def test_loader_mutations(seeds, tmp_path):

@@ -6,7 +6,6 @@ CalibrationError of one line that names where it is; the CLI exits 0, or 2 with 
 ``rwhe: error:`` line, writes nothing on failure, never hangs or dies of a signal."""
 
 import collections
-import random
 
 import pytest
 
@@ -25,12 +24,9 @@ def seeds(tmp_path_factory):
 
 
 def _cases(seeds, layout, tmp_path, count, seed0):
-    for k in range(count):
-        rng = random.Random(seed0 + k)
-        folder, what = fuzzing.mutated_copy(seeds[layout], tmp_path / "work", rng)
-        out = tmp_path / "work" / "out" / "result.json"
-        out.parent.mkdir()
-        yield seed0 + k, what, folder, out, rng
+    for seed, _, what, folder, out, rng in fuzzing.cases(seeds, tmp_path / "work", count,
+                                                         seed0, names=[layout]):
+        yield seed, what, folder, out, rng
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
