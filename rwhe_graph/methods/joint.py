@@ -51,7 +51,7 @@ from ..errors import CalibrationError, UnobservableError
 from ..information import FactorNormal, covariances, linearise, redundancy, standardised
 from ..keys import KEYS
 from ..measurements import require_stops
-from ..solvers import levenberg_marquardt
+from ..solvers import levenberg_marquardt, lm_params
 from ..stats import chi2_isf, chi2_quantile, chi2_sf
 from .base import Method, MethodInput, Option, Solution
 from .loops import history_recorder, solve_loops
@@ -71,6 +71,13 @@ VCE_SETTLED_CHANGE = 0.01
 #: Rounds of the robust stage, and of the test / solve-again loop after it.
 ROBUST_ROUNDS = 4
 RETEST_ROUNDS = 3
+#: The robust stage's LM stops at this relative decrease (the plain stage's: 1e-12).  Its
+#: values only start the plain stage and feed the outlier test; under the kernel's
+#: reweighting LM converges linearly and the last digits cost a third of joint's
+#: iterations.  Against 1e-12 (24 simulated problems, 20-40 stops, 1-2 cameras, with and
+#: without 15% wrong stops): X and Z within 7e-4 sigma, sigmas and noise levels within
+#: 6e-4, the same flags, 20-45% fewer iterations.
+ROBUST_TOLERANCE = 1e-6
 #: A group whose redundancy is below this share of its rows cannot resolve a smaller
 #: sigma (the data do not see that noise): it is held where it is.
 MIN_REDUNDANCY_SHARE = 0.05
@@ -453,9 +460,13 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             history.clear()
             # A variable per stop: the Python loop, with the images' passes vectorised and
             # the step solved over the stops, keeps it linear in the stops.
-            report = levenberg_marquardt(built.graph, values, on_iteration=history_recorder(
-                history, joint.n) if inp.record_history else None, python_loop=True,
-                **built.solver)
+            params = lm_params()
+            if robust_stage:
+                params.setRelativeErrorTol(ROBUST_TOLERANCE)
+            report = levenberg_marquardt(built.graph, values, params,
+                                         on_iteration=history_recorder(history, joint.n)
+                                         if inp.record_history else None, python_loop=True,
+                                         **built.solver)
             values, iterations = report.values, iterations + report.iterations
             rows, cov = joint.system(built.linearise, values)
             noise, change = update_noise(noise, redundancy(rows, cov, built.groups), floors,
