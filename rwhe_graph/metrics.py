@@ -115,7 +115,7 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
     points = [np.asarray(world_t_corners[v] if per_view else world_t_corners,
                          float).reshape(-1, 3) for v in range(len(views))]
     counts = [len(p) for p in points]
-    chains = np.array([chain_camera_T_world(world_T_base, camera_T_hand, B) for B, _ in views])
+    chains = camera_T_hand @ np.array([B for B, _ in views]) @ invert(world_T_base)
     # Every view's points in its camera, projected in one call (rvec = tvec = 0).
     R = np.repeat(chains[:, :3, :3], counts, axis=0)
     in_camera = (R * np.concatenate(points)[:, None, :]).sum(axis=2) \
@@ -134,6 +134,21 @@ def rms(values) -> float:
     """Root mean square over arrays of any lengths (NaN when empty)."""
     flat = np.concatenate([np.ravel(v) for v in values]) if len(values) else np.zeros(0)
     return float(np.sqrt(np.mean(flat ** 2))) if flat.size else float("nan")
+
+
+def rms_each(values) -> list[float]:
+    """:func:`rms` of each array (NaN for an empty one), in one pass."""
+    lengths = np.array([np.size(v) for v in values])
+    if not len(lengths):
+        return []
+    sums = np.zeros(len(lengths))
+    full = lengths > 0
+    if full.any():
+        squares = np.concatenate([np.ravel(v) for v in values]) ** 2
+        sums[full] = np.add.reduceat(squares, np.r_[0, np.cumsum(lengths)[:-1]][full])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return [float(x) for x in np.where(full, np.sqrt(sums / np.maximum(lengths, 1)),
+                                           np.nan)]
 
 
 def rrmse(K, dist, world_T_base, camera_T_hand, hand_T_bases, corner_sets,
@@ -169,7 +184,9 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         n_points = max((int(v[4].max()) + 1 for v in views if len(v[4])), default=0)
     n = n_points
     points = np.full((n, 3), np.nan)
-    usable = [v for v in views if len(v[4]) and np.all(np.isfinite(v[2]))]
+    finite = np.isfinite(np.array([v[2] for v in views], float)).all(axis=(1, 2)) \
+        if views else []
+    usable = [v for v, ok in zip(views, finite) if ok and len(v[4])]
     if n == 0 or len(usable) < 2:
         return points
     centres = np.array([-v[2][:3, :3].T @ v[2][:3, 3] for v in usable])
@@ -190,15 +207,13 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
         except cv2.error:
             continue
         P = (rows.poses @ to_world)[:, :3][rows.view]
-        # Each corner's two DLT rows, normalised (a zero or non-finite row adds nothing);
-        # their products summed per point.
-        products = np.zeros((len(rays), 4, 4))
-        for raw in (rays[:, :1] * P[:, 2] - P[:, 0], rays[:, 1:] * P[:, 2] - P[:, 1]):
-            norms = np.linalg.norm(raw, axis=1)
-            good = np.isfinite(norms) & (norms > 0)
-            unit = raw[good] / norms[good, None]
-            products[good] += unit[:, :, None] * unit[:, None, :]
-        _add_by_id(normal, rows.ids, products)
+        # Each corner's two DLT rows (m, 2, 4), normalised (a zero or non-finite row adds
+        # nothing); their products summed per point.
+        raw = rays[:, :, None] * P[:, 2:3] - P[:, :2]
+        norms = np.linalg.norm(raw, axis=2)
+        good = np.isfinite(norms) & (norms > 0)
+        unit = np.where(good[..., None], raw / np.where(good, norms, 1.0)[..., None], 0.0)
+        _add_by_id(normal, rows.ids, unit.transpose(0, 2, 1) @ unit)
         np.add.at(seen, rows.ids[np.all(np.isfinite(rays), axis=1)], 1)
     enough = np.flatnonzero(seen >= 2)
     if not enough.size:
@@ -222,17 +237,18 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
                 continue
             R, t = (rotations, translations) if good.all() else (rotations[good],
                                                                   translations[good])
-            in_camera = (R * points[rows.ids[good]][:, None, :]).sum(axis=2) + t
+            in_camera = (R @ points[rows.ids[good]][..., None])[..., 0] + t
             # Projected from the camera frame (rvec = tvec = 0): the tvec columns of the
             # Jacobian are d(pixel)/d(camera point); times R for a point in the world frame.
             proj, d = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
                                         K, np.zeros(5) if dist is None else dist)
-            D = d[:, 3:6].reshape(-1, 2, 3)
-            J = (D[:, :, :, None] * R[:, None, :, :]).sum(axis=2)
+            J = d[:, 3:6].reshape(-1, 2, 3) @ R
             r = proj.reshape(-1, 2) - rows.pixels[good]
-            fine = np.all(np.isfinite(J), axis=(1, 2)) & np.all(np.isfinite(r), axis=1)
-            ids = rows.ids[good][fine]
-            J, r = J[fine], r[fine]
+            fine = np.isfinite(J.sum(axis=(1, 2)) + r.sum(axis=1))
+            ids = rows.ids[good]
+            if not fine.all():
+                ids, J, r = ids[fine], J[fine], r[fine]
+            # Per corner J^T J and J^T r written out (tiny batched products are slow).
             _add_by_id(JtJ, ids, J[:, 0, :, None] * J[:, 0, None, :]
                        + J[:, 1, :, None] * J[:, 1, None, :])
             _add_by_id(Jtr, ids, J[:, 0] * r[:, :1] + J[:, 1] * r[:, 1:])
@@ -301,7 +317,8 @@ def left_out(views_per_point: np.ndarray, points: np.ndarray) -> int:
 def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
     """(n, 3) target points triangulated through the calibrated chain (paper Eq. 30); NaN
     for points fewer than two views saw.  Arguments as for :func:`rae`."""
-    views = [(K, dist, chain_camera_T_world(world_T_base, camera_T_hands[d], stop.hand_T_base),
+    base_T_world = invert(world_T_base)
+    views = [(K, dist, camera_T_hands[d] @ stop.hand_T_base @ base_T_world,
               obs.corners, obs.point_ids if obs.point_ids is not None
               else np.arange(len(obs.corners)))
              for d, (name, K, dist) in enumerate(cameras) for stop in stops
@@ -437,7 +454,7 @@ def evaluate(problem, X, Zs, estimated_robot: dict | None = None):
                                          [o.corners for o in seen],
                                          [points[o.point_ids] for o in seen])
             rrmse_px.append(rms(res))
-            per_stop.append({int(i): rms([r]) for i, r in zip(idx, res)})
+            per_stop.append(dict(zip(map(int, idx), rms_each(res))))
             if estimated_robot is not None:
                 through_estimate.append(rms(reprojection_residuals(
                     cam.K, cam.dist, X, Zs[d], [estimated_robot[i] for i in idx],

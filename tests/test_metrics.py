@@ -67,3 +67,13 @@ def test_rae_grows_with_a_wrong_calibration():
     wrong_z = make_pose(np.eye(3), [2.0, 0, 0]) @ np.asarray(gt["camera_T_hand"][0])
     assert metrics.rae(cams, np.asarray(gt["world_T_base"]), [wrong_z], stops,
                        problem.board.world_t_corners()) > 0.1
+
+
+def test_rms_each_is_rms_of_each_array():
+    rng = np.random.default_rng(3)
+    values = [rng.normal(size=k) for k in (3, 0, 5, 1, 0, 7)]
+    got = metrics.rms_each(values)
+    want = [metrics.rms([v]) for v in values]
+    np.testing.assert_allclose(got, want, rtol=1e-15)
+    assert np.isnan(got[1]) and np.isnan(got[4])
+    assert metrics.rms_each([]) == []
