@@ -334,7 +334,8 @@ def shah(camera_T_worlds, hand_T_bases):
     """Shah 2013: K = sum R_B kron R_A maps vec R_X to n vec R_Z (column-major vec), so
     the top singular vectors of K give R_X and R_Z; translations by least squares."""
     A, B = _check(camera_T_worlds, hand_T_bases)
-    K = sum(np.kron(b[:3, :3], a[:3, :3]) for a, b in zip(A, B))
+    # sum of kron(R_B, R_A): K[3i + k, 3j + l] = sum_n R_B[n, i, j] R_A[n, k, l]
+    K = np.einsum("nij,nkl->ikjl", B[:, :3, :3], A[:, :3, :3]).reshape(9, 9)
     u, _, vt = np.linalg.svd(K)
     rx, rz = vt[0].reshape(3, 3).T, u[:, 0].reshape(3, 3).T
     sign = np.sign(np.linalg.det(rx))  # u and v flip together

@@ -216,17 +216,18 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
     cams = [d for d in range(len(problem.cameras)) if Zs[d] is not None]
     col = {d: 3 + 3 * k for k, d in enumerate(cams)}
     n = 4 + 3 * len(cams)
-    rows, rhs = [], []
-    for d, _, a, b in loops:
-        if d not in col:
-            continue
-        block = np.zeros((3, n))
-        block[:, :3] = a[:3, :3]
-        block[:, col[d]:col[d] + 3] = -np.eye(3)
-        block[:, -1] = a[:3, 3]
-        rows.append(block)
-        rhs.append(Zs[d][:3, :3] @ b[:3, 3])
-    J, y = np.vstack(rows), np.concatenate(rhs)
+    used = [(d, a, b) for d, _, a, b in loops if d in col]
+    if not used:
+        return None
+    A = np.array([a for _, a, _ in used])
+    B = np.array([b for _, _, b in used])
+    blocks = np.zeros((len(used), 3, n))
+    blocks[:, :, :3] = A[:, :3, :3]
+    for k, (d, _, _) in enumerate(used):
+        blocks[k, :, col[d]:col[d] + 3] = -np.eye(3)
+    blocks[:, :, -1] = A[:, :3, 3]
+    R_z = np.array([Zs[d][:3, :3] for d, _, _ in used])
+    J, y = blocks.reshape(-1, n), (R_z @ B[:, :3, 3:4]).reshape(-1)
     solution, *_ = np.linalg.lstsq(J, y, rcond=None)
     s = float(solution[-1])
     dof = max(len(y) - n, 1)
@@ -298,15 +299,19 @@ def board_axes(problem: Problem) -> Finding | None:
         return None
     from .metrics import project
 
-    axis = np.array([[0.0, 0.0, 0.0], [problem.board.scale, 0.0, 0.0]])
     steep = []
     for cam in problem.cameras:
-        for i in problem.corner_stops(cam.name):
-            pose = problem.stops[i].observations[cam.name].camera_T_world
-            if pose is None or cam.K is None:
-                continue
-            du, dv = np.diff(project(cam.K, cam.dist, pose, axis), axis=0)[0]
-            steep.append(abs(dv) > abs(du))
+        poses = [problem.stops[i].observations[cam.name].camera_T_world
+                 for i in problem.corner_stops(cam.name)]
+        poses = np.array([p for p in poses if p is not None], float)
+        if cam.K is None or not len(poses):
+            continue
+        # The board's origin and its first square along x, in every view's camera at once.
+        ends = np.stack([poses[:, :3, 3], poses[:, :3, 3] + problem.board.scale
+                         * poses[:, :3, 0]], axis=1)
+        px = project(cam.K, cam.dist, np.eye(4), ends.reshape(-1, 3)).reshape(-1, 2, 2)
+        du, dv = (px[:, 1] - px[:, 0]).T
+        steep += list(np.abs(dv) > np.abs(du))
     if len(steep) < 3:
         return None
     share = float(np.mean(steep))
