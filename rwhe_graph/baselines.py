@@ -338,8 +338,14 @@ def shah(camera_T_worlds, hand_T_bases):
     K = np.einsum("nij,nkl->ikjl", B[:, :3, :3], A[:, :3, :3]).reshape(9, 9)
     u, _, vt = np.linalg.svd(K)
     rx, rz = vt[0].reshape(3, 3).T, u[:, 0].reshape(3, 3).T
-    sign = np.sign(np.linalg.det(rx))  # u and v flip together
-    return separable_translations(A, B, project_to_so3(sign * rx), project_to_so3(sign * rz))
+    # u and v flip together; each sign by its own determinant, as OpenCV's (they differ
+    # only on data that fit no loop, where this keeps OpenCV's answer).
+    signs = np.sign([np.linalg.det(rx), np.linalg.det(rz)])
+    if not np.all(signs):
+        raise CalibrationError("shah: the rotations leave R_X or R_Z undetermined (singular"
+                               " Kronecker vectors); add stops with varied rotations")
+    return separable_translations(A, B, project_to_so3(signs[0] * rx),
+                                  project_to_so3(signs[1] * rz))
 
 
 BASELINES = {

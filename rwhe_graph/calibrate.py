@@ -68,7 +68,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     dataset : a Problem, or the folder of a dataset (any layout :func:`load_dataset` reads)
     method : a name from :data:`rwhe_graph.METHODS` (``rwhe calibrate --help`` lists them);
         None: ``joint`` on data with images or corners, ``c2-separable`` on poses alone
-    start : "closed-form" (OpenCV's Shah, default) or "identity" (the paper's)
+    start : "closed-form" (Shah's, as OpenCV's, default) or "identity" (the paper's)
     weights : per-camera weights w_d = min_s / |S_d| (paper Eq. 23)
     distortion : lens model for calibrateCamera, "k1k2p1p2" (= Cal3DS2) or "k1k2p1p2k3"
     record_history : keep the optimiser's path (for the rerun viewer)

@@ -583,7 +583,7 @@ def _add_common_solve(parser) -> None:
     from .init import STARTS
 
     parser.add_argument("--start", default="closed-form", choices=STARTS,
-                        help="initial X and Z: closed-form (OpenCV's Shah, default) or"
+                        help="initial X and Z: closed-form (Shah's, as OpenCV's; default) or"
                         " identity (the paper's)")
     parser.add_argument("--mount", choices=MOUNTS,
                         help="override the dataset's mount: eye-in-hand (cameras on the hand)"

@@ -30,7 +30,7 @@ import numpy as np
 from . import metrics
 from .errors import CalibrationError
 from .geometry import invert, rotation_angle_deg
-from .init import opencv_robot_world_hand_eye
+from .init import shah_closed_form
 from .problem import Problem
 from .readers.common import natural_key
 
@@ -96,7 +96,7 @@ def _solve(loops, n_cameras: int):
     best = int(np.argmax([len(p) for p in per_camera]))
     if len(per_camera[best]) < 3:
         return None
-    X, Z_best = opencv_robot_world_hand_eye(*zip(*per_camera[best]))
+    X, Z_best = shah_closed_form(*zip(*per_camera[best]))
     Zs = []
     for d, pairs in enumerate(per_camera):
         if len(pairs) < 3 or d == best:

@@ -8,7 +8,8 @@ import pytest
 
 from rwhe_graph.baselines import BASELINES
 from rwhe_graph.calibrate import calibrate
-from rwhe_graph.init import opencv_robot_world_hand_eye
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.init import opencv_robot_world_hand_eye, shah_closed_form
 from rwhe_graph.simulate import shah_protocol
 
 from conftest import SAMPLE
@@ -47,6 +48,22 @@ def test_agrees_with_opencv(name, flag, eta):
         for a, b in zip(ours, theirs):
             assert np.linalg.norm(a[:3, :3] - b[:3, :3]) < 1e-6
             assert np.linalg.norm(a[:3, 3] - b[:3, 3]) < 1e-6 * 1000
+
+
+@pytest.mark.parametrize("shuffled", [False, True])
+def test_shah_closed_form_is_opencvs(shuffled):
+    """The closed form the checks and the start use: OpenCV's answers, also on pairs that
+    fit no loop (robot poses shuffled: the two Kronecker vectors' determinants then differ
+    in sign, and each takes its own), and OpenCV's refusal of too few stops."""
+    for seed in range(3):
+        _, A, B = _poses(0.05, 1000.0, seed)
+        if shuffled:
+            B = [B[k] for k in np.random.default_rng(seed).permutation(len(B))]
+        for a, b in zip(shah_closed_form(A, B), opencv_robot_world_hand_eye(A, B)):
+            assert np.linalg.norm(a[:3, :3] - b[:3, :3]) < 1e-9
+            assert np.linalg.norm(a[:3, 3] - b[:3, 3]) < 1e-9 * 1000
+    with pytest.raises(CalibrationError, match="at least 3 stops"):
+        shah_closed_form(A[:2], B[:2])
 
 
 @pytest.mark.parametrize("name", sorted(BASELINES))
