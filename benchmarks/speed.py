@@ -18,10 +18,11 @@ Then the floor of rp1 (``--floor``, corner-level problems at N = 30, 100, 300 st
 - scipy ``least_squares(method="lm")`` with that analytic Jacobian (X = X0 Exp(xi), the
   Jacobian times gtsam's ExpmapDerivative), ftol = xtol = 1e-12;
 
-and ``joint``'s solve beside rp1's, and ``calibrate()``'s wall time (detection excluded:
-the problem is detected beforehand) over its solve for rp1 and joint.  rp1, numpy and
-scipy take turns for 3 x --repeat rounds, best of the rounds each; joint best of
---repeat - 1.
+and ``joint``'s solve beside rp1's (and "lean joint": one LM solve and one outlier test,
+noise levels given, no robust stage, intrinsics held), and ``calibrate()``'s wall time
+(detection excluded: the problem is detected beforehand) over its solve for rp1 and
+joint.  rp1, numpy and scipy take turns for 3 x --repeat rounds, best of the rounds
+each; joint best of --repeat - 1, lean joint of --repeat.
 
 Then (``--stages-only`` for it alone) calibrate()'s wall time by stage (``Timing.stages``:
 checks, start, solve, intrinsics_uncertainty, metrics, outliers, covariance) for rp1 and
@@ -214,8 +215,9 @@ def floor(repeat: int):
     print("rp1's LM stage against the same residual and Jacobians in other solvers (ms);"
           " joint's solve; calibrate() wall over its solve")
     print("| N | rp1 LM | numpy LM | scipy analytic | rp1 / numpy | scipy / rp1 | joint solve"
-          " | joint / rp1 | rp1 wall / solve | joint wall / solve | d cost numpy, scipy |")
-    print("|---" * 11 + "|")
+          " | joint / rp1 | lean joint / rp1 | rp1 wall / solve | joint wall / solve"
+          " | d cost numpy, scipy |")
+    print("|---" * 12 + "|")
     for stops, cameras in FLOOR_PROBLEMS:
         problem = corner_problem(cameras, seed=1, n_stops=stops, robot_rotation_noise_deg=0.03,
                                  robot_translation_noise_mm=0.2)
@@ -237,13 +239,19 @@ def floor(repeat: int):
             t_sp = min(t_sp, t)
         joint = min((calibrate(problem, "joint") for _ in range(max(1, repeat - 1))),
                     key=lambda r: r.timing.solve)
+        # joint at its leanest: one LM solve and one outlier test (noise levels given, no
+        # robust stage, intrinsics held as rp1 holds them) - its floor against rp1.
+        lean = min((calibrate(problem, "joint", robot_noise=(0.03, 0.2), pixel_noise=0.3,
+                              robust="none", drop_outliers=False, refine_intrinsics=False)
+                    for _ in range(repeat)), key=lambda r: r.timing.solve)
         t_rp1 = rp1.timing.solve_stages["rp1"]
         r_graph = system.evaluate(rp1.X, rp1.Z, jacobians=False)
         cost_graph = 0.5 * r_graph @ r_graph
         label = f"{stops}" + (f" x {cameras} cams" if cameras > 1 else "")
         print(f"| {label} | {t_rp1 * 1e3:.1f} | {t_np * 1e3:.1f} | {t_sp * 1e3:.1f} |"
               f" {t_rp1 / t_np:.2f} | {t_sp / t_rp1:.2f} | {joint.timing.solve * 1e3:.0f} |"
-              f" {joint.timing.solve / t_rp1:.1f} | {rp1.timing.total / rp1.timing.solve:.2f} |"
+              f" {joint.timing.solve / t_rp1:.1f} | {lean.timing.solve / t_rp1:.1f} |"
+              f" {rp1.timing.total / rp1.timing.solve:.2f} |"
               f" {joint.timing.total / joint.timing.solve:.2f} |"
               f" {(cost_np - cost_graph) / cost_graph:.1e},"
               f" {(cost_sp - cost_graph) / cost_graph:.1e} |", flush=True)
