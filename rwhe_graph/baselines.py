@@ -340,8 +340,10 @@ def shah(camera_T_worlds, hand_T_bases):
     rx, rz = vt[0].reshape(3, 3).T, u[:, 0].reshape(3, 3).T
     # u and v flip together; each sign by its own determinant, as OpenCV's (they differ
     # only on data that fit no loop, where this keeps OpenCV's answer).
-    signs = np.sign([np.linalg.det(rx), np.linalg.det(rz)])
-    if not np.all(signs):
+    dets = np.array([np.linalg.det(rx), np.linalg.det(rz)])
+    signs = np.sign(dets)
+    # OpenCV refuses below float's epsilon ("determinant(R) is null"); so does this.
+    if not np.all(np.abs(dets) >= np.finfo(np.float32).eps):
         raise CalibrationError("shah: the rotations leave R_X or R_Z undetermined (singular"
                                " Kronecker vectors); add stops with varied rotations")
     return separable_translations(A, B, project_to_so3(signs[0] * rx),

@@ -1,8 +1,9 @@
 """Convention checks: the mistakes that give a wrong calibration without an error.
 
 Each check tests a dataset's convention against the data, by the residual of the
-loop ``A_i X = Z_d B_i`` after OpenCV's closed-form solve (Shah), or by the images'
-own geometry, and says what it found with the evidence and the fix:
+loop ``A_i X = Z_d B_i`` after Shah's closed-form solve (OpenCV's algorithm,
+:func:`.init.shah_closed_form`), or by the images' own geometry, and says what it
+found with the evidence and the fix:
 
 - robot pose direction: the loop fits far better with every pose inverted
   (``hand_T_base`` <-> ``base_T_hand``, or the mount is the other one);

@@ -1,7 +1,8 @@
 """Closed-form starting points for the iterative methods.
 
-``identity`` is the paper's start (Sect. 2.1); ``closed-form`` runs OpenCV's
-``calibrateRobotWorldHandEye`` (Shah's Kronecker method) per camera.
+``identity`` is the paper's start (Sect. 2.1); ``closed-form`` runs Shah's Kronecker
+method (OpenCV's ``calibrateRobotWorldHandEye`` algorithm, in numpy:
+:func:`shah_closed_form`) on the camera with the most stops, then each Z_d for that X.
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
 
 def shah_closed_form(camera_T_worlds, hand_T_bases):
     """Shah's closed form on one camera, (X, Z): numpy's (:func:`.baselines.shah`,
-    OpenCV's algorithm and its answers to 1e-12, 4-6x faster at 100-300 stops), OpenCV's
-    own where that one refuses (too few stops, singular rotations or rank-deficient
-    translations, which OpenCV answers or raises on as it always did)."""
+    OpenCV's algorithm: its answers to 1e-12 on consistent data, 1e-9 on pairs that fit
+    no loop; 4-6x faster at 100-300 stops), OpenCV's own where that one refuses (too
+    few stops, a near-singular rotation vector, rank-deficient translations, a
+    decomposition that fails), which OpenCV answers or raises on as it always did."""
     from .baselines import shah
 
     A = np.asarray(camera_T_worlds, dtype=np.float64)
@@ -56,7 +58,7 @@ def shah_closed_form(camera_T_worlds, hand_T_bases):
     def solve():
         try:
             return shah(A, B)
-        except CalibrationError:
+        except (CalibrationError, np.linalg.LinAlgError):
             return opencv_robot_world_hand_eye(A, B)
 
     return _remembered(A, B, "shah", solve)

@@ -244,7 +244,7 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
                                         K, np.zeros(5) if dist is None else dist)
             J = d[:, 3:6].reshape(-1, 2, 3) @ R
             r = proj.reshape(-1, 2) - rows.pixels[good]
-            fine = np.isfinite(J.sum(axis=(1, 2)) + r.sum(axis=1))
+            fine = np.isfinite(J).all(axis=(1, 2)) & np.isfinite(r).all(axis=1)
             ids = rows.ids[good]
             if not fine.all():
                 ids, J, r = ids[fine], J[fine], r[fine]

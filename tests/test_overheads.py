@@ -10,7 +10,7 @@ import pytest
 from rwhe_graph import metrics
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.geometry import make_pose, random_rotation
-from rwhe_graph.init import opencv_robot_world_hand_eye, remembered_closed_forms
+from rwhe_graph.init import opencv_robot_world_hand_eye, remembered_closed_forms, shah_closed_form
 from rwhe_graph.problem import _checked_pose, _checked_poses
 from rwhe_graph.simulate import corner_problem
 
@@ -102,3 +102,24 @@ def test_closed_forms_remembered_only_inside_the_block(rng):
     for got in (second, third):
         np.testing.assert_array_equal(got[0], plain[0])
         np.testing.assert_array_equal(got[1], plain[1])
+
+
+def test_numpy_closed_form_remembered_apart_from_opencvs():
+    """shah_closed_form answers once per inputs inside the block, under its own key: an
+    OpenCV answer for the same inputs is not taken for it, nor the other way round."""
+    from rwhe_graph import baselines
+
+    problem = corner_problem(1, n_stops=8, seed=4)
+    name = problem.camera_names[0]
+    A = [problem.stops[i].observations[name].camera_T_world for i in problem.pose_stops(name)]
+    B = [problem.stops[i].hand_T_base for i in problem.pose_stops(name)]
+    real_cv, real_shah = cv2.calibrateRobotWorldHandEye, baselines.shah
+    with mock.patch.object(cv2, "calibrateRobotWorldHandEye", side_effect=real_cv) as cv_spy, \
+            mock.patch.object(baselines, "shah", side_effect=real_shah) as shah_spy:
+        with remembered_closed_forms():
+            opencv_robot_world_hand_eye(A, B)
+            first = shah_closed_form(A, B)
+            second = shah_closed_form(A, B)
+    assert (cv_spy.call_count, shah_spy.call_count) == (1, 1)
+    np.testing.assert_array_equal(first[0], second[0])
+    np.testing.assert_array_equal(first[1], second[1])
