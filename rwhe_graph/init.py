@@ -49,7 +49,10 @@ def shah_closed_form(camera_T_worlds, hand_T_bases):
     OpenCV's algorithm: its answers to 1e-12 on consistent data, 1e-9 on pairs that fit
     no loop; 4-6x faster at 100-300 stops), OpenCV's own where that one refuses (too
     few stops, a near-singular rotation vector, rank-deficient translations, a
-    decomposition that fails), which OpenCV answers or raises on as it always did."""
+    decomposition that fails), which OpenCV answers or raises on as it always did.  On
+    motions that leave X unobservable (rotations about one axis) the two refuse and
+    answer on different draws, and no answer means anything: calibrate()'s
+    check_motions refuses such data first."""
     from .baselines import shah
 
     A = np.asarray(camera_T_worlds, dtype=np.float64)
