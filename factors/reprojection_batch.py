@@ -235,6 +235,18 @@ class ImageBlocks:
     behind: np.ndarray
     ee: np.ndarray
 
+    @classmethod
+    def concatenate(cls, parts: list[ImageBlocks]) -> ImageBlocks:
+        """One set of blocks from those of consecutive pieces of a stack (same Z)."""
+        if len(parts) == 1:
+            return parts[0]
+        return cls(*[None if getattr(parts[0], name) is None else
+                     np.concatenate([getattr(b, name) for b in parts])
+                     for name in ("G", "g", "P", "Q", "q", "ad")],
+                   parts[0].ad_z, sum(b.total for b in parts),
+                   np.concatenate([b.behind for b in parts]),
+                   np.concatenate([b.ee for b in parts]))
+
     def normal_form(self) -> tuple[np.ndarray, np.ndarray]:
         """Each image's joint-factor normal equations over its keys [X, Z, B_i (, K)]:
         (J^T J (n, p, p), J^T e (n, p)), J = J_c [-Ad_i, Ad_Z, Ad_i, d_k]."""
@@ -683,16 +695,9 @@ def shared_joint_reprojection(noises, key_world_T_base, key_camera_T_hand, keys_
 
     def blocks(values) -> ImageBlocks:
         world_T_base, camera_T_hand, k, dim, robot = inputs(values)
-        parts = [image_blocks(world_T_base, camera_T_hand, k, robot[images], sub, k3,
-                              intrinsics=dim > 0, scale=scale)
-                 for images, sub, scale in pieces]
-        out = parts[0] if len(parts) == 1 else ImageBlocks(
-            *[None if getattr(parts[0], name) is None else
-              np.concatenate([getattr(b, name) for b in parts])
-              for name in ("G", "g", "P", "Q", "q", "ad")],
-            parts[0].ad_z, sum(b.total for b in parts),
-            np.concatenate([b.behind for b in parts]),
-            np.concatenate([b.ee for b in parts]))
+        out = ImageBlocks.concatenate([
+            image_blocks(world_T_base, camera_T_hand, k, robot[images], sub, k3,
+                         intrinsics=dim > 0, scale=scale) for images, sub, scale in pieces])
         if cheirality == "raise" and out.behind.any():
             _raise_behind(out.behind.sum())
         if dim and dim < 9:  # Cal3_S2: its 5 parameters

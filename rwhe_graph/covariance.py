@@ -230,7 +230,7 @@ class ViewBlocks:
 def view_blocks(problem, camera: str) -> ViewBlocks:
     """:class:`ViewBlocks` of ``camera`` in ``problem``, from one vectorised pass."""
     from factors.reprojection import intrinsics_vector
-    from factors.reprojection_batch import ImageStack, image_blocks
+    from factors.reprojection_batch import CHUNK_CORNERS, ImageBlocks, ImageStack, image_blocks
 
     from .builders import calibration_of
 
@@ -245,9 +245,12 @@ def view_blocks(problem, camera: str) -> ViewBlocks:
         return ViewBlocks([], poses, k, None, 0)
     stack = ImageStack([points[obs.point_ids] for _, obs in views],
                        [obs.corners for _, obs in views])
-    # The chain Z B X^-1 with X = Z = I and B = camera_T_world: each view's own pose.
-    blocks = image_blocks(np.eye(4), np.eye(4), k, poses[stack.order], stack, k3,
-                          intrinsics=True)
+    # The chain Z B X^-1 with X = Z = I and B = camera_T_world: each view's own pose; in
+    # cache-sized pieces.
+    ordered = poses[stack.order]
+    blocks = ImageBlocks.concatenate([
+        image_blocks(np.eye(4), np.eye(4), k, ordered[images], sub, k3, intrinsics=True)
+        for images, sub in stack.chunks(CHUNK_CORNERS)])
     back = np.argsort(stack.order)  # internal order -> the views' order
     for name in ("G", "g", "P", "Q", "q", "ad", "behind", "ee"):
         setattr(blocks, name, getattr(blocks, name)[back])

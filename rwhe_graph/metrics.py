@@ -115,19 +115,39 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
     points = [np.asarray(world_t_corners[v] if per_view else world_t_corners,
                          float).reshape(-1, 3) for v in range(len(views))]
     counts = [len(p) for p in points]
-    chains = camera_T_hand @ np.array([B for B, _ in views]) @ invert(world_T_base)
-    # Every view's points in its camera, projected in one call (rvec = tvec = 0).
-    R = np.repeat(chains[:, :3, :3], counts, axis=0)
-    in_camera = (R * np.concatenate(points)[:, None, :]).sum(axis=2) \
-        + np.repeat(chains[:, :3, 3], counts, axis=0)
-    px, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K,
-                              np.zeros(5) if dist is None else dist)
     corner_sets = [np.asarray(c, float).reshape(-1, 2) for _, c in views]
     if [len(c) for c in corner_sets] != counts:
         raise ValueError("each view needs one corner per point")
-    corners = np.concatenate(corner_sets)
-    distances = np.linalg.norm(px.reshape(-1, 2) - corners, axis=1)
-    return np.split(distances, np.cumsum(counts)[:-1])
+    chains = camera_T_hand @ np.array([B for B, _ in views]) @ invert(world_T_base)
+    distances = []
+    # Each piece of views' points in their cameras, projected in one call (rvec = tvec = 0).
+    for views_ in _pieces(counts):
+        n = [counts[v] for v in views_]
+        R = np.repeat(chains[views_, :3, :3], n, axis=0)
+        in_camera = (R @ np.concatenate([points[v] for v in views_])[..., None])[..., 0] \
+            + np.repeat(chains[views_, :3, 3], n, axis=0)
+        px, _ = cv2.projectPoints(in_camera.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K,
+                                  np.zeros(5) if dist is None else dist)
+        corners = np.concatenate([corner_sets[v] for v in views_])
+        distances.append(np.linalg.norm(px.reshape(-1, 2) - corners, axis=1))
+    return np.split(np.concatenate(distances), np.cumsum(counts)[:-1])
+
+
+#: Corners per batched piece of the metrics' passes: the per-corner arrays (the
+#: projection's Jacobians are 15 columns) then stay in cache; over all of 3,000 stops'
+#: corners at once a pass cost 1.3x as much per corner as at 1,000.
+PIECE_CORNERS = 8192
+
+
+def _pieces(counts) -> list[range]:
+    """Consecutive views of about PIECE_CORNERS corners in all (each at least one view)."""
+    out, first, total = [], 0, 0
+    for v, count in enumerate(counts):
+        total += count
+        if total >= PIECE_CORNERS or v == len(counts) - 1:
+            out.append(range(first, v + 1))
+            first, total = v + 1, 0
+    return out
 
 
 def rms(values) -> float:
@@ -199,7 +219,9 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     to_world[:3, 3] = centre
     normal = np.zeros((n, 4, 4))
     seen = np.zeros(n, int)
-    groups = [(K, dist, _rows_of(members)) for K, dist, members in _lens_groups(usable)]
+    groups = [(K, dist, _rows_of([members[v] for v in piece]))
+              for K, dist, members in _lens_groups(usable)
+              for piece in _pieces([len(m[4]) for m in members])]
     for K, dist, rows in groups:
         try:
             rays = cv2.undistortPoints(rows.pixels.reshape(-1, 1, 2), K,
