@@ -191,15 +191,16 @@ def dornaika_horaud_iterative(camera_T_worlds, hand_T_bases, iterations: int = 1
     def unpack(p):
         return p[:4], p[4:7] * scale, p[7:11], p[11:14] * scale
 
+    R_A, t_A, R_B, t_B = A[:, :3, :3], A[:, :3, 3], B[:, :3, :3], B[:, :3, 3]
+
     def residual(p):
         qx, tx, qz, tz = unpack(p)
         rx, rz = _quat_matrix(qx), _quat_matrix(qz)
-        out = []
-        for a, b in zip(A, B):
-            out.append((a[:3, :3] @ rx - rz @ b[:3, :3]).ravel())
-            out.append((a[:3, :3] @ tx + a[:3, 3] - rz @ b[:3, 3] - tz) / scale)
-        out.append(np.sqrt(penalty) * np.array([1 - qx @ qx, 1 - qz @ qz]))
-        return np.concatenate(out)
+        rotation = (R_A @ rx - rz @ R_B).reshape(-1, 9)
+        translation = (R_A @ tx + t_A - t_B @ rz.T - tz) / scale
+        # Per stop its 9 rotation then 3 translation entries, then the two penalties.
+        return np.concatenate([np.hstack([rotation, translation]).ravel(),
+                               np.sqrt(penalty) * np.array([1 - qx @ qx, 1 - qz @ qz])])
 
     p = np.concatenate([rotation_to_quaternion(x0[:3, :3]), x0[:3, 3] / scale,
                         rotation_to_quaternion(z0[:3, :3]), z0[:3, 3] / scale])
