@@ -14,6 +14,7 @@ from contextvars import ContextVar
 import cv2
 import numpy as np
 
+from . import baselines
 from .errors import CalibrationError
 from .geometry import average_poses, invert, make_pose
 from .measurements import busiest_camera, loops_per_camera
@@ -53,14 +54,12 @@ def shah_closed_form(camera_T_worlds, hand_T_bases):
     motions that leave X unobservable (rotations about one axis) the two refuse and
     answer on different draws, and no answer means anything: calibrate()'s
     check_motions refuses such data first."""
-    from .baselines import shah
-
     A = np.asarray(camera_T_worlds, dtype=np.float64)
     B = np.asarray(hand_T_bases, dtype=np.float64)
 
     def solve():
         try:
-            return shah(A, B)
+            return baselines.shah(A, B)
         except (CalibrationError, np.linalg.LinAlgError):
             return opencv_robot_world_hand_eye(A, B)
 
