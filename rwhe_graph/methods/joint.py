@@ -78,6 +78,7 @@ RETEST_ROUNDS = 3
 #: without 15% wrong stops): X and Z within 7e-4 sigma, sigmas and noise levels within
 #: 6e-4, the same flags, 20-45% fewer iterations.
 ROBUST_TOLERANCE = 1e-6
+HOLD_INTRINSICS_ROBUST = True
 #: A group whose redundancy is below this share of its rows cannot resolve a smaller
 #: sigma (the data do not see that noise): it is held where it is.
 MIN_REDUNDANCY_SHARE = 0.05
@@ -388,6 +389,14 @@ def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, f
     return out
 
 
+def _without(values: gtsam.Values, keys) -> gtsam.Values:
+    out = gtsam.Values(values)
+    for key in keys:
+        if out.exists(key):
+            out.erase(key)
+    return out
+
+
 def _state(joint: JointGraph, values, cov):
     """X and each Z_d as one tangent vector, and their marginal sigmas."""
     vector = np.concatenate([gtsam.Pose3.Logmap(values.atPose3(k)) for k in joint.pose_keys])
@@ -454,21 +463,29 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         """LM with variance components until the levels (or X and Z) settle."""
         nonlocal values, noise, iterations
         previous = None
+        # The robust stage holds the intrinsics where calibrateCamera put them: its kernel
+        # is on the robot priors, and a false detection refined into K (a board seen
+        # flipped) collapsed a focal length 566 -> 65 px and the plain stage with it.
+        hold = robust_stage and refine and HOLD_INTRINSICS_ROBUST
         for _ in range(rounds):
             built = joint.build_for_solver(noise, kernel if robust_stage else None, threshold,
-                                           flags)
+                                           flags, refine=False if hold else None)
             history.clear()
             # A variable per stop: the Python loop, with the images' passes vectorised and
             # the step solved over the stops, keeps it linear in the stops.
             params = lm_params()
             if robust_stage:
                 params.setRelativeErrorTol(ROBUST_TOLERANCE)
-            report = levenberg_marquardt(built.graph, values, params,
+            report = levenberg_marquardt(built.graph, _without(values, joint.k_keys) if hold
+                                         else values, params,
                                          on_iteration=history_recorder(history, joint.n)
                                          if inp.record_history else None, python_loop=True,
                                          **built.solver)
             values, iterations = report.values, iterations + report.iterations
-            rows, cov = joint.system(built.linearise, values)
+            if hold:
+                for key, (cal, _) in zip(joint.k_keys, joint.calibrations):
+                    values.insert(key, cal)
+            rows, cov = joint.system(built.linearise, values, refine=False if hold else None)
             noise, change = update_noise(noise, redundancy(rows, cov, built.groups), floors,
                                          robust=robust_stage)
             state = _state(joint, values, cov)
