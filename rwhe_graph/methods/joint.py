@@ -298,18 +298,21 @@ MAX_FLAGGED_SHARE = 0.3
 MIN_OUTLIER_RMS_PX = 0.25
 
 
-def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags) -> Flags:
+def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags,
+                  refine: bool | None = None) -> Flags:
     """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
-    covariance of the graph without ``flags``): the new flags, with the evidence."""
-    built = joint.build_for_solver(noise, flags=flags)
-    rows, cov = joint.system(built.linearise, values)
+    covariance of the graph without ``flags``): the new flags, with the evidence.
+    ``refine=False``: the intrinsics as held constants (values solved with them held)."""
+    built = joint.build_for_solver(noise, flags=flags, refine=refine)
+    rows, cov = joint.system(built.linearise, values, refine=refine)
     kept, priors = built.kept, built.priors
     if flags.stops or flags.images:
-        everything = joint.build_for_solver(noise)
+        everything = joint.build_for_solver(noise, refine=refine)
         rows, kept, priors = everything.linearise(values), everything.kept, everything.priors
     # else: the graph without flags is the one just linearised
     names = joint.inp.problem.camera_names
-    out = Flags(tested_with=(_flag_sets(flags), _levels(noise), values, cov))
+    out = Flags(tested_with=(_flag_sets(flags), _levels(noise), values, cov)
+                if refine is None else None)
     tail = chi2_sf(PRIOR_BOUND, 6)
     tested = rows[:len(kept) + len(priors)]
     statistics = standardised(tested, cov, [(im.stop, im.camera) not in flags.images
@@ -496,7 +499,10 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
     flags = Flags()
     if kernel != "none":
         solve(flags, True, ROBUST_ROUNDS)
-        flags = flag_outliers(joint, noise, values, flags)
+        # Tested as solved: with the intrinsics held, values are not at the optimum over K,
+        # and a test that moved K as well flagged the stops in bulk.
+        flags = flag_outliers(joint, noise, values, flags,
+                              refine=False if refine and HOLD_INTRINSICS_ROBUST else None)
     for _ in range(RETEST_ROUNDS):
         used = flags if opts["drop_outliers"] else Flags()
         solve(used, False, VCE_MAX_ROUNDS)
