@@ -136,6 +136,39 @@ def test_flipped_board_detection_is_flagged():
         assert a.angle_deg < 1.5 * b.angle_deg + 0.05 and a.e_t < 1.5 * b.e_t + 0.5
 
 
+def test_flipped_detections_do_not_bend_the_intrinsics():
+    """Two flipped boards in one of two cameras (benchmarks/trust.py outliers, seed 2):
+    refined into K in the robust stage they collapsed its focal length 566 -> 65 px and
+    the answer was 10.7 deg off with the right images flagged; the robust stage now holds
+    K, and the plain stage refines it without them."""
+    from rwhe_graph.detect import detect
+    from rwhe_graph.faults import false_detections
+
+    raw = corner_problem(2, seed=2, detected=False)
+    faulty, picks = false_detections(raw, 2, np.random.default_rng(1002), "flipped")
+    result = calibrate(detect(faulty)[0], "joint")
+    assert sorted(map(tuple, result.outliers["images"])) == sorted(picks)
+    assert result.metrics.ground_truth.X.angle_deg < 0.2
+    assert all(z.angle_deg < 0.5 for z in result.metrics.ground_truth.Z)
+    focal = result.problem.camera(faulty.camera_names[1]).K[0, 0]
+    true_focal = raw.ground_truth["intrinsics"][1]["K"][0][0]
+    assert abs(focal / true_focal - 1) < 0.01, (focal, true_focal)
+
+
+def test_wrong_stops_found_with_intrinsics_held_in_the_robust_stage():
+    """20% of the stops swapped, two cameras (trust.py outliers, seed 5): the test after
+    the robust stage treats K as held, as that stage solved it (testing with K moved as
+    well failed the stops in bulk and dropped none: X 4.5 deg off)."""
+    from rwhe_graph.faults import wrong_robot_poses
+
+    clean = corner_problem(2, seed=5, robot_rotation_noise_deg=0.05,
+                           robot_translation_noise_mm=0.5)
+    faulty, bad = wrong_robot_poses(clean, 0.2, "swap", np.random.default_rng(1005))
+    result = calibrate(faulty, "joint")
+    assert sorted(result.outliers["stops"]) == sorted(bad)
+    assert result.metrics.ground_truth.X.angle_deg < 0.2
+
+
 @pytest.mark.parametrize("config, phrase", [
     ({"max_tilt_deg": 3.0, "max_roll_deg": 3.0}, "weakly observable"),
     ({"max_tilt_deg": 1.0, "max_roll_deg": 45.0}, "mostly about one axis"),
