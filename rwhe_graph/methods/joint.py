@@ -78,7 +78,6 @@ RETEST_ROUNDS = 3
 #: without 15% wrong stops): X and Z within 7e-4 sigma, sigmas and noise levels within
 #: 6e-4, the same flags, 20-45% fewer iterations.
 ROBUST_TOLERANCE = 1e-6
-HOLD_INTRINSICS_ROBUST = True
 #: A group whose redundancy is below this share of its rows cannot resolve a smaller
 #: sigma (the data do not see that noise): it is held where it is.
 MIN_REDUNDANCY_SHARE = 0.05
@@ -462,14 +461,11 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
     history: list = []
     iterations = 0
 
-    def solve(flags, robust_stage, rounds):
-        """LM with variance components until the levels (or X and Z) settle."""
+    def solve(flags, robust_stage, rounds, hold=False):
+        """LM with variance components until the levels (or X and Z) settle; ``hold``:
+        with the intrinsics held where they are."""
         nonlocal values, noise, iterations
         previous = None
-        # The robust stage holds the intrinsics where calibrateCamera put them: its kernel
-        # is on the robot priors, and a false detection refined into K (a board seen
-        # flipped) collapsed a focal length 566 -> 65 px and the plain stage with it.
-        hold = robust_stage and refine and HOLD_INTRINSICS_ROBUST
         for _ in range(rounds):
             built = joint.build_for_solver(noise, kernel if robust_stage else None, threshold,
                                            flags, refine=False if hold else None)
@@ -498,11 +494,19 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
 
     flags = Flags()
     if kernel != "none":
-        solve(flags, True, ROBUST_ROUNDS)
-        # Tested as solved: with the intrinsics held, values are not at the optimum over K,
-        # and a test that moved K as well flagged the stops in bulk.
-        flags = flag_outliers(joint, noise, values, flags,
-                              refine=False if refine and HOLD_INTRINSICS_ROBUST else None)
+        # The robust stage holds the intrinsics where calibrateCamera put them: its kernel
+        # is on the robot priors, and a false detection (a board seen flipped) refined into
+        # K collapsed a focal length 566 -> 65 px, and the plain stage with it.  Its test
+        # takes K as held, as solved.  Where that test fails in bulk (K's own misfit, read
+        # as the stops': 20 stops, 20% wrong, two cameras), the stage runs again with K
+        # free, as it did before, and is tested so.
+        start, held = (values, noise), refine
+        solve(flags, True, ROBUST_ROUNDS, hold=held)
+        flags = flag_outliers(joint, noise, values, flags, refine=False if held else None)
+        if held and flags.warning:
+            values, noise = start
+            solve(Flags(), True, ROBUST_ROUNDS)
+            flags = flag_outliers(joint, noise, values, Flags())
     for _ in range(RETEST_ROUNDS):
         used = flags if opts["drop_outliers"] else Flags()
         solve(used, False, VCE_MAX_ROUNDS)
