@@ -16,8 +16,11 @@ groups use the median of the per-stop ratios, so that a few wrong stops cannot
 inflate them.
 
 Outliers: a few rounds with a Cauchy kernel (default) on every robot prior and a
-median variance-component step for the robot; then each stop's standardised prior
-residual T_i = e_i^T (I - A_i Sigma A_i^T)^-1 e_i of the plain model (Baarda's test:
+median variance-component step for the robot, the intrinsics held where they start
+(calibrateCamera's or the dataset's: a false detection refined into them can collapse a
+focal length; where the test after this stage fails in bulk, it runs again with them
+free); then each stop's standardised prior residual
+T_i = e_i^T (I - A_i Sigma A_i^T)^-1 e_i of the plain model (Baarda's test:
 chi-square(6) for a good stop; for a prior already left out, its predicted residual
 with I + A Sigma A^T) and each image's likewise flag what does not fit.  A flagged
 stop loses its prior (its images stay: with a free pose they still inform the
