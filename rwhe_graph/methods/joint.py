@@ -500,10 +500,9 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         # The robust stage holds the intrinsics where they start (calibrateCamera's or the
         # dataset's): its kernel is on the robot priors, and a false detection (a board
         # seen flipped) refined into K collapsed a focal length 566 -> 65 px, and the plain
-        # stage with it.  Its test
-        # takes K as held, as solved.  Where that test fails in bulk (K's own misfit, read
-        # as the stops': 20 stops, 20% wrong, two cameras), the stage runs again with K
-        # free, as it did before, and is tested so.
+        # stage with it.  Its test takes K as held, as solved.  Where that test fails in
+        # bulk (K's own misfit, read as the stops': 20 stops, 20% wrong, two cameras), the
+        # stage runs again with K free, as it did before, and is tested so.
         start, held = (values, noise), refine
         solve(flags, True, ROBUST_ROUNDS, hold=held)
         flags = flag_outliers(joint, noise, values, flags, refine=False if held else None)
