@@ -20,7 +20,7 @@ def _joint_graph(problem, refine, noise):
                       covariance=False, options={"refine_intrinsics": refine})
     joint = JointGraph(inp, refine)
     c2 = solve_loops("c2", inp, covariance=False, record_history=False)
-    return joint, joint.build_for_solver(noise), joint.values(c2.X, c2.Zs,
+    return joint, joint.build(noise), joint.values(c2.X, c2.Zs,
                                                               joint.chain_starts(c2.X, c2.Zs))
 
 
@@ -114,7 +114,7 @@ def test_arrow_step_with_robust_priors_and_wrong_stops():
                                    rotation_deg=3.0, translation=30.0)
     joint, _, values = _joint_graph(problem, True, NoiseLevels([0.5, 0.5], np.radians(0.03),
                                                                0.2))
-    built = joint.build_for_solver(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2),
+    built = joint.build(NoiseLevels([0.5, 0.5], np.radians(0.03), 0.2),
                                    kernel="cauchy", threshold=3.0)
     paths = ([], [])
     reports = [levenberg_marquardt(built.graph, values, python_loop=loop,

@@ -162,16 +162,10 @@ class JointGraph:
         self.dims = dict.fromkeys(self.pose_keys, 6) | {KEYS.b(i): 6 for i in self.stops} \
             | dict.fromkeys(self.k_keys, 9)
 
-    def build(self, noise: NoiseLevels, kernel=None, threshold=3.0, flags: Flags | None = None,
-              refine: bool | None = None):
-        """(graph, variance groups per factor, images kept, stops with a prior)."""
-        built = self.build_for_solver(noise, kernel, threshold, flags, refine)
-        return built.graph, built.groups, built.kept, built.priors
-
-    def build_for_solver(self, noise: NoiseLevels, kernel=None, threshold=3.0,
-                         flags: Flags | None = None, refine: bool | None = None) -> Built:
-        """As :meth:`build`, with what the solver and the statistics use instead of a
-        callback per image (:class:`Built`)."""
+    def build(self, noise: NoiseLevels, kernel=None, threshold=3.0,
+              flags: Flags | None = None, refine: bool | None = None) -> Built:
+        """The graph for these noise levels and flags, with what the solver and the
+        statistics use instead of a callback per image (:class:`Built`)."""
         refine = self.refine if refine is None else refine
         flags = flags or Flags()
         graph, groups = gtsam.NonlinearFactorGraph(), []
@@ -305,11 +299,11 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags,
     """Every stop's prior and every image tested (plain Gaussian model at ``values``, the
     covariance of the graph without ``flags``): the new flags, with the evidence.
     ``refine=False``: the intrinsics as held constants (values solved with them held)."""
-    built = joint.build_for_solver(noise, flags=flags, refine=refine)
+    built = joint.build(noise, flags=flags, refine=refine)
     rows, cov = joint.system(built.linearise, values, refine=refine)
     kept, priors = built.kept, built.priors
     if flags.stops or flags.images:
-        everything = joint.build_for_solver(noise, refine=refine)
+        everything = joint.build(noise, refine=refine)
         rows, kept, priors = everything.linearise(values), everything.kept, everything.priors
     # else: the graph without flags is the one just linearised
     names = joint.inp.problem.camera_names
@@ -374,7 +368,7 @@ def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, f
     full = gtsam.Values(values)
     for key, (cal, _) in zip(joint.k_keys, joint.calibrations):
         full.insert(key, cal)
-    _, cov = joint.system(joint.build_for_solver(noise, flags=flags, refine=True).linearise,
+    _, cov = joint.system(joint.build(noise, flags=flags, refine=True).linearise,
                           full, refine=True)
     k_index = np.concatenate([cov.column[key][0] + np.array(FREE_INTRINSICS)
                               for key in joint.k_keys])
@@ -391,14 +385,6 @@ def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, f
         C_tK = cov.global_[c:c + 6][:, k_index]
         G = np.linalg.solve(C_KK, C_tK.T).T
         out.append(cov.global_[c:c + 6, c:c + 6] - G @ C_tK.T + G @ sigma_k @ G.T)
-    return out
-
-
-def _without(values: gtsam.Values, keys) -> gtsam.Values:
-    out = gtsam.Values(values)
-    for key in keys:
-        if out.exists(key):
-            out.erase(key)
     return out
 
 
@@ -470,7 +456,7 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
         nonlocal values, noise, iterations
         previous = None
         for _ in range(rounds):
-            built = joint.build_for_solver(noise, kernel if robust_stage else None, threshold,
+            built = joint.build(noise, kernel if robust_stage else None, threshold,
                                            flags, refine=False if hold else None)
             history.clear()
             # A variable per stop: the Python loop, with the images' passes vectorised and
@@ -478,15 +464,12 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             params = lm_params()
             if robust_stage:
                 params.setRelativeErrorTol(ROBUST_TOLERANCE)
-            report = levenberg_marquardt(built.graph, _without(values, joint.k_keys) if hold
-                                         else values, params,
+            # Held, the calibration values stay in ``values`` (no factor moves them).
+            report = levenberg_marquardt(built.graph, values, params,
                                          on_iteration=history_recorder(history, joint.n)
                                          if inp.record_history else None, python_loop=True,
                                          **built.solver)
             values, iterations = report.values, iterations + report.iterations
-            if hold:
-                for key, (cal, _) in zip(joint.k_keys, joint.calibrations):
-                    values.insert(key, cal)
             rows, cov = joint.system(built.linearise, values, refine=False if hold else None)
             noise, change = update_noise(noise, redundancy(rows, cov, built.groups), floors,
                                          robust=robust_stage)
@@ -520,7 +503,7 @@ def _solve(inp: MethodInput, c2: Solution, refine: bool, t0: float) -> Solution:
             break
         flags = again
     used = flags if opts["drop_outliers"] else Flags()
-    final = joint.build_for_solver(noise, flags=used)
+    final = joint.build(noise, flags=used)
     tested = flags.tested_with
     if tested is not None and tested[0] == _flag_sets(used) and tested[1] == _levels(noise) \
             and tested[2] is values:
