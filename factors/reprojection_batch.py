@@ -103,22 +103,29 @@ class ImageStack:
 
     def chunks(self, max_corners: int) -> list[tuple[slice, ImageStack]]:
         """The images (internal order) cut into consecutive pieces of about
-        ``max_corners`` corners, each as (its slice of the internal order, its own stack,
-        whose internal order is the same): batched work per piece stays in cache."""
-        out, first, corners = [], 0, 0
-        for j, count in enumerate(self.counts):
-            corners += int(count)
-            if corners >= max_corners or j == self.n_images - 1:
-                images = range(first, j + 1)
-                out.append((slice(first, j + 1), ImageStack(
-                    [self.points[self.offsets[i]:self.offsets[i + 1]] for i in images],
-                    [self.corners[self.offsets[i]:self.offsets[i + 1]] for i in images])))
-                first, corners = j + 1, 0
-        return out
+        ``max_corners`` corners (:func:`pieces`), each as (its slice of the internal
+        order, its own stack, whose internal order is the same)."""
+        return [(slice(images.start, images.stop), ImageStack(
+            [self.points[self.offsets[i]:self.offsets[i + 1]] for i in images],
+            [self.corners[self.offsets[i]:self.offsets[i + 1]] for i in images]))
+            for images in pieces(self.counts, max_corners)]
 
     def repeat(self, per_image: np.ndarray) -> np.ndarray:
         """(M, ...) each image's value for each of its corners (internal order)."""
         return np.repeat(per_image, self.counts, axis=0)
+
+
+def pieces(counts, max_corners: int) -> list[range]:
+    """Consecutive images (of ``counts`` corners each) cut into pieces of about
+    ``max_corners`` corners, each of at least one image: batched work per piece stays in
+    cache (:data:`CHUNK_CORNERS`)."""
+    out, first, total = [], 0, 0
+    for j, count in enumerate(counts):
+        total += int(count)
+        if total >= max_corners or j == len(counts) - 1:
+            out.append(range(first, j + 1))
+            first, total = j + 1, 0
+    return out
 
 
 def _adjoints(poses: np.ndarray) -> np.ndarray:
@@ -538,13 +545,13 @@ class _SharedPass:
             self.uses += 1
             return self._rows(i, jac)
         if self.inputs is None or self.uses >= self.MIN_SHARE * self.stack.n_images:
-            self.refresh(values, jac, dim)
+            self._refresh(values, jac, dim)
             if self.inputs[i] == key:
                 self.uses = 1
                 return self._rows(i, jac)
         return self._alone(i, jac, world_T_base, camera_T_hand, hand_T_base, k, dim)
 
-    def refresh(self, values, jac, dim):
+    def _refresh(self, values, jac, dim):
         """Evaluate every image at ``values`` (with Jacobians: ``jac``) and keep it."""
         world_T_base = values.atPose3(self.key_x).matrix()
         camera_T_hand = values.atPose3(self.key_z).matrix()
@@ -630,9 +637,10 @@ class SharedImages:
     rows: np.ndarray
 
 
-#: Corners per batched piece of a camera's images in the joint's one-pass evaluations:
-#: about 0.5 MB per per-corner array, so that the work stays in cache (at 48,000
-#: corners in one piece a pass took 30% longer per corner than at 14,000).
+#: Corners per batched piece of images (the joint's one-pass evaluations, the per-view
+#: blocks, the metrics' passes): about 0.5 MB per per-corner array, so that the work
+#: stays in cache (at 48,000 corners in one piece a pass took 30% longer per corner than
+#: at 14,000).
 CHUNK_CORNERS = 4096
 
 

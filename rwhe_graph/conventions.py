@@ -298,8 +298,6 @@ def board_axes(problem: Problem) -> Finding | None:
     if "rows" not in board or "cols" not in board or board["rows"] == board["cols"] \
             or problem.board.partial_views:
         return None
-    from .metrics import project
-
     steep = []
     for cam in problem.cameras:
         poses = [problem.stops[i].observations[cam.name].camera_T_world
@@ -310,7 +308,7 @@ def board_axes(problem: Problem) -> Finding | None:
         # The board's origin and its first square along x, in every view's camera at once.
         ends = np.stack([poses[:, :3, 3], poses[:, :3, 3] + problem.board.scale
                          * poses[:, :3, 0]], axis=1)
-        px = project(cam.K, cam.dist, np.eye(4), ends.reshape(-1, 3)).reshape(-1, 2, 2)
+        px = metrics.project(cam.K, cam.dist, np.eye(4), ends.reshape(-1, 3)).reshape(-1, 2, 2)
         du, dv = (px[:, 1] - px[:, 0]).T
         steep += list(np.abs(dv) > np.abs(du))
     if len(steep) < 3:

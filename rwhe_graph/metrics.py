@@ -18,6 +18,8 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import numpy as np
 
+from factors.reprojection_batch import CHUNK_CORNERS, pieces
+
 from .geometry import invert, rotation_angle_deg
 
 #: What each metric measures, in which unit (for --help, the summary and the README).
@@ -99,7 +101,8 @@ def project(K, dist, camera_T_world, world_t_points) -> np.ndarray:
 
 
 def chain_camera_T_world(world_T_base, camera_T_hand, hand_T_base) -> np.ndarray:
-    """The calibrated chain Z B X^-1 (paper Eq. 13)."""
+    """The calibrated chain Z B X^-1 (paper Eq. 13); ``hand_T_base`` one (4, 4) or
+    (n, 4, 4), X inverted once."""
     return camera_T_hand @ hand_T_base @ invert(world_T_base)
 
 
@@ -118,10 +121,10 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
     corner_sets = [np.asarray(c, float).reshape(-1, 2) for _, c in views]
     if [len(c) for c in corner_sets] != counts:
         raise ValueError("each view needs one corner per point")
-    chains = camera_T_hand @ np.array([B for B, _ in views]) @ invert(world_T_base)
+    chains = chain_camera_T_world(world_T_base, camera_T_hand, np.array([B for B, _ in views]))
     distances = []
     # Each piece of views' points in their cameras, projected in one call (rvec = tvec = 0).
-    for views_ in _pieces(counts):
+    for views_ in pieces(counts, CHUNK_CORNERS):
         n = [counts[v] for v in views_]
         R = np.repeat(chains[views_, :3, :3], n, axis=0)
         in_camera = (R @ np.concatenate([points[v] for v in views_])[..., None])[..., 0] \
@@ -131,23 +134,6 @@ def reprojection_residuals(K, dist, world_T_base, camera_T_hand, hand_T_bases, c
         corners = np.concatenate([corner_sets[v] for v in views_])
         distances.append(np.linalg.norm(px.reshape(-1, 2) - corners, axis=1))
     return np.split(np.concatenate(distances), np.cumsum(counts)[:-1])
-
-
-#: Corners per batched piece of the metrics' passes: the per-corner arrays (the
-#: projection's Jacobians are 15 columns) then stay in cache; over all of 3,000 stops'
-#: corners at once a pass cost 1.3x as much per corner as at 1,000.
-PIECE_CORNERS = 8192
-
-
-def _pieces(counts) -> list[range]:
-    """Consecutive views of about PIECE_CORNERS corners in all (each at least one view)."""
-    out, first, total = [], 0, 0
-    for v, count in enumerate(counts):
-        total += count
-        if total >= PIECE_CORNERS or v == len(counts) - 1:
-            out.append(range(first, v + 1))
-            first, total = v + 1, 0
-    return out
 
 
 def rms(values) -> float:
@@ -221,7 +207,7 @@ def triangulate_views(views, n_points: int | None = None) -> np.ndarray:
     seen = np.zeros(n, int)
     groups = [(K, dist, _rows_of([members[v] for v in piece]))
               for K, dist, members in _lens_groups(usable)
-              for piece in _pieces([len(m[4]) for m in members])]
+              for piece in pieces([len(m[4]) for m in members], CHUNK_CORNERS)]
     for K, dist, rows in groups:
         try:
             rays = cv2.undistortPoints(rows.pixels.reshape(-1, 1, 2), K,
@@ -339,13 +325,15 @@ def left_out(views_per_point: np.ndarray, points: np.ndarray) -> int:
 def triangulated_corners(cameras, world_T_base, camera_T_hands, stops, n_corners) -> np.ndarray:
     """(n, 3) target points triangulated through the calibrated chain (paper Eq. 30); NaN
     for points fewer than two views saw.  Arguments as for :func:`rae`."""
-    base_T_world = invert(world_T_base)
-    views = [(K, dist, camera_T_hands[d] @ stop.hand_T_base @ base_T_world,
-              obs.corners, obs.point_ids if obs.point_ids is not None
-              else np.arange(len(obs.corners)))
-             for d, (name, K, dist) in enumerate(cameras) for stop in stops
-             for obs in [stop.observations.get(name)]
-             if obs is not None and obs.corners is not None]
+    robot = np.array([stop.hand_T_base for stop in stops]).reshape(-1, 4, 4)
+    views = []
+    for d, (name, K, dist) in enumerate(cameras):
+        chains = chain_camera_T_world(world_T_base, camera_T_hands[d], robot)
+        views += [(K, dist, chain, obs.corners, obs.point_ids if obs.point_ids is not None
+                   else np.arange(len(obs.corners)))
+                  for stop, chain in zip(stops, chains)
+                  for obs in [stop.observations.get(name)]
+                  if obs is not None and obs.corners is not None]
     if len(views) < 2:
         return np.full((n_corners, 3), np.nan)
     return triangulate_views(views, n_corners)
