@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import multiprocessing
+import os
+import threading
 import uuid
 from dataclasses import dataclass
 
@@ -108,6 +111,28 @@ class Runner:
         return outcomes
 
 
+def default_jobs() -> int:
+    """Processes to use when none is asked for: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def worker_context(preload: list[str] = ()):
+    """fork starts a worker in milliseconds; it is safe only while this process runs one
+    thread (a thread holding a lock at the fork leaves it held in the child), so with
+    other threads alive (the CLI imports rerun in one) the workers come from a fork
+    server instead, with the ``preload`` modules imported once in it."""
+    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("fork")
+    context = multiprocessing.get_context("forkserver" if "forkserver" in
+                                          multiprocessing.get_all_start_methods() else "spawn")
+    if context.get_start_method() == "forkserver" and preload:
+        context.set_forkserver_preload(list(preload))
+    return context
+
+
 def _no_dask(flag: str) -> CalibrationError:
     return CalibrationError(f"{flag} needs dask.distributed, which is not installed:"
                             " pip install 'rwhe-graph[dask]' (or drop it to run on this machine)")
@@ -130,8 +155,6 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
     ------
     CalibrationError : ``scheduler`` without Dask installed, or not reachable
     """
-    from .search import default_jobs
-
     workers = workers or default_jobs()
     if scheduler is not None:
         if not dask_available():
@@ -166,10 +189,13 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
     elif backend == "processes":
         from concurrent.futures import ProcessPoolExecutor
 
-        from .search import worker_context  # fork only while one thread runs
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=worker_context()) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(
+            preload=["rwhe_graph.calibrate"]))
+        try:
             yield Runner("processes", workers, pool=pool)
+        finally:  # interrupted or failed (a signal raised right after submit too): the
+            # jobs not started are dropped rather than run to the end
+            pool.shutdown(wait=True, cancel_futures=True)
     else:
         if not dask_available():
             raise _no_dask("the dask backend")

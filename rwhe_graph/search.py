@@ -8,10 +8,7 @@ thread: the pool, not OpenCV, uses the cores.
 
 from __future__ import annotations
 
-import multiprocessing
-import os
 import sys
-import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +18,7 @@ import cv2
 from . import images
 from .checks import shown
 from .errors import CalibrationError
+from .jobs import default_jobs, worker_context
 from .outputs import deferred_signals
 from .targets import Detection, Target
 
@@ -43,14 +41,6 @@ class Found:
     detection: Detection | None
     size: tuple[int, int]
     rejected: str | None = None
-
-
-def default_jobs() -> int:
-    """Processes to use when none is asked for: the cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def find_target(image_path: Path, target: Target) -> tuple[Detection | None, tuple[int, int]]:
@@ -103,7 +93,7 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     # run OpenCV on one thread each, and restarted after.
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    context = worker_context()
+    context = worker_context(preload=["rwhe_graph.search"])
     # A fork server's children start from a process that never ran OpenCV's pool.
     setup = {} if context.get_start_method() == "fork" else \
         {"initializer": cv2.setNumThreads, "initargs": (1,)}
@@ -125,33 +115,15 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
             done += len(futures[future])
             if progress:
                 progress(done, total)
-    except BaseException:
+    finally:
         if pool is not None:  # interrupted: the tasks not started are dropped
             pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    else:
-        pool.shutdown(wait=True)
-    finally:
         cv2.setNumThreads(threads)
     return results
 
 
 def _find_chunk(target: Target, paths: list[Path]) -> list[Found]:
     return [find_in_image(target, path) for path in paths]
-
-
-def worker_context():
-    """fork starts a worker in milliseconds; it is safe only while this process runs one
-    thread (a thread holding a lock at the fork leaves it held in the child), so with
-    other threads alive (the CLI imports rerun in one) the workers come from a fork
-    server instead."""
-    if threading.active_count() == 1 and "fork" in multiprocessing.get_all_start_methods():
-        return multiprocessing.get_context("fork")
-    context = multiprocessing.get_context("forkserver" if "forkserver" in
-                                          multiprocessing.get_all_start_methods() else "spawn")
-    if context.get_start_method() == "forkserver":
-        context.set_forkserver_preload(["rwhe_graph.search"])
-    return context
 
 
 class ProgressBar:

@@ -204,3 +204,17 @@ def test_scheduler_unreachable_is_one_clear_line(tmp_path, fleet, address, messa
         assert code == 2 and stdout == "" and not out.exists()
         assert err.count("\n") == 1 and err.startswith(f"rwhe: error: --scheduler {address}: ")
         assert message in err
+
+
+def test_an_interrupted_process_pool_drops_the_jobs_not_started():
+    """A Ctrl-C inside the runner (as the one deferred while the workers fork is raised
+    right after submit): the pool is shut down with the queued jobs cancelled, not run to
+    the end."""
+    import time
+
+    with pytest.raises(KeyboardInterrupt):
+        with runner(workers=2, backend="processes") as run:
+            futures = [run.pool.submit(time.sleep, 0.3) for _ in range(20)]
+            raise KeyboardInterrupt
+    assert all(f.done() for f in futures)
+    assert sum(f.cancelled() for f in futures) >= 10
