@@ -257,7 +257,8 @@ def view_blocks(problem, camera: str) -> ViewBlocks:
     return ViewBlocks([i for i, _ in views], poses, k, blocks, stack.rows)
 
 
-def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None) -> np.ndarray:
+def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None,
+                          views: ViewBlocks | None = None) -> np.ndarray:
     """(9, 9) covariance of a camera's calibrateCamera intrinsics [fx, fy, s, u0, v0, k1,
     k2, p1, p2] (skew and k3 held: zero rows), from its views in ``problem``.
 
@@ -265,10 +266,11 @@ def intrinsics_covariance(problem, camera: str, pixel_sigma: float | None = None
     bundle's, the poses eliminated (Schur complement, 6x6 per view), at ``pixel_sigma``
     per coordinate (default: the views' own residuals over their redundancy).  The views
     are the problem's (extra intrinsics-only images are not kept after detection), so
-    this errs on the large side when there were any.
+    this errs on the large side when there were any.  ``views``: the camera's
+    :func:`view_blocks`, when the caller has them already.
     """
     free = FREE_INTRINSICS
-    views = view_blocks(problem, camera)
+    views = view_blocks(problem, camera) if views is None else views
     information = np.zeros((8, 8))
     if views.blocks is not None:
         b = views.blocks

@@ -63,13 +63,13 @@ def _with_intrinsics(problem, d: int, vector: np.ndarray, pnp: bool = True,
     return problem.with_board_poses(cameras, cam.name, poses)
 
 
-def _through_board_poses(entry, inp, solution, cameras) -> dict[int, np.ndarray]:
-    """For each camera in ``cameras``, d(answer)/d(its intrinsics): the method's
-    derivative by each board pose times that pose's PnP response."""
+def _through_board_poses(entry, inp, solution, views) -> dict[int, np.ndarray]:
+    """For each camera d in ``views`` ({d: its view_blocks}), d(answer)/d(its intrinsics):
+    the method's derivative by each board pose times that pose's PnP response."""
     by_pose = entry.board_pose_sensitivity(inp, solution)
     out = {}
-    for d in cameras:
-        response = PnPResponse(inp.problem, d)
+    for d, camera_views in views.items():
+        response = PnPResponse(inp.problem, d, views=camera_views)
         place = {i: n for n, i in enumerate(response.stops)}
         total = np.zeros((6 * (1 + inp.n_cameras), 9))
         for lp, S in zip(inp.loops, by_pose):
@@ -89,8 +89,10 @@ class PnPResponse:
     order in the step, so this is what re-solving PnP gives them, to second order.
     """
 
-    def __init__(self, problem, d: int):
-        views = view_blocks(problem, problem.cameras[d].name)
+    def __init__(self, problem, d: int, views=None):
+        """``views``: camera d's :func:`~rwhe_graph.covariance.view_blocks`, when known."""
+        if views is None:
+            views = view_blocks(problem, problem.cameras[d].name)
         self.k0, self.stops, self.camera_T_world = views.k, views.stops, views.camera_T_world
         self.D = np.zeros((len(self.stops), 6, 9))
         if views.blocks is not None:
@@ -126,7 +128,7 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
     def answer(d, vector):
         pnp = entry.resolve is None
         if pnp and d not in responses:
-            responses[d] = PnPResponse(problem, d)
+            responses[d] = PnPResponse(problem, d, views=views[d])
         moved = _with_intrinsics(problem, d, vector, pnp, responses.get(d))
         moved_inp = MethodInput(moved, loops_of(moved), (solution.X, list(solution.Zs)),
                                 inp.weights, inp.options, False, False)
@@ -134,14 +136,16 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
 
     carried = [d for d, cam in enumerate(problem.cameras)
                if cam.intrinsics_from == "calibrateCamera"]
+    # One pass over each camera's views serves its intrinsics covariance and PnP's response.
+    views = {d: view_blocks(problem, problem.cameras[d].name) for d in carried}
     sensitivity = None if entry.intrinsics_sensitivity is None else \
         entry.intrinsics_sensitivity(inp, solution)
     if sensitivity is None and entry.board_pose_sensitivity is not None:
-        sensitivity = _through_board_poses(entry, inp, solution, carried)
+        sensitivity = _through_board_poses(entry, inp, solution, views)
     for d in carried:
         cam = problem.cameras[d]
-        sigma_k = intrinsics_covariance(problem, cam.name)[np.ix_(FREE_INTRINSICS,
-                                                                     FREE_INTRINSICS)]
+        sigma_k = intrinsics_covariance(problem, cam.name, views=views[d])[
+            np.ix_(FREE_INTRINSICS, FREE_INTRINSICS)]
         if sensitivity is not None:
             G = sensitivity[d][:, FREE_INTRINSICS]
             extra += G @ sigma_k @ G.T

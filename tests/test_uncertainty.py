@@ -124,7 +124,6 @@ def test_pnp_response_is_pnps_derivative(exact_robot):
     """Each view's first-order pose response to an intrinsic equals central differences
     of PnP solved again (Gauss-Newton's derivative: 0.5% typical, a few % at worst with
     0.3 px corners), whatever the step."""
-    import gtsam as g
 
     from rwhe_graph.uncertainty import PnPResponse
 
@@ -138,16 +137,17 @@ def test_pnp_response_is_pnps_derivative(exact_robot):
         minus = _with_intrinsics(problem, 0, response.k0 - step)
         errors = []
         for n, i in enumerate(response.stops):
-            a = g.Pose3(plus.stops[i].observations[name].camera_T_world)
-            b = g.Pose3(minus.stops[i].observations[name].camera_T_world)
-            numeric = g.Pose3.Logmap(a * b.inverse()) / (2 * h)  # left tangent
+            a = gtsam.Pose3(plus.stops[i].observations[name].camera_T_world)
+            b = gtsam.Pose3(minus.stops[i].observations[name].camera_T_world)
+            numeric = gtsam.Pose3.Logmap(a * b.inverse()) / (2 * h)  # left tangent
             errors.append(np.linalg.norm(response.D[n][:, j] - numeric)
                           / np.linalg.norm(numeric))
         assert np.median(errors) < 0.02 and max(errors) < 0.06
         moved = response.poses(response.k0 + step)
         i = response.stops[0]
         np.testing.assert_allclose(
-            g.Pose3.Logmap(g.Pose3(moved[i]) * g.Pose3(response.camera_T_world[0]).inverse()),
+            gtsam.Pose3.Logmap(gtsam.Pose3(moved[i])
+                               * gtsam.Pose3(response.camera_T_world[0]).inverse()),
             h * response.D[0][:, j], rtol=1e-6, atol=1e-12)
 
 
@@ -157,7 +157,7 @@ def test_linearised_pnp_carry_matches_the_pnp_one(exact_robot, monkeypatch):
     import rwhe_graph.uncertainty as uncertainty
 
     fast = calibrate(exact_robot, "c1-separable")
-    monkeypatch.setattr(uncertainty, "PnPResponse", lambda problem, d: None)
+    monkeypatch.setattr(uncertainty, "PnPResponse", lambda *args, **kwargs: None)
     slow = calibrate(exact_robot, "c1-separable")
     for name in ("X", "Z0", "Z1"):
         np.testing.assert_allclose(np.sqrt(np.diag(fast.covariance.blocks[name])),
@@ -169,7 +169,6 @@ def test_loop_methods_board_pose_sensitivity(exact_robot, kind):
     """A loop method's derivative by one board pose equals central differences of the method
     re-solved with that pose moved (Gauss-Newton level), and their carry through it the
     re-solving one (0.3% seen; 2% bound)."""
-    import gtsam as g
 
     from rwhe_graph.measurements import Loop
 
@@ -188,7 +187,7 @@ def test_loop_methods_board_pose_sensitivity(exact_robot, kind):
             xi = np.zeros(6)
             xi[j] = sign * h
             moved = list(loops)
-            moved[k] = Loop(loops[k].camera, g.Pose3.Expmap(xi).matrix() @ loops[k].A,
+            moved[k] = Loop(loops[k].camera, gtsam.Pose3.Expmap(xi).matrix() @ loops[k].A,
                             loops[k].B, loops[k].stop)
             answers.append(_tangent(entry.solve(MethodInput(
                 problem, moved, (result.X, list(result.Z)), covariance=False)), base))
