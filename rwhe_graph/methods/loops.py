@@ -85,17 +85,21 @@ def board_pose_sensitivity(kind: str):
                                  d_a)
             for k, c in zip(index, per_loop):
                 cross[k] = c
-        return [None if c is None else -np.linalg.solve(information, c) for c in cross]
+        have = [k for k, c in enumerate(cross) if c is not None]
+        if have:  # one solve for every loop's columns
+            solved = -np.linalg.solve(information, np.hstack([cross[k] for k in have]))
+            for k, part in zip(have, np.split(solved, len(have), axis=1)):
+                cross[k] = part
+        return cross
 
     return sensitivity
 
 
 def _loop_sigmas(kind: str, inp: MethodInput) -> dict:
     """The loop noise models' sigmas a method solves with (geodesic's are options)."""
-    if kind != "geodesic":
-        return {}
-    rot_deg, trans = inp.options.get("geodesic_sigmas", (np.degrees(GEODESIC_SIGMAS[0]),
-                                                          GEODESIC_SIGMAS[1]))
+    if kind != "geodesic" or "geodesic_sigmas" not in inp.options:
+        return {}  # loop_noise's own defaults
+    rot_deg, trans = inp.options["geodesic_sigmas"]
     return {"rotation_sigma": np.radians(rot_deg), "translation_sigma": trans}
 
 

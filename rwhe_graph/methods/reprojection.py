@@ -92,7 +92,7 @@ def intrinsics_sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndar
         index = np.r_[0:6, 6 + 6 * d:12 + 6 * d]
         information[np.ix_(index, index)] += normal[:12, :12]
         cross[d][index] = normal[:12, 12:]
-    return [-np.linalg.solve(information, c) for c in cross]
+    return np.split(-np.linalg.solve(information, np.hstack(cross)), n, axis=1)
 
 
 def _chain(inp: MethodInput, refine: bool) -> Solution:
