@@ -43,6 +43,24 @@ class ArrowSystem:
         self.dims = dims
         # Each camera's images' places among the locals, in their stack's order.
         self.image_locals = [np.array([self.local[k] for k in im.keys_b]) for im in images]
+        # gtsam's factors' places in the system, fixed by their keys: the factors on one
+        # stop's pose alone (the robot priors), whose blocks are added in one batch, and
+        # the others with their global spans and local part.
+        self.priors, self.others = [], []
+        for f in range(rest.size()):
+            keys = list(rest.at(f).keys())
+            if len(keys) == 1 and keys[0] in self.local and dims[keys[0]] == 6:
+                self.priors.append((f, self.local[keys[0]]))
+                continue
+            spans, c, local = [], 0, None
+            for key in keys:
+                d = dims[key]
+                if key in self.local:
+                    local = (self.local[key], slice(c, c + d))
+                else:
+                    spans.append((self._span(key), slice(c, c + d)))
+                c += d
+            self.others.append((f, spans, local))
 
     def _span(self, key) -> slice:
         c, d = self.column[key]
@@ -62,31 +80,18 @@ class ArrowSystem:
             if im.key_k is not None and N.shape[1] > 18:
                 spans.append((self._span(im.key_k), slice(18, N.shape[1])))
             local = slice(12, 18)
+            N_total, Je_total = N.sum(0), Je.sum(0)  # the globals' blocks: sums over images
             for gs, fs in spans:
-                g_g[gs] += Je[:, fs].sum(0)
+                g_g[gs] += Je_total[fs]
                 H_gl[where, gs, :] += N[:, fs, local]
                 for gs2, fs2 in spans:
-                    H_gg[gs, gs2] += N[:, fs, fs2].sum(0)
+                    H_gg[gs, gs2] += N_total[fs, fs2]
             H_ll[where] += N[:, local, local]
             g_l[where] += Je[:, local]
         linear = self.rest.linearize(values)
-        error0 += linear.error(values.zeroVectors()) if linear.size() else 0.0
-        priors: list = []  # factors on one stop's pose alone (the robot priors): batched
-        for f in range(linear.size()):
-            factor = linear.at(f)
-            A, rhs = factor.jacobian()  # rows A d - rhs, rhs = -whitened error
-            keys = factor.keys()
-            if len(keys) == 1 and keys[0] in self.local and A.shape == (6, 6):
-                priors.append((self.local[keys[0]], A, rhs))
-                continue
-            spans, c, local = [], 0, None
-            for key in keys:
-                d = self.dims[key]
-                if key in self.local:
-                    local = (self.local[key], slice(c, c + d))
-                else:
-                    spans.append((self._span(key), slice(c, c + d)))
-                c += d
+        for f, spans, local in self.others:
+            A, rhs = linear.at(f).jacobian()  # rows A d - rhs, rhs = -whitened error
+            error0 += 0.5 * float(rhs @ rhs)
             AtA, Atb = A.T @ A, A.T @ rhs
             for gs, fs in spans:
                 g_g[gs] -= Atb[fs]
@@ -98,10 +103,12 @@ class ArrowSystem:
                 g_l[i] -= Atb[fs]
                 for gs, fs2 in spans:
                     H_gl[i, gs, :] += AtA[fs2, fs]
-        if priors:
-            where = np.array([i for i, _, _ in priors])
-            A = np.array([a for _, a, _ in priors])
-            rhs = np.array([b for _, _, b in priors])
+        if self.priors:
+            where = np.array([i for _, i in self.priors])
+            pairs = [linear.at(f).jacobian() for f, _ in self.priors]
+            A = np.array([a for a, _ in pairs])
+            rhs = np.array([b for _, b in pairs])
+            error0 += 0.5 * float(np.sum(rhs * rhs))
             AT = A.transpose(0, 2, 1)
             np.add.at(H_ll, where, AT @ A)
             np.add.at(g_l, where, -(AT @ rhs[..., None])[..., 0])
