@@ -387,14 +387,21 @@ def _standardised_normal(st: _Stack, cov: Covariances, used, out) -> None:
             | ~inside
         system = np.eye(p) + sign[:, None, None] * (sigma @ N)
         sigma_v = (sigma @ v[..., None])[..., 0]
+        try:  # all at once; one by one only when one of them is singular
+            ys = np.linalg.solve(system, sigma_v[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            ys = [_solve_or_none(a, b) for a, b in zip(system, sigma_v)]
+        ee = st.ee[chunk]
         for j, k in enumerate(st.index[chunk]):
-            if not testable[j]:
-                continue
-            try:
-                y = np.linalg.solve(system[j], sigma_v[j])
-            except np.linalg.LinAlgError:
-                continue
-            out[k] = float(st.ee[chunk][j] - sign[j] * (v[j] @ y))
+            if testable[j] and ys[j] is not None:
+                out[k] = float(ee[j] - sign[j] * (v[j] @ ys[j]))
+
+
+def _solve_or_none(a, b):
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return None
 
 
 def _solve_one(Q, b):
