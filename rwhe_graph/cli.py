@@ -275,14 +275,16 @@ def cmd_suggest(args) -> int:
             plan.add_inputs([args.candidates])
         order_file = plan.file("--output", args.output) if args.output else None
         sink = _planned_sink(plan, sink)
-        problem = _loaded(args, plan)
-        problem, _ = detect(problem, distortion=args.distortion, jobs=args.jobs)
-        state = state_of(problem, robot_noise=args.robot_noise, pixel_noise=args.pixel_noise)
-        if args.candidates:
+        candidates = None
+        if args.candidates:  # read before the dataset's detection: a bad file fails fast
             from .readers.validate import load_json
 
             path = Path(args.candidates)
             candidates = read_candidates(load_json(path), str(path))
+        problem = _loaded(args, plan)
+        problem, _ = detect(problem, distortion=args.distortion, jobs=args.jobs)
+        state = state_of(problem, robot_noise=args.robot_noise, pixel_noise=args.pixel_noise)
+        if candidates is not None:
             sampled = False
         else:
             n = args.samples or max(60, 6 * args.count)
