@@ -17,6 +17,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
+from .information import add_information
+
 
 class ArrowSystem:
     """Assembles the blocks at given values (:meth:`linearize`).
@@ -71,7 +73,8 @@ class ArrowSystem:
         error0 = 0.0
         H_gg, g_g = np.zeros((n, n)), np.zeros(n)
         H_ll, g_l = np.zeros((L, 6, 6)), np.zeros((L, 6))
-        H_gl = np.zeros((L, n, 6))
+        H_lg = np.zeros((L, 6, n))
+        local = slice(12, 18)
         for im, where in zip(self.images, self.image_locals):
             blocks = im.blocks(values)
             error0 += 0.5 * blocks.total
@@ -79,30 +82,24 @@ class ArrowSystem:
             spans = [(self._span(im.key_x), slice(0, 6)), (self._span(im.key_z), slice(6, 12))]
             if im.key_k is not None and N.shape[1] > 18:
                 spans.append((self._span(im.key_k), slice(18, N.shape[1])))
-            local = slice(12, 18)
-            N_total, Je_total = N.sum(0), Je.sum(0)  # the globals' blocks: sums over images
+            # A camera's images are at distinct stops.
+            add_information(H_gg, H_ll, H_lg, N, spans, local, where, unique=True)
+            Je_total = Je.sum(0)
             for gs, fs in spans:
                 g_g[gs] += Je_total[fs]
-                H_gl[where, gs, :] += N[:, fs, local]
-                for gs2, fs2 in spans:
-                    H_gg[gs, gs2] += N_total[fs, fs2]
-            H_ll[where] += N[:, local, local]
             g_l[where] += Je[:, local]
         linear = self.rest.linearize(values)
-        for f, spans, local in self.others:
+        for f, spans, at in self.others:
             A, rhs = linear.at(f).jacobian()  # rows A d - rhs, rhs = -whitened error
             error0 += 0.5 * float(rhs @ rhs)
-            AtA, Atb = A.T @ A, A.T @ rhs
+            Atb = A.T @ rhs
+            add_information(H_gg, H_ll, H_lg, (A.T @ A)[None], spans,
+                            None if at is None else at[1],
+                            None if at is None else np.array([at[0]]))
             for gs, fs in spans:
                 g_g[gs] -= Atb[fs]
-                for gs2, fs2 in spans:
-                    H_gg[gs, gs2] += AtA[fs, fs2]
-            if local is not None:
-                i, fs = local
-                H_ll[i] += AtA[fs, fs]
-                g_l[i] -= Atb[fs]
-                for gs, fs2 in spans:
-                    H_gl[i, gs, :] += AtA[fs2, fs]
+            if at is not None:
+                g_l[at[0]] -= Atb[at[1]]
         if self.priors:
             where = np.array([i for _, i in self.priors])
             pairs = [linear.at(f).jacobian() for f, _ in self.priors]
@@ -110,9 +107,9 @@ class ArrowSystem:
             rhs = np.array([b for _, b in pairs])
             error0 += 0.5 * float(np.sum(rhs * rhs))
             AT = A.transpose(0, 2, 1)
-            np.add.at(H_ll, where, AT @ A)
+            add_information(H_gg, H_ll, H_lg, AT @ A, [], slice(0, 6), where)
             np.add.at(g_l, where, -(AT @ rhs[..., None])[..., 0])
-        return Linearized(self, H_gg, g_g, H_ll, g_l, H_gl, error0)
+        return Linearized(self, H_gg, g_g, H_ll, g_l, H_lg.transpose(0, 2, 1), error0)
 
 
 class Linearized:

@@ -249,16 +249,7 @@ def covariances(rows: list[FactorRows], global_keys: list[int], dims: dict[int, 
     D = np.zeros((len(locals_), 6, 6))
     C = np.zeros((len(locals_), 6, g))
     for st in stacks:
-        N = st.normal()
-        total = N.sum(axis=0)
-        for ga, fa in st.global_parts:
-            for gb, fb in st.global_parts:
-                A[ga, gb] += total[fa, fb]
-        if st.local_part is not None:
-            lp = st.local_part
-            np.add.at(D, st.local, N[:, lp, lp])
-            for gb, fb in st.global_parts:
-                np.add.at(C[:, :, gb], st.local, N[:, lp, fb])
+        add_information(A, D, C, st.normal(), st.global_parts, st.local_part, st.local)
     # Jacobi scaling of the globals, so that a singularity test does not depend on units.
     scale = 1.0 / np.sqrt(np.maximum(np.diag(A), 1e-300))
     D_inv = _inverse(D, "a stop's robot pose")
@@ -277,6 +268,33 @@ def covariances(rows: list[FactorRows], global_keys: list[int], dims: dict[int, 
     return Covariances(list(global_keys), column, global_cov, dict(zip(locals_, local_all)),
                        dict(zip(locals_, cross_all)), local_all, cross_all,
                        {key: i for i, key in enumerate(locals_)})
+
+
+def add_information(A, D, C, N, global_parts, local_part=None, where=None,
+                    unique: bool = False) -> None:
+    """Add F factors' information N (F, p, p) to an arrow system's blocks: A (g, g) over
+    the globals, D (L, 6, 6) per local, C (L, 6, g) local x global.
+
+    global_parts : [(global columns, factor columns)]; local_part : the factor columns of
+    each factor's local variable, or None; where : (F,) each factor's local (its index
+    into D); unique : no local twice in ``where`` (a plain indexed add, 4x faster than
+    np.add.at's).
+    """
+    total = N.sum(axis=0)
+    for ga, fa in global_parts:
+        for gb, fb in global_parts:
+            A[ga, gb] += total[fa, fb]
+    if local_part is None:
+        return
+    lp = local_part
+    if unique:
+        D[where] += N[:, lp, lp]
+        for gb, fb in global_parts:
+            C[where, :, gb] += N[:, lp, fb]
+        return
+    np.add.at(D, where, N[:, lp, lp])
+    for gb, fb in global_parts:
+        np.add.at(C[:, :, gb], where, N[:, lp, fb])
 
 
 def _inverse(blocks: np.ndarray, what: str) -> np.ndarray:
