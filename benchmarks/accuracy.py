@@ -18,13 +18,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.calibrate import calibrate
-from rwhe_graph.detect import detect
-from rwhe_graph.geometry import rotation_error_deg
-from rwhe_graph.init import opencv_robot_world_hand_eye
-from rwhe_graph.measurements import loops_of, loops_per_camera
-from rwhe_graph.metrics import rrmse
-from rwhe_graph.simulate import RenderConfig, rendered
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.vision.detect import detect
+from rwhe_graph.model.geometry import rotation_error_deg
+from rwhe_graph.estimation.starts import opencv_robot_world_hand_eye
+from rwhe_graph.graph.measurements import loops_of, loops_per_camera
+from rwhe_graph.diagnostics.metrics import rrmse
+from rwhe_graph.sim.simulate import RenderConfig, rendered
 
 from rwhe_graph.methods import METHODS as REGISTRY
 
@@ -67,8 +67,8 @@ def make_problem(n_cameras, seed, n_stops, pixel, robot_deg, robot_mm, miss, ren
         return detect(rendered(cfg)[0])[0]
     import tempfile
 
-    from rwhe_graph.readers import load_dataset
-    from rwhe_graph.simulate import write_rendered
+    from rwhe_graph.io.readers import load_dataset
+    from rwhe_graph.sim.simulate import write_rendered
 
     with tempfile.TemporaryDirectory() as tmp:
         write_rendered(cfg, tmp)

@@ -14,8 +14,8 @@ import logging
 import os
 import time
 
-from rwhe_graph import experiment
-from rwhe_graph.jobs import Runner
+from rwhe_graph.app import experiment
+from rwhe_graph.app.jobs import Runner
 
 
 def _rows(rows):

@@ -13,8 +13,8 @@ error, within a timeout, writing its outputs only on success and leaving no temp
 easy_handeye, CSV, ROS 1 and ROS 2 bags, each written by its writer), with mutations
 of numbers wherever they stand and of YAML structure besides.
 
---cli runs ``rwhe_graph.cli.main`` in this process (each with a timeout);
---subprocess runs ``python -m rwhe_graph.cli`` (segfaults, C-level stderr, hangs show).
+--cli runs ``rwhe_graph.app.cli.main`` in this process (each with a timeout);
+--subprocess runs ``python -m rwhe_graph.app.cli`` (segfaults, C-level stderr, hangs show).
 """
 
 import argparse

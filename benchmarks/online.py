@@ -1,7 +1,7 @@
 """The online mode: time per stop as stops are added (to 300), and the final estimate
 against the batch joint method with the same noise levels; prints two tables.
 
-Corner-level simulation (rwhe_graph.simulate.corner_problem: 0.3 px corners, robot noise
+Corner-level simulation (rwhe_graph.sim.simulate.corner_problem: 0.3 px corners, robot noise
 0.05 deg / 0.5 mm, intrinsics by calibrateCamera and board poses by PnP beforehand, so
 that detection is excluded).  Each stop goes through ``OnlineCalibrator.add_stop`` with
 its corners; the table gives, per window of stops, the wall time of the whole call and
@@ -26,8 +26,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rwhe_graph import calibrate
-from rwhe_graph.online import OnlineCalibrator
-from rwhe_graph.simulate import corner_problem
+from rwhe_graph.online.calibrator import OnlineCalibrator
+from rwhe_graph.sim.simulate import corner_problem
 
 
 def tangent_difference(a, b) -> np.ndarray:

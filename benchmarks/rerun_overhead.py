@@ -31,14 +31,14 @@ def main():
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        base = [sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE), "--method",
+        base = [sys.executable, "-m", "rwhe_graph.app.cli", "calibrate", str(SAMPLE), "--method",
                 "rp1", "-q"]
         plain = best_of(base, args.repeat)
         logged = best_of(base + ["--rerun", str(Path(tmp) / "s.rrd")], args.repeat)
         sys.path.insert(0, str(ROOT))
-        from rwhe_graph.calibrate import calibrate
-        from rwhe_graph.readers import load_dataset
-        from rwhe_graph.viz import log_calibration
+        from rwhe_graph.pipeline import calibrate
+        from rwhe_graph.io.readers import load_dataset
+        from rwhe_graph.app.viz import log_calibration
 
         problem = load_dataset(SAMPLE)
         log_calibration(calibrate(problem, "rp1", record_history=True), Path(tmp) / "w.rrd")

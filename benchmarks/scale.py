@@ -30,7 +30,7 @@ import json, resource, sys, time, warnings
 warnings.simplefilter("ignore")
 sys.path.insert(0, {root!r})
 from rwhe_graph import load_dataset
-from rwhe_graph.calibrate import calibrate
+from rwhe_graph.pipeline import calibrate
 t0 = time.perf_counter()
 problem = load_dataset({path!r})
 load = time.perf_counter() - t0
@@ -44,8 +44,8 @@ print(json.dumps({{"load": load, "wall": wall, "cpu": cpu, "solve": result.timin
 
 def build(stops: int, cameras: int, path: Path) -> float:
     """Simulate and detect one problem into the folder ``path``; returns the seconds."""
-    from rwhe_graph.readers import native
-    from rwhe_graph.simulate import corner_problem
+    from rwhe_graph.io.readers import native
+    from rwhe_graph.sim.simulate import corner_problem
 
     t0 = time.perf_counter()
     problem = corner_problem(cameras, seed=1, n_stops=stops, robot_rotation_noise_deg=0.03,

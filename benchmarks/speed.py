@@ -41,14 +41,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.calibrate import calibrate
-from rwhe_graph.detect import detect
-from rwhe_graph.geometry import invert, make_pose, rotation_error_deg
-from rwhe_graph.init import closed_form_start
-from rwhe_graph.measurements import loops_of, loops_per_camera
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.vision.detect import detect
+from rwhe_graph.model.geometry import invert, make_pose, rotation_error_deg
+from rwhe_graph.estimation.starts import closed_form_start
+from rwhe_graph.graph.measurements import loops_of, loops_per_camera
 from rwhe_graph.methods import METHODS, MethodInput
 from rwhe_graph.methods.loops import solve_loops
-from rwhe_graph.simulate import RenderConfig, rendered
+from rwhe_graph.sim.simulate import RenderConfig, rendered
 
 PROBLEMS = {"dataset1": {"n_stops": 88, "n_cameras": 1},
             "dataset8": {"n_stops": 42, "n_cameras": 3}}
@@ -107,7 +107,7 @@ class Rp1System:
     def __init__(self, problem, start):
         from factors.reprojection import intrinsics_vector
         from factors.reprojection_batch import ImageStack
-        from rwhe_graph.builders import calibration_of
+        from rwhe_graph.graph.builders import calibration_of
         from rwhe_graph.methods.reprojection import PIXEL_SIGMA
 
         inp = MethodInput(problem, loops_of(problem), start, covariance=False)
@@ -209,7 +209,7 @@ FLOOR_PROBLEMS = [(30, 1), (100, 1), (300, 1), (100, 3)]
 
 def floor(repeat: int):
     """The rp1 floor table (module docstring)."""
-    from rwhe_graph.simulate import corner_problem
+    from rwhe_graph.sim.simulate import corner_problem
 
     print()
     print("rp1's LM stage against the same residual and Jacobians in other solvers (ms);"
@@ -264,7 +264,7 @@ STAGE_METHODS = ("rp1", "joint")
 def stage_table(repeat: int):
     """calibrate()'s wall time by stage (Timing.stages) against its solve, and the same
     call with ``covariance=False`` (no covariance, so no intrinsics carry)."""
-    from rwhe_graph.simulate import corner_problem
+    from rwhe_graph.sim.simulate import corner_problem
 
     names = ("checks", "start", "solve", "intrinsics_uncertainty", "metrics", "outliers",
              "covariance")

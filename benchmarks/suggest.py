@@ -1,13 +1,13 @@
 """Next best stop: 10 stops chosen by ``rank`` against 10 random ones; prints tables.
 
-Per seed (corner-level simulation, rwhe_graph.simulate): 5 stops as the simulator draws
+Per seed (corner-level simulation, rwhe_graph.sim.simulate): 5 stops as the simulator draws
 them (0.3 px corners, robot noise 0.05 deg about a random axis and 0.5 mm per axis),
 and a pool of 60 candidate robot poses across the workspace in front of the board
 (camera 0 aimed near the board's centre from up to ``--max-tilt`` degrees off its
 normal, ``--distance`` mm away, rolled up to 45 degrees: some of them do not see the
 board).  The candidates are the poses the robot will report; the robot really goes to
 them with its noise, and each camera sees the corners through the true X, Z_d and lens
-(:func:`rwhe_graph.simulate.corners_at`), or nothing.
+(:func:`rwhe_graph.sim.simulate.corners_at`), or nothing.
 
 - suggested: ``rank(state_of(first 5 stops), pool, 10)``;
 - random: 10 of the 60 at random; random-visible: 10 of those from which camera 0
@@ -29,11 +29,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rwhe_graph import calibrate
-from rwhe_graph.detect import detect
-from rwhe_graph.geometry import invert, make_pose, rotation_angle_deg
-from rwhe_graph.problem import Camera, Observation, Stop
-from rwhe_graph.simulate import RenderConfig, corners_at, rendered, workspace_poses
-from rwhe_graph.suggest import rank, state_of
+from rwhe_graph.vision.detect import detect
+from rwhe_graph.model.geometry import invert, make_pose, rotation_angle_deg
+from rwhe_graph.model.problem import Camera, Observation, Stop
+from rwhe_graph.sim.simulate import RenderConfig, corners_at, rendered, workspace_poses
+from rwhe_graph.online.suggest import rank, state_of
 
 ROBOT_ROTATION_DEG = 0.05
 ROBOT_TRANSLATION_MM = 0.5

@@ -1,7 +1,7 @@
 """Can a user trust the answer?  Accuracy under robot noise, coverage of the reported
 sigmas, outliers, weak motions.  Prints tables (issue 9); not a timed test.
 
-Corner-level simulation (rwhe_graph.simulate.corner_problem): 20 stops, corners with
+Corner-level simulation (rwhe_graph.sim.simulate.corner_problem): 20 stops, corners with
 Gaussian pixel noise, robot poses with noise (rotation: std of the angle about a
 random axis; translation: std per axis), intrinsics from calibrateCamera, A_i by PnP.
 
@@ -30,9 +30,9 @@ import numpy as np
 
 from rwhe_graph import calibrate
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.faults import false_detections, wrong_robot_poses
-from rwhe_graph.simulate import corner_problem
-from rwhe_graph.stats import chi2_quantile
+from rwhe_graph.sim.faults import false_detections, wrong_robot_poses
+from rwhe_graph.sim.simulate import corner_problem
+from rwhe_graph.estimation.stats import chi2_quantile
 
 METHODS = ["c1", "c2", "c2-separable", "rp1", "rp2", "shah", "joint"]
 ROBOT_NOISE = [(0.0, 0.0), (0.02, 0.2), (0.05, 0.5), (0.1, 1.0), (0.2, 2.0)]
@@ -111,7 +111,7 @@ def outlier_job(seed, cameras, fault, fraction, robot):
                              robot_translation_noise_mm=robot[1], detected=False)
         count = max(1, round(fraction * sum(len(s.observations) for s in raw.stops)))
         faulty, bad = false_detections(raw, count, rng, "flipped")
-        from rwhe_graph.detect import detect
+        from rwhe_graph.vision.detect import detect
         faulty = detect(faulty)[0]
         bad_images = [[i, c] for i, c in bad]
         bad_stops = []

@@ -9,11 +9,12 @@ here) and the one hand-eye ``camera_T_hand`` (the paper's Z).  The graph holds:
 - the base's odometry: ``BetweenFactorPose3(W(i), W(i + 1), base_i_T_base_i+1)``, the
   user's own factor and keys;
 - per image, one reprojection factor of all board corners on (W(i), Z) with the arm's
-  pose fixed (``rwhe.add_reprojection_factors`` with ``Keys(x=W(i))``);
+  pose fixed (``rwhe_graph.graph.add_reprojection_factors`` with ``Keys(x=W(i))``);
 - the camera's intrinsics held (any gtsam calibration: Cal3DS2 here).
 
-ISAM2 takes one base place per update.  The start: PnP (``rwhe.solve_pnp``) of the
-first place's images and OpenCV's closed form (``rwhe.opencv_robot_world_hand_eye``);
+ISAM2 takes one base place per update.  The start: PnP (``rwhe_graph.vision.solve_pnp``) of
+the first place's images and OpenCV's closed form
+(``rwhe_graph.estimation.opencv_robot_world_hand_eye``);
 each new place starts from the odometry.  The result is checked against the truth: the
 camera_T_hand error lies within 3 sigma (ISAM2's marginal covariance) on every axis.
 
@@ -25,8 +26,11 @@ import numpy as np
 from gtsam.symbol_shorthand import W
 
 import rwhe_graph as rwhe
-from rwhe_graph.geometry import invert, make_pose
-from rwhe_graph.simulate import RenderConfig, corners_at, rendered, workspace_poses
+from rwhe_graph import graph as hand_eye
+from rwhe_graph.estimation import opencv_robot_world_hand_eye
+from rwhe_graph.model.geometry import invert, make_pose
+from rwhe_graph.sim.simulate import RenderConfig, corners_at, rendered, workspace_poses
+from rwhe_graph.vision import solve_pnp
 
 PLACES = 8
 ARM_POSES = 4
@@ -72,13 +76,13 @@ def simulate(rng):
 def main(seed: int = 4):
     rng = np.random.default_rng(seed)
     board, camera, world_T_bases, true_Z, legs, views = simulate(rng)
-    calibration = rwhe.calibration_of(camera.K, camera.dist)
-    z_key = rwhe.KEYS.z(0)
+    calibration = hand_eye.calibration_of(camera.K, camera.dist)
+    z_key = hand_eye.KEYS.z(0)
 
     # The start: PnP at the first place, then OpenCV's closed form on its 4 arm poses.
-    As = [rwhe.solve_pnp(board.points[ids], px, camera.K, camera.dist)
+    As = [solve_pnp(board.points[ids], px, camera.K, camera.dist)
           for _, ids, px in views[0]]
-    X0, Z0 = rwhe.opencv_robot_world_hand_eye(As, [B for B, _, _ in views[0]])
+    X0, Z0 = opencv_robot_world_hand_eye(As, [B for B, _, _ in views[0]])
 
     isam = gtsam.ISAM2(gtsam.ISAM2Params())
     odometry_noise = gtsam.noiseModel.Diagonal.Sigmas(
@@ -86,7 +90,7 @@ def main(seed: int = 4):
     estimate = None
     for i, stops in enumerate(views):
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
-        keys = rwhe.Keys(x=W(i))  # this place's X; Z stays the one Z(0)
+        keys = hand_eye.Keys(x=W(i))  # this place's X; Z stays the one Z(0)
         if i == 0:
             values.insert(W(0), gtsam.Pose3(X0))
             values.insert(z_key, gtsam.Pose3(Z0))
@@ -94,8 +98,8 @@ def main(seed: int = 4):
             graph.add(gtsam.BetweenFactorPose3(W(i - 1), W(i), gtsam.Pose3(legs[i - 1]),
                                                odometry_noise))
             values.insert(W(i), estimate.atPose3(W(i - 1)).compose(gtsam.Pose3(legs[i - 1])))
-        images = [rwhe.ImageCorners(0, B, px, board.points[ids]) for B, ids, px in stops]
-        rwhe.add_reprojection_factors(graph, images, [calibration], [PIXEL_SIGMA], keys=keys)
+        images = [hand_eye.ImageCorners(0, B, px, board.points[ids]) for B, ids, px in stops]
+        hand_eye.add_reprojection_factors(graph, images, [calibration], [PIXEL_SIGMA], keys=keys)
         isam.update(graph, values)
         isam.update()  # one more relinearisation step at each place
         estimate = isam.calculateEstimate()

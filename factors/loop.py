@@ -21,8 +21,8 @@ import gtsam
 import numpy as np
 
 from ._custom import pair_factor
-from ._lie import SE3_GENERATORS, columns
-from ._lie import invert as _inv
+from .lie import SE3_GENERATORS, columns
+from .lie import invert as _inv
 
 
 def c1_residual(world_T_base, camera_T_hand, camera_T_world, hand_T_base, jacobians=False):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ._lie import SE3_GENERATORS, SO3_GENERATORS, invert
+from .lie import SE3_GENERATORS, SO3_GENERATORS, invert
 from .loop import geodesic_residual
 
 

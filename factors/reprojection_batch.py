@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ._lie import invert
+from .lie import invert
 from .reprojection import (CALIBRATION_READERS, CheiralityError, Lens,
                            _reader_for, intrinsics_vector)
 

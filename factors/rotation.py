@@ -13,7 +13,7 @@ import gtsam
 import numpy as np
 
 from ._custom import pair_factor
-from ._lie import SO3_GENERATORS
+from .lie import SO3_GENERATORS
 
 
 def _columns(products: np.ndarray) -> np.ndarray:

@@ -9,57 +9,58 @@ Data flows one way::
 
     load_dataset(folder) -> Problem -> calibrate(problem, method) -> Result
 
-Public names
-------------
-calibrate, Result : one calibration, and its typed result (``summary()``, ``to_json()``)
-load_dataset, READERS : read a dataset folder in any supported layout
-Problem, Stop, Observation, Camera : the data model
-Target, Chessboard, Detection, TARGETS : calibration targets
-METHODS, Method : the method registry
-Mount, EYE_IN_HAND, EYE_TO_HAND : which frames A, B, X, Z are
-Keys, Loop, ImageCorners, add_loop_factors, add_reprojection_factors,
-    add_joint_reprojection_factors, add_robot_priors, ... : factor builders for your own
-    gtsam graph, with your keys and noise models (see also the ``factors`` package and
-    examples/mobile_manipulator.py)
-loops_of, corner_images, loops_per_camera : a problem's measurements in the paper's symbols
-closed_form_start, starting_point, opencv_robot_world_hand_eye : initial X and Z_d
-find_target, solve_pnp : the board's corners in an image, and its pose from them
-levenberg_marquardt, pose_covariances : the solver and covariance steps
-CalibrationError : the one exception for bad input and degenerate data
-OnlineCalibrator : calibration while collecting (ISAM2, stop by stop; see rwhe_graph.online)
-rank_candidates : the next best stops (rwhe_graph.suggest.rank; ``OnlineCalibrator.suggest``)
+The pipeline's names are here; the rest lives in subpackages by role:
+``rwhe_graph.graph`` (factor builders and keys for your own gtsam graph),
+``rwhe_graph.estimation`` (the optimiser, starts, covariances), ``rwhe_graph.vision``
+(detection, PnP), ``model``, ``methods``, ``diagnostics``, ``io``, ``online``, ``sim``,
+``app``.  Names load on first use, so that ``import rwhe_graph`` (and ``rwhe --help``)
+stays cheap.
 """
 
-from .builders import (ImageCorners, Loop, add_intrinsics, add_joint_reprojection_factors,
-                       add_loop_factors, add_reprojection_factors, add_robot_priors,
-                       add_rotation_factors, calibration_of, camera_weights, loop_noise,
-                       loop_noise_models, pose_values)
-from .calibrate import calibrate
-from .covariance import pose_covariances
-from .detect import solve_pnp
-from .search import find_target
-from .init import closed_form_start, opencv_robot_world_hand_eye, starting_point
-from .measurements import corner_images, loops_of, loops_per_camera
-from .errors import CalibrationError
-from .frames import EYE_IN_HAND, EYE_TO_HAND, Mount
-from .keys import KEYS, Keys
-from .methods import METHODS, Method
-from .online import OnlineCalibrator
-from .suggest import rank as rank_candidates
-from .problem import Camera, Observation, Problem, Stop
-from .readers import READERS, load_dataset
-from .result import Result
-from .solvers import levenberg_marquardt
-from .targets import TARGETS, Chessboard, Detection, Target
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.2.0"
-__all__ = ["calibrate", "Result", "load_dataset", "READERS", "Problem", "Stop", "Observation",
-           "Camera", "Target", "Chessboard", "Detection", "TARGETS", "METHODS", "Method",
-           "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "Keys", "KEYS", "Loop", "ImageCorners",
-           "add_loop_factors", "add_rotation_factors", "add_reprojection_factors",
-           "add_joint_reprojection_factors", "add_robot_priors", "add_intrinsics",
-           "calibration_of", "camera_weights", "loop_noise", "loop_noise_models", "pose_values",
-           "loops_of", "corner_images", "loops_per_camera", "closed_form_start",
-           "opencv_robot_world_hand_eye", "starting_point", "find_target", "solve_pnp",
-           "levenberg_marquardt", "pose_covariances", "CalibrationError", "OnlineCalibrator",
-           "rank_candidates", "__version__"]
+
+#: public name -> the module that defines it
+_WHERE = {
+    "calibrate": ".pipeline", "Result": ".result", "CalibrationError": ".errors",
+    "load_dataset": ".io.readers", "READERS": ".io.readers",
+    "Problem": ".model.problem", "Stop": ".model.problem", "Observation": ".model.problem",
+    "Camera": ".model.problem",
+    "Target": ".model.targets", "Chessboard": ".model.targets", "Detection": ".model.targets",
+    "TARGETS": ".model.targets",
+    "METHODS": ".methods", "Method": ".methods",
+    "Mount": ".model.frames", "EYE_IN_HAND": ".model.frames", "EYE_TO_HAND": ".model.frames",
+    "OnlineCalibrator": ".online",
+}
+
+__all__ = ["calibrate", "Result", "CalibrationError", "load_dataset", "READERS", "Problem",
+           "Stop", "Observation", "Camera", "Target", "Chessboard", "Detection", "TARGETS",
+           "METHODS", "Method", "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "OnlineCalibrator",
+           "__version__"]
+
+if TYPE_CHECKING:
+    from .errors import CalibrationError
+    from .io.readers import READERS, load_dataset
+    from .methods import METHODS, Method
+    from .model.frames import EYE_IN_HAND, EYE_TO_HAND, Mount
+    from .model.problem import Camera, Observation, Problem, Stop
+    from .model.targets import TARGETS, Chessboard, Detection, Target
+    from .online import OnlineCalibrator
+    from .pipeline import calibrate
+    from .result import Result
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'rwhe_graph' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_WHERE[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .detect import DetectionReport
-from .frames import Mount, mount as mount_named
-from .metrics import UNITS, Metrics
-from .problem import Problem
+from .vision.detect import DetectionReport
+from .model.frames import Mount, mount as mount_named
+from .diagnostics.metrics import UNITS, Metrics
+from .model.problem import Problem
 
 #: The tangent of every covariance block (gtsam's right perturbation).
 TANGENT = ("right perturbation [rx, ry, rz (rad), tx, ty, tz (units)] of X and each Z_d (the"
@@ -91,7 +91,7 @@ class Result:
     """One calibration.
 
     The unknowns are held in the paper's symbols (``X``, ``Z``; frames per
-    ``mount``: see :mod:`rwhe_graph.frames`) and read by their names:
+    ``mount``: see :mod:`rwhe_graph.model.frames`) and read by their names:
     eye-in-hand ``world_T_base`` and ``camera_T_hand``, eye-to-hand
     ``hand_T_board`` and ``camera_T_base`` (``frames()`` gives them all).
 

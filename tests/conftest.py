@@ -38,7 +38,7 @@ def rng():
 @pytest.fixture(scope="session")
 def rendered_small(tmp_path_factory):
     """A small rendered 1-camera dataset, written once per session."""
-    from rwhe_graph.simulate import RenderConfig, write_rendered
+    from rwhe_graph.sim.simulate import RenderConfig, write_rendered
 
     folder = tmp_path_factory.mktemp("rendered_small")
     cfg = RenderConfig(n_stops=12, n_cameras=1, image_size=(480, 360), pixel_noise=2.0,
@@ -49,7 +49,7 @@ def rendered_small(tmp_path_factory):
 
 def run_cli(*args):
     """``rwhe ARGS`` in this process: (exit code, stdout, stderr)."""
-    from rwhe_graph.cli import main
+    from rwhe_graph.app.cli import main
 
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

@@ -63,8 +63,8 @@ def paper_subset(folder: Path, n_stops: int = 4, cameras=("camera0",)) -> Path:
 
 def pose_only(folder: Path, n_stops: int = 6, seed: int = 1) -> Path:
     """A native pose-only set (rwhe simulate shah) with its ground truth."""
-    from rwhe_graph.readers import native
-    from rwhe_graph.simulate import shah_protocol
+    from rwhe_graph.io.readers import native
+    from rwhe_graph.sim.simulate import shah_protocol
 
     native.write(shah_protocol(n_stops=n_stops, eta=0.01, translation_scale=1000, seed=seed),
                  folder)
@@ -74,9 +74,9 @@ def pose_only(folder: Path, n_stops: int = 6, seed: int = 1) -> Path:
 def native_images(folder: Path, paper: Path) -> Path:
     """A native set of the paper subset's images with K, dist, and the corners and poses
     of detection at every other stop (image paths relative to the folder)."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.problem import Observation, Stop
-    from rwhe_graph.readers import load_dataset, native
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.model.problem import Observation, Stop
+    from rwhe_graph.io.readers import load_dataset, native
 
     folder = Path(folder)
     shutil.copytree(paper / "images", folder / "images")
@@ -112,7 +112,7 @@ FOREIGN = ("visp", "rwhe_calib", "easy_handeye", "csv", "rosbag1", "rosbag2")
 
 def _with_intrinsics(problem):
     """The problem with camera0's K, dist and image size from the sample's truth."""
-    from rwhe_graph.problem import Camera
+    from rwhe_graph.model.problem import Camera
 
     truth = json.loads((SAMPLE / "ground_truth.json").read_text())["intrinsics"][0]
     cam = Camera("camera0", (512, 384), truth["K"], truth["dist"])
@@ -123,8 +123,8 @@ def foreign_seeds(base: Path, names=FOREIGN) -> dict[str, Path]:
     """Small samples of other tools' layouts, written by the layouts' own writers (and
     a ROS bag by rosbags) from a 4-stop paper subset and a pose-only set; each with an
     ``rwhe.json`` that names the board.  {name: folder}."""
-    from rwhe_graph.problem import Observation, Stop
-    from rwhe_graph.readers import csv_poses, easy_handeye, load_dataset, rwhe_calib, visp
+    from rwhe_graph.model.problem import Observation, Stop
+    from rwhe_graph.io.readers import csv_poses, easy_handeye, load_dataset, rwhe_calib, visp
 
     base = Path(base)
     paper = load_dataset(paper_subset(base / "_paper"))
@@ -170,7 +170,7 @@ def ros_messages(typestore, problem, ros1: bool, frames_per_stop: int = 1, movin
     and camera0's images (mono8), ``frames_per_stop`` still frames a stop."""
     import cv2
 
-    from rwhe_graph.geometry import invert, make_pose, rotation_to_quaternion
+    from rwhe_graph.model.geometry import invert, make_pose, rotation_to_quaternion
 
     T = typestore.types
     Time = T["builtin_interfaces/msg/Time"]
@@ -615,8 +615,8 @@ def time_limit(seconds: float):
 def load_case(folder: Path, timeout: float = 20.0) -> str | None:
     """Load a mutated dataset and decode its images; None when the contract held, else why."""
     from rwhe_graph.errors import CalibrationError
-    from rwhe_graph.images import read_gray
-    from rwhe_graph.readers import load_dataset
+    from rwhe_graph.io.images import read_gray
+    from rwhe_graph.io.readers import load_dataset
 
     try:
         with time_limit(timeout):
@@ -675,7 +675,7 @@ def check_outcome(code, stderr: str, out: Path) -> str | None:
 
 def cli_case(args: list[str], out: Path, timeout: float = 60.0) -> tuple[int | str, str | None]:
     """Run ``rwhe ARGS`` in this process; (exit code, None or why the contract failed)."""
-    from rwhe_graph.cli import main
+    from rwhe_graph.app.cli import main
 
     stdout, stderr = io.StringIO(), io.StringIO()
     try:
@@ -693,10 +693,10 @@ def cli_case(args: list[str], out: Path, timeout: float = 60.0) -> tuple[int | s
 
 def subprocess_case(args: list[str], out: Path, timeout: float = 120.0
                     ) -> tuple[int | str, str | None]:
-    """Run ``python -m rwhe_graph.cli ARGS``: real stderr, signals and hangs show."""
+    """Run ``python -m rwhe_graph.app.cli ARGS``: real stderr, signals and hangs show."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     try:
-        proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *args],
+        proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *args],
                               capture_output=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return "hang", f"no answer after {timeout} s"

@@ -6,11 +6,11 @@ import cv2
 import numpy as np
 import pytest
 
-from rwhe_graph.baselines import BASELINES
-from rwhe_graph.calibrate import calibrate
+from rwhe_graph.estimation.baselines import BASELINES
+from rwhe_graph.pipeline import calibrate
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.init import opencv_robot_world_hand_eye, shah_closed_form
-from rwhe_graph.simulate import shah_protocol
+from rwhe_graph.estimation.starts import opencv_robot_world_hand_eye, shah_closed_form
+from rwhe_graph.sim.simulate import shah_protocol
 
 from conftest import SAMPLE
 
@@ -82,7 +82,7 @@ def test_baselines_run_per_camera_from_the_cli_path(tmp_path):
     """Through the CLI on the two-camera sample: one Z per camera, X from the camera with
     the most stops, no start and no covariance (closed forms report none)."""
     out = tmp_path / "zhuang.json"
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "calibrate", str(SAMPLE),
                            "--method", "zhuang", "-o", str(out), "-q"], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -10,7 +10,7 @@ from conftest import SAMPLE
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -51,7 +51,7 @@ def test_version():
 
 def test_help_lists_every_method_and_metric_units():
     from rwhe_graph.methods import METHODS
-    from rwhe_graph.metrics import UNITS
+    from rwhe_graph.diagnostics.metrics import UNITS
 
     text = _run("calibrate", "--help").stdout
     for name in METHODS:
@@ -78,7 +78,7 @@ def test_recording_to_stdout_is_a_valid_rrd(tmp_path):
     import shutil
     from pathlib import Path
 
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "calibrate", str(SAMPLE),
                            "--method", "c2", "--stdout"], capture_output=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert b"world_T_base (X)" in proc.stderr and b"world_T_base" not in proc.stdout[:4]
@@ -97,7 +97,7 @@ def test_save_flag_writes_the_recording(tmp_path):
 
 
 def test_compare_writes_nothing_without_output_dir(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "compare", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "compare", str(SAMPLE),
                            "--methods", "c2", "-q"], capture_output=True, text=True,
                           timeout=300, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

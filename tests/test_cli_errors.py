@@ -27,7 +27,7 @@ def _subset(tmp_path, n_stops=5, cameras=("camera0",)):
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -111,9 +111,9 @@ def test_board_found_in_no_image(tmp_path):
 
 
 def test_single_rotation_axis_is_degenerate(tmp_path):
-    from rwhe_graph.geometry import make_pose
-    from rwhe_graph.readers.native import write as write_native
-    from rwhe_graph.problem import Camera, Chessboard, Observation, Problem, Stop
+    from rwhe_graph.model.geometry import make_pose
+    from rwhe_graph.io.readers.native import write as write_native
+    from rwhe_graph.model.problem import Camera, Chessboard, Observation, Problem, Stop
 
     stops = []
     for k in range(6):

@@ -14,7 +14,7 @@ from rwhe_graph import calibrate, load_dataset
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -29,7 +29,7 @@ def _rrd_entities(path):
 @pytest.fixture(scope="module")
 def collected(tmp_path_factory):
     """14 rendered stops with a noisy robot (the joint method's case)."""
-    from rwhe_graph.simulate import RenderConfig, write_rendered
+    from rwhe_graph.sim.simulate import RenderConfig, write_rendered
 
     folder = tmp_path_factory.mktemp("online")
     write_rendered(RenderConfig(n_stops=14, image_size=(480, 360), robot_rotation_noise_deg=0.05,

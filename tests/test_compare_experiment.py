@@ -3,15 +3,15 @@ import json
 import subprocess
 import sys
 
-from rwhe_graph import experiment
-from rwhe_graph.compare import compare, format_table
-from rwhe_graph.simulate import shah_protocol
+from rwhe_graph.app import experiment
+from rwhe_graph.app.compare import compare, format_table
+from rwhe_graph.sim.simulate import shah_protocol
 
 from conftest import SAMPLE
 
 
 def _run(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=600)
 
 

@@ -13,13 +13,13 @@ import cv2
 import numpy as np
 import pytest
 
-from rwhe_graph.calibrate import calibrate
-from rwhe_graph.conventions import PROBLEM, WARNING, check, preflight
-from rwhe_graph.detect import detect
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.diagnostics.conventions import PROBLEM, WARNING, check, preflight
+from rwhe_graph.vision.detect import detect
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.geometry import invert
-from rwhe_graph.problem import Stop
-from rwhe_graph.readers import load_dataset, native
+from rwhe_graph.model.geometry import invert
+from rwhe_graph.model.problem import Stop
+from rwhe_graph.io.readers import load_dataset, native
 
 from conftest import ROOT
 
@@ -52,7 +52,7 @@ def _levels(findings):
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)
 
 

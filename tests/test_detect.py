@@ -4,9 +4,9 @@ import dataclasses
 
 import numpy as np
 
-from rwhe_graph.detect import detect
-from rwhe_graph.problem import Stop
-from rwhe_graph.simulate import RenderConfig, rendered
+from rwhe_graph.vision.detect import detect
+from rwhe_graph.model.problem import Stop
+from rwhe_graph.sim.simulate import RenderConfig, rendered
 
 
 def _corner_problem(seed=2, stops=12):
@@ -51,8 +51,8 @@ def test_intrinsics_covariance_matches_calibrate_camera():
     deviations of the intrinsics (calibrateCameraExtended) to 1e-4."""
     import cv2
 
-    from rwhe_graph.covariance import intrinsics_covariance
-    from rwhe_graph.simulate import corner_problem
+    from rwhe_graph.estimation.covariance import intrinsics_covariance
+    from rwhe_graph.sim.simulate import corner_problem
 
     problem = corner_problem(1, seed=3)
     sigma = np.sqrt(np.diag(intrinsics_covariance(problem, "camera0")))[[0, 1, 3, 4, 5, 6, 7, 8]]

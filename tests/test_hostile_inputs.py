@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.readers import load_dataset
+from rwhe_graph.io.readers import load_dataset
 
 from conftest import SAMPLE, SHARED_DATASETS, error_line, run_cli
 from fuzzing import paper_subset, pose_only
@@ -24,7 +24,7 @@ cli = run_cli
 
 def run(*args, timeout=120):
     """``rwhe ARGS`` as a user runs it (real stderr, signals, hangs)."""
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, timeout=timeout,
                           env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
 
@@ -213,11 +213,11 @@ def test_covariance_guards_its_scaling():
     names scale or sigmas, never LinAlgError."""
     import gtsam
 
-    from rwhe_graph.builders import add_loop_factors, pose_values
-    from rwhe_graph.covariance import pose_covariances
-    from rwhe_graph.keys import KEYS
-    from rwhe_graph.measurements import loops_of
-    from rwhe_graph.simulate import shah_protocol
+    from rwhe_graph.graph.builders import add_loop_factors, pose_values
+    from rwhe_graph.estimation.covariance import pose_covariances
+    from rwhe_graph.graph.keys import KEYS
+    from rwhe_graph.graph.measurements import loops_of
+    from rwhe_graph.sim.simulate import shah_protocol
 
     problem = shah_protocol(n_stops=6, eta=0.01, translation_scale=1000, seed=1)
     loops = loops_of(problem)
@@ -234,15 +234,15 @@ def test_covariance_guards_its_scaling():
 
 def test_triangulation_never_raises_and_counts_what_it_leaves_out():
     """rae's triangulation raised LinAlgError: Singular matrix after a successful solve."""
-    from rwhe_graph.geometry import make_pose
-    from rwhe_graph.metrics import left_out, triangulate_views
+    from rwhe_graph.model.geometry import make_pose
+    from rwhe_graph.diagnostics.metrics import left_out, triangulate_views
 
     K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
     world = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]])
     views = []
     for x in (-200.0, 200.0):
         camera_T_world = make_pose(np.eye(3), [x, 0, 1000])
-        from rwhe_graph.metrics import project
+        from rwhe_graph.diagnostics.metrics import project
         views.append((K, None, camera_T_world, project(K, None, camera_T_world, world)))
     good = triangulate_views(views)
     np.testing.assert_allclose(good, world, atol=1e-6)
@@ -259,9 +259,9 @@ def test_triangulation_never_raises_and_counts_what_it_leaves_out():
 
 def test_focal_length_5_solves_and_rp2_names_the_intrinsics(paper, tmp_path):
     """K with a focal length of 5: LinAlgError in rae for c2, and rp2 blamed the rotations."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.problem import Observation, Stop
-    from rwhe_graph.readers import native
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.model.problem import Observation, Stop
+    from rwhe_graph.io.readers import native
 
     detected, _ = detect(load_dataset(paper))
     stops = [Stop(s.hand_T_base, {k: Observation(corners=o.corners, point_ids=o.point_ids,
@@ -354,8 +354,8 @@ def test_symlinks_out_of_the_paper_layout_are_refused(paper, tmp_path):
 def test_a_text_file_posing_as_an_image_never_enters_a_recording(paper, tmp_path):
     """With corners, K and poses in the JSON, a 'png' symlinked to a text file outside
     went verbatim into the .rrd."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.readers import native
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.io.readers import native
 
     detected, _ = detect(load_dataset(paper))
     secret = tmp_path / "secret.txt"
@@ -394,7 +394,7 @@ def test_library_warnings_never_come_before_the_error_line(paper, damage):
 def test_numpy_warnings_are_kept_until_after_the_error_line(monkeypatch, poses):
     import warnings
 
-    calibrate_module = sys.modules["rwhe_graph.calibrate"]
+    calibrate_module = sys.modules["rwhe_graph.pipeline"]
 
     def noisy(*args, **kwargs):
         np.ones(2) / np.zeros(2)
@@ -424,8 +424,8 @@ def test_quaternion_baselines_take_memory_linear_in_the_stops():
     call, and in li-dual-quaternion)."""
     import tracemalloc
 
-    from rwhe_graph.baselines import BASELINES, consistent_quaternions
-    from rwhe_graph.simulate import shah_protocol
+    from rwhe_graph.estimation.baselines import BASELINES, consistent_quaternions
+    from rwhe_graph.sim.simulate import shah_protocol
 
     problem = shah_protocol(n_stops=300, eta=0.01, translation_scale=1000, seed=2)
     A = np.array([s.observations["camera0"].camera_T_world for s in problem.stops])

@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.geometry import invert
-from rwhe_graph.readers import load_dataset
-from rwhe_graph.readers.native import write as write_native
-from rwhe_graph.readers.paper import read_robot_cali, write as write_paper_layout
-from rwhe_graph.writers import write_json_atomic
-from rwhe_graph.simulate import shah_protocol
+from rwhe_graph.model.geometry import invert
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.io.readers.native import write as write_native
+from rwhe_graph.io.readers.paper import read_robot_cali, write as write_paper_layout
+from rwhe_graph.io.writers import write_json_atomic
+from rwhe_graph.sim.simulate import shah_protocol
 
 from conftest import SAMPLE, SHARED_DATASETS
 

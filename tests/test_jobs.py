@@ -1,4 +1,4 @@
-"""Independent jobs on Dask: rwhe experiment and rwhe calibrate-many (rwhe_graph/jobs.py).
+"""Independent jobs on Dask: rwhe experiment and rwhe calibrate-many (rwhe_graph/app/jobs.py).
 
 One 2-worker LocalCluster (127.0.0.1, no dashboard) serves the module; runs through it
 use --scheduler, and one subprocess run per command starts its own default cluster.
@@ -13,10 +13,10 @@ import sys
 
 import pytest
 
-from rwhe_graph import experiment
-from rwhe_graph.jobs import Failed, runner
-from rwhe_graph.readers import native
-from rwhe_graph.simulate import shah_protocol
+from rwhe_graph.app import experiment
+from rwhe_graph.app.jobs import Failed, runner
+from rwhe_graph.io.readers import native
+from rwhe_graph.sim.simulate import shah_protocol
 
 from conftest import run_cli
 
@@ -40,7 +40,7 @@ call = run_cli
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=300)
 
 

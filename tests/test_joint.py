@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from rwhe_graph import calibrate
-from rwhe_graph.faults import wrong_robot_poses
-from rwhe_graph.simulate import corner_problem
+from rwhe_graph.sim.faults import wrong_robot_poses
+from rwhe_graph.sim.simulate import corner_problem
 
 
 def _errors(result):
@@ -78,8 +78,8 @@ def test_partial_views():
     """Views that show only part of the board (point ids) work as whole ones do."""
     import dataclasses
 
-    from rwhe_graph.detect import detect
-    from rwhe_graph.problem import Stop
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.model.problem import Stop
 
     raw = corner_problem(1, seed=9, detected=False, robot_rotation_noise_deg=0.05,
                          robot_translation_noise_mm=0.5)
@@ -102,7 +102,7 @@ def test_sigmas_cover_the_truth_small_monte_carlo():
     in most trials (the benchmark: 0.92-0.98 over 200)."""
     import gtsam
 
-    from rwhe_graph.stats import chi2_quantile
+    from rwhe_graph.estimation.stats import chi2_quantile
 
     bound = chi2_quantile(0.95, 6)
     inside, trials = 0, 0
@@ -122,8 +122,8 @@ def test_sigmas_cover_the_truth_small_monte_carlo():
 def test_flipped_board_detection_is_flagged():
     """A board found turned by 180 degrees fits its own PnP, so detection keeps it; the
     joint tests find that its stop does not fit, and the answer stays right."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.faults import false_detections
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.sim.faults import false_detections
 
     raw = corner_problem(1, seed=12, detected=False, robot_rotation_noise_deg=0.05,
                          robot_translation_noise_mm=0.5)
@@ -141,8 +141,8 @@ def test_flipped_detections_do_not_bend_the_intrinsics():
     refined into K in the robust stage they collapsed its focal length 566 -> 65 px and
     the answer was 10.7 deg off with the right images flagged; the robust stage now holds
     K, and the plain stage refines it without them."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.faults import false_detections
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.sim.faults import false_detections
 
     raw = corner_problem(2, seed=2, detected=False)
     faulty, picks = false_detections(raw, 2, np.random.default_rng(1002), "flipped")
@@ -159,7 +159,7 @@ def test_wrong_stops_found_with_intrinsics_held_in_the_robust_stage():
     """20% of the stops swapped, two cameras (trust.py outliers, seed 5): the test after
     the robust stage treats K as held, as that stage solved it (testing with K moved as
     well failed the stops in bulk and dropped none: X 4.5 deg off)."""
-    from rwhe_graph.faults import wrong_robot_poses
+    from rwhe_graph.sim.faults import wrong_robot_poses
 
     clean = corner_problem(2, seed=5, robot_rotation_noise_deg=0.05,
                            robot_translation_noise_mm=0.5)

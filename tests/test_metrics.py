@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from rwhe_graph import metrics
-from rwhe_graph.geometry import make_pose
-from rwhe_graph.simulate import RenderConfig, rendered
+from rwhe_graph.diagnostics import metrics
+from rwhe_graph.model.geometry import make_pose
+from rwhe_graph.sim.simulate import RenderConfig, rendered
 
 
 def _rz(deg):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from rwhe_graph import CalibrationError, OnlineCalibrator, calibrate
-from rwhe_graph.online import replay
-from rwhe_graph.simulate import corner_problem
+from rwhe_graph.online.calibrator import replay
+from rwhe_graph.sim.simulate import corner_problem
 
 
 def _tangent(a, b):

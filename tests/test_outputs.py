@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from rwhe_graph import outputs
+from rwhe_graph.io import outputs
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.outputs import OutputPlan, sweep
+from rwhe_graph.io.outputs import OutputPlan, sweep
 
 from conftest import SAMPLE
 from fuzzing import paper_subset, pose_only
@@ -25,7 +25,7 @@ from test_hostile_inputs import cli, error_line
 
 
 def _popen(*args):
-    return subprocess.Popen([sys.executable, "-m", "rwhe_graph.cli", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
 
@@ -355,7 +355,8 @@ def test_a_signal_inside_deferred_signals_is_raised_after_it(tmp_path):
     """A SIGTERM that lands where a raise would be lost or leave a broken state (a fork's
     at-fork hooks, a process pool starting) is raised when the block ends, and the plan's
     temporaries still go."""
-    from rwhe_graph.outputs import OutputPlan, Terminated, deferred_signals
+    from rwhe_graph.io.outputs import OutputPlan
+    from rwhe_graph.io.signals import Terminated, deferred_signals
 
     reached = []
     with pytest.raises(Terminated):

@@ -7,12 +7,13 @@ import cv2
 import numpy as np
 import pytest
 
-from rwhe_graph import metrics
+from rwhe_graph.diagnostics import metrics
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.geometry import make_pose, random_rotation
-from rwhe_graph.init import opencv_robot_world_hand_eye, remembered_closed_forms, shah_closed_form
-from rwhe_graph.problem import _checked_pose, _checked_poses
-from rwhe_graph.simulate import corner_problem
+from rwhe_graph.model.geometry import make_pose, random_rotation
+from rwhe_graph.estimation.starts import (opencv_robot_world_hand_eye, remembered_closed_forms,
+                                          shah_closed_form)
+from rwhe_graph.model.problem import _checked_pose, _checked_poses
+from rwhe_graph.sim.simulate import corner_problem
 
 
 def _noisy_poses(rng, n):
@@ -107,7 +108,7 @@ def test_closed_forms_remembered_only_inside_the_block(rng):
 def test_numpy_closed_form_remembered_apart_from_opencvs():
     """shah_closed_form answers once per inputs inside the block, under its own key: an
     OpenCV answer for the same inputs is not taken for it, nor the other way round."""
-    from rwhe_graph import baselines
+    from rwhe_graph.estimation import baselines
 
     problem = corner_problem(1, n_stops=8, seed=4)
     name = problem.camera_names[0]

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.geometry import invert, make_pose
-from rwhe_graph.readers import (READERS, csv_poses, easy_handeye, load_dataset, native,
-                                rosbag, rwhe_calib, visp)
-from rwhe_graph.simulate import shah_protocol
+from rwhe_graph.model.geometry import invert, make_pose
+from rwhe_graph.io.readers import (READERS, csv_poses, easy_handeye, load_dataset, native,
+                                   rosbag, rwhe_calib, visp)
+from rwhe_graph.sim.simulate import shah_protocol
 
 from conftest import ROOT
 from fuzzing import write_bag
@@ -156,7 +156,7 @@ def test_convert_writes_the_native_layout(problem, tmp_path):
     source = tmp_path / "visp"
     visp.write(problem, source)
     out = tmp_path / "native"
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "convert", str(source),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "convert", str(source),
                            str(out)], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert "12 stops" in proc.stdout

@@ -13,7 +13,7 @@ import fuzzing
 
 LAYOUTS = list(fuzzing.FOREIGN)
 LOADER_CASES = 50      # a layout, through load_dataset and the images' decoding
-CLI_CASES = 12         # a layout, rwhe_graph.cli.main in this process
+CLI_CASES = 12         # a layout, rwhe_graph.app.cli.main in this process
 SUBPROCESS_CASES = 2   # in all (layouts in turn), real processes: signals, C-level stderr
 
 
@@ -32,7 +32,7 @@ def _cases(seeds, layout, tmp_path, count, seed0):
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_loader_mutations(seeds, tmp_path, layout):
     from rwhe_graph.errors import CalibrationError
-    from rwhe_graph.readers import load_dataset
+    from rwhe_graph.io.readers import load_dataset
 
     seed0 = 1000 * (LAYOUTS.index(layout) + 1)
     failures, outcomes = [], collections.Counter()

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from rwhe_graph import limits
+from rwhe_graph.model import limits
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.readers import load_dataset
+from rwhe_graph.io.readers import load_dataset
 
 import fuzzing
 from conftest import error_line, run_cli
@@ -707,7 +707,7 @@ NAME_CASES = ["csv-camera", "csv-image", "rwhe_calib-image", "visp-prefix", "vis
 #: {case: [exit code, stderr]} as JSON.  C-level output would reach the real stderr.
 _CHILD = """
 import contextlib, io, json, os, sys
-from rwhe_graph.cli import main
+from rwhe_graph.app.cli import main
 done = {}
 for case, folder, out in json.loads(sys.argv[1]):
     err = io.StringIO()
@@ -814,7 +814,7 @@ def test_convert_into_a_new_subfolder_of_a_flat_layout(copy, layout):
 
 
 def test_convert_that_fails_midway_leaves_no_half_written_out(copy, tmp_path, monkeypatch):
-    from rwhe_graph.readers import native
+    from rwhe_graph.io.readers import native
 
     def broken(problem, target):
         (Path(target) / "dataset.json").write_text("{")  # half of the output

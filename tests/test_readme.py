@@ -35,6 +35,10 @@ def test_help_shows_the_public_names():
     for name in rwhe_graph.__all__:
         if name != "__version__":
             assert name in text, name
-    for name in ("calibrate", "load_dataset", "Result", "Problem", "Chessboard",
-                 "add_loop_factors", "add_reprojection_factors"):
+    for name in ("calibrate", "load_dataset", "Result", "Problem", "Chessboard"):
         assert getattr(rwhe_graph, name).__doc__, name
+    # The graph-building names live in one subpackage (issue 19).
+    import rwhe_graph.graph
+
+    for name in ("add_loop_factors", "add_reprojection_factors"):
+        assert getattr(rwhe_graph.graph, name).__doc__, name

@@ -7,8 +7,9 @@ import sys
 
 import numpy as np
 
-from rwhe_graph.readers import load_dataset
-from rwhe_graph.search import ProgressBar, find_in_images
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.app.cli.progress import ProgressBar
+from rwhe_graph.vision.find import find_in_images
 
 from conftest import ROOT, SAMPLE
 
@@ -45,7 +46,7 @@ def test_progress_bar_draws_on_a_terminal_only():
 
 
 def test_check_cli_on_a_clean_dataset_exits_0():
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "check", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "check", str(SAMPLE),
                            "--jobs", "2"], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "found nothing wrong" in proc.stdout and "ok      robot pose direction" in proc.stdout

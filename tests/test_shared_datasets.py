@@ -10,13 +10,13 @@ import json
 
 import pytest
 
-from rwhe_graph.calibrate import calibrate
-from rwhe_graph.conventions import check, preflight
-from rwhe_graph.detect import detect
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.diagnostics.conventions import check, preflight
+from rwhe_graph.vision.detect import detect
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.geometry import invert
-from rwhe_graph.problem import Stop
-from rwhe_graph.readers import load_dataset
+from rwhe_graph.model.geometry import invert
+from rwhe_graph.model.problem import Stop
+from rwhe_graph.io.readers import load_dataset
 
 from conftest import SHARED_DATASETS
 

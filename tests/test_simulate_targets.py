@@ -7,11 +7,11 @@ import sys
 
 import pytest
 
-from rwhe_graph.calibrate import calibrate
+from rwhe_graph.pipeline import calibrate
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.readers import load_dataset
-from rwhe_graph.simulate import RenderConfig, rendered, write_rendered
-from rwhe_graph.targets import Charuco, Chessboard
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.sim.simulate import RenderConfig, rendered, write_rendered
+from rwhe_graph.model.targets import Charuco, Chessboard
 
 from conftest import ROOT
 
@@ -54,7 +54,7 @@ def test_corner_level_partial_views_carry_point_ids():
 def test_simulate_cli_renders_any_board(tmp_path):
     board = {"type": "apriltag", "rows": 2, "cols": 2, "square": 40, "spacing": 10}
     out = tmp_path / "tags"
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "simulate", "rendered",
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "simulate", "rendered",
                            str(out), "--stops", "4", "--image-size", "320", "240",
                            "--board", json.dumps(board), "--partial-views", "0.5"],
                           capture_output=True, text=True, timeout=300, cwd=ROOT)

@@ -7,10 +7,10 @@ import pytest
 from rwhe_graph.methods.base import MethodInput
 from rwhe_graph.methods.joint import JointGraph, NoiseLevels
 from rwhe_graph.methods.loops import solve_loops
-from rwhe_graph.init import closed_form_start
-from rwhe_graph.measurements import loops_of, loops_per_camera
-from rwhe_graph.simulate import corner_problem
-from rwhe_graph.solvers import levenberg_marquardt
+from rwhe_graph.estimation.starts import closed_form_start
+from rwhe_graph.graph.measurements import loops_of, loops_per_camera
+from rwhe_graph.sim.simulate import corner_problem
+from rwhe_graph.estimation.lm import levenberg_marquardt
 
 
 def _joint_graph(problem, refine, noise):
@@ -56,7 +56,7 @@ def test_python_loop_takes_gtsams_steps():
     with pytest.raises(ValueError, match="python_loop"):
         levenberg_marquardt(graph, values, system=solver["system"])
     # A robust kernel on the images: the loss is per factor, no one-pass error or blocks.
-    from rwhe_graph.builders import add_joint_reprojection_factors
+    from rwhe_graph.graph.builders import add_joint_reprojection_factors
     shared = add_joint_reprojection_factors(gtsam.NonlinearFactorGraph(), joint.images,
                                             joint.calibrations, [0.5, 0.5], kernel="huber",
                                             shared=True)
@@ -68,9 +68,10 @@ def test_information_form_statistics_equal_the_rows(refine):
     """Covariances, variance-component redundancies and Baarda's statistics from the
     images' information form (one pass per camera) equal those from gtsam's per-image
     linearisation, for factors in the solution and left out; a wrong stop included."""
-    from rwhe_graph.faults import wrong_robot_poses
-    from rwhe_graph.information import covariances, linearise, redundancy, standardised
-    from rwhe_graph.keys import KEYS
+    from rwhe_graph.sim.faults import wrong_robot_poses
+    from rwhe_graph.estimation.information import (covariances, linearise, redundancy,
+                                                   standardised)
+    from rwhe_graph.graph.keys import KEYS
 
     problem = corner_problem(2, seed=6, n_stops=14, robot_rotation_noise_deg=0.05,
                              robot_translation_noise_mm=0.5)
@@ -106,7 +107,7 @@ def test_information_form_statistics_equal_the_rows(refine):
 def test_arrow_step_with_robust_priors_and_wrong_stops():
     """With a Cauchy kernel on the robot priors (gtsam reweights their rows) and wrong
     stops pulling on it, the step solved over the stops is still gtsam's own LM's."""
-    from rwhe_graph.faults import wrong_robot_poses
+    from rwhe_graph.sim.faults import wrong_robot_poses
 
     problem = corner_problem(2, seed=4, n_stops=15, robot_rotation_noise_deg=0.03,
                              robot_translation_noise_mm=0.2)

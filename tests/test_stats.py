@@ -2,7 +2,7 @@
 
 import pytest
 
-from rwhe_graph.stats import chi2_cdf, chi2_isf, chi2_quantile, chi2_sf
+from rwhe_graph.estimation.stats import chi2_cdf, chi2_isf, chi2_quantile, chi2_sf
 
 # (p, dof, quantile): scipy.stats.chi2.ppf
 TABLE = [(0.5, 3, 2.3659738843753377), (0.68, 6, 7.009169946950603),

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from rwhe_graph import calibrate
-from rwhe_graph.builders import calibration_of
-from rwhe_graph.covariance import larger, pose_covariances
-from rwhe_graph.measurements import loops_of
+from rwhe_graph.graph.builders import calibration_of
+from rwhe_graph.estimation.covariance import larger, pose_covariances
+from rwhe_graph.graph.measurements import loops_of
 from rwhe_graph.methods import METHODS, MethodInput
 from rwhe_graph.methods.base import Solution
-from rwhe_graph.simulate import corner_problem
-from rwhe_graph.uncertainty import _tangent, _with_intrinsics
+from rwhe_graph.sim.simulate import corner_problem
+from rwhe_graph.methods.uncertainty import _tangent, _with_intrinsics
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_pnp_response_is_pnps_derivative(exact_robot):
     of PnP solved again (Gauss-Newton's derivative: 0.5% typical, a few % at worst with
     0.3 px corners), whatever the step."""
 
-    from rwhe_graph.uncertainty import PnPResponse
+    from rwhe_graph.methods.uncertainty import PnPResponse
 
     problem = exact_robot
     response = PnPResponse(problem, 0)
@@ -154,7 +154,7 @@ def test_pnp_response_is_pnps_derivative(exact_robot):
 def test_linearised_pnp_carry_matches_the_pnp_one(exact_robot, monkeypatch):
     """A re-solving carry's sigmas (c1-separable) with the board poses moved by PnP's
     response equal those with PnP solved again for every move (within 3%; 0.2% seen)."""
-    import rwhe_graph.uncertainty as uncertainty
+    import rwhe_graph.methods.uncertainty as uncertainty
 
     fast = calibrate(exact_robot, "c1-separable")
     monkeypatch.setattr(uncertainty, "PnPResponse", lambda *args, **kwargs: None)
@@ -170,7 +170,7 @@ def test_loop_methods_board_pose_sensitivity(exact_robot, kind):
     re-solved with that pose moved (Gauss-Newton level), and their carry through it the
     re-solving one (0.3% seen; 2% bound)."""
 
-    from rwhe_graph.measurements import Loop
+    from rwhe_graph.graph.measurements import Loop
 
     problem = exact_robot
     entry = METHODS[kind]

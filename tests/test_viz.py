@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rwhe_graph.calibrate import calibrate
-from rwhe_graph.geometry import invert
-from rwhe_graph.readers import load_dataset
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.model.geometry import invert
+from rwhe_graph.io.readers import load_dataset
 
 from conftest import SAMPLE
 
@@ -42,7 +42,7 @@ def _rows(chunks, path, column):
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    from rwhe_graph.viz import log_calibration
+    from rwhe_graph.app.viz import log_calibration
 
     result = calibrate(load_dataset(SAMPLE), "rp1", record_history=True)
     path = tmp_path_factory.mktemp("rrd") / "sample.rrd"
@@ -116,7 +116,7 @@ def test_logged_camera_pose_equals_calibrated(recording):
 
 def test_cli_rerun_flag_and_compare(tmp_path):
     out = tmp_path / "c.rrd"
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "compare", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "compare", str(SAMPLE),
                            "--output-dir", str(tmp_path), "--methods", "c2", "rp1", "--rerun",
                            str(out), "-q"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -127,14 +127,14 @@ def test_cli_rerun_flag_and_compare(tmp_path):
 
 
 def test_rerun_to_missing_folder_is_a_clean_error(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.cli", "calibrate", str(SAMPLE),
+    proc = subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", "calibrate", str(SAMPLE),
                            "--rerun", str(tmp_path / "nope" / "x.rrd")], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 2 and "folder does not exist" in proc.stderr
 
 
 def test_math_modules_do_not_import_rerun():
-    code = ("import sys, rwhe_graph, rwhe_graph.calibrate, rwhe_graph.compare, factors;"
+    code = ("import sys, rwhe_graph, rwhe_graph.pipeline, rwhe_graph.app.compare, factors;"
             " print('rerun' in sys.modules)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.stdout.strip() == "False"
@@ -142,9 +142,9 @@ def test_math_modules_do_not_import_rerun():
 
 def test_eye_to_hand_tree(tmp_path):
     """Cameras fixed under base, the board under base/hand."""
-    from rwhe_graph.detect import detect
-    from rwhe_graph.simulate import RenderConfig, rendered
-    from rwhe_graph.viz import log_calibration
+    from rwhe_graph.vision.detect import detect
+    from rwhe_graph.sim.simulate import RenderConfig, rendered
+    from rwhe_graph.app.viz import log_calibration
 
     cfg = RenderConfig(n_stops=8, n_cameras=1, render_images=False, mount="eye-to-hand", seed=3)
     problem = detect(rendered(cfg)[0])[0]
@@ -162,9 +162,9 @@ def test_flagged_stops_are_marked(tmp_path):
     """A joint calibration with a wrong robot pose: the stop is red and its evidence logged."""
     import numpy as np
 
-    from rwhe_graph.faults import wrong_robot_poses
-    from rwhe_graph.simulate import corner_problem
-    from rwhe_graph.viz import log_calibration
+    from rwhe_graph.sim.faults import wrong_robot_poses
+    from rwhe_graph.sim.simulate import corner_problem
+    from rwhe_graph.app.viz import log_calibration
 
     problem = corner_problem(1, seed=6, robot_rotation_noise_deg=0.05,
                              robot_translation_noise_mm=0.5)

@@ -15,10 +15,10 @@ from collections.abc import Callable
 import gtsam
 import numpy as np
 
-from ..builders import ImageCorners, Loop, camera_weights
+from ..graph.builders import ImageCorners, Loop, camera_weights
 from ..errors import CalibrationError
-from ..measurements import corner_images
-from ..problem import Problem
+from ..graph.measurements import corner_images
+from ..model.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class Method:
     board_pose_sensitivity : (MethodInput, Solution) -> per loop (``inp.loops`` order) the
         (6 (1 + D), 6) derivative of the answer by its board pose A_i (left tangent): the
         carry then moves the board poses with the intrinsics to first order
-        (:class:`~rwhe_graph.uncertainty.PnPResponse`) and solves nothing again
+        (:class:`~rwhe_graph.methods.uncertainty.PnPResponse`) and solves nothing again
     """
 
     name: str

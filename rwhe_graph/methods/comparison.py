@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from ..baselines import BASELINES
-from ..measurements import busiest_camera, loops_per_camera
+from ..estimation.baselines import BASELINES
+from ..graph.measurements import busiest_camera, loops_per_camera
 from .base import Method, MethodInput, Solution
 
 HELP = {

@@ -2,7 +2,7 @@
 
 Graph: X, every Z_d, one Pose3 B_i per stop (and, refined, each camera's Cal3DS2);
 a prior per stop between B_i and the robot's measurement with the robot's noise
-(hand frame, :meth:`rwhe_graph.frames.Mount.robot_noise_whitening`), and one
+(hand frame, :meth:`rwhe_graph.model.frames.Mount.robot_noise_whitening`), and one
 reprojection factor per image through Z_d B_i X^-1
 (:func:`factors.make_joint_reprojection_factor`).  It is the maximum-likelihood
 estimate when both the corners and the robot are noisy; with the robot noise set to
@@ -46,16 +46,17 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from ..arrow import ArrowSystem
-from ..builders import (add_joint_reprojection_factors, add_robot_priors, add_skew_priors,
-                        calibration_of, pose_values)
-from ..covariance import FREE_INTRINSICS, intrinsics_covariance
+from ..estimation.arrow import ArrowSystem
+from ..graph.builders import (add_joint_reprojection_factors, add_robot_priors,
+                              add_skew_priors, calibration_of, pose_values)
+from ..estimation.covariance import FREE_INTRINSICS, intrinsics_covariance
 from ..errors import CalibrationError, UnobservableError
-from ..information import FactorNormal, covariances, linearise, redundancy, standardised
-from ..keys import KEYS
-from ..measurements import require_stops
-from ..solvers import levenberg_marquardt, lm_params
-from ..stats import chi2_isf, chi2_quantile, chi2_sf
+from ..estimation.information import (FactorNormal, covariances, linearise, redundancy,
+                                      standardised)
+from ..graph.keys import KEYS
+from ..graph.measurements import require_stops
+from ..estimation.lm import levenberg_marquardt, lm_params
+from ..estimation.stats import chi2_isf, chi2_quantile, chi2_sf
 from .base import Method, MethodInput, Option, Solution
 from .loops import history_recorder, solve_loops
 from .reprojection import solve_reprojection
@@ -131,9 +132,9 @@ class Built:
     graph : the factor graph (per-image reprojection factors, robot priors, skew priors)
     groups : per factor, its variance groups; kept : the images in it (factor order);
     priors : the stops with a prior; solver : keyword arguments for
-    :func:`~rwhe_graph.solvers.levenberg_marquardt` (the error and the step from one pass
-    per camera, :class:`~rwhe_graph.arrow.ArrowSystem`); linearise : values -> the
-    factors linearised in order, for :mod:`~rwhe_graph.information`.
+    :func:`~rwhe_graph.estimation.lm.levenberg_marquardt` (the error and the step from one pass
+    per camera, :class:`~rwhe_graph.estimation.arrow.ArrowSystem`); linearise : values -> the
+    factors linearised in order, for :mod:`~rwhe_graph.estimation.information`.
     """
 
     graph: gtsam.NonlinearFactorGraph
@@ -247,7 +248,7 @@ def update_noise(noise: NoiseLevels, stats: dict, floors,
                  robust: bool = False) -> tuple[NoiseLevels, float]:
     """One variance-component step; returns the new levels and the largest relative change.
 
-    ``stats``: :func:`~rwhe_graph.information.redundancy` of groups ("pixel", d) and
+    ``stats``: :func:`~rwhe_graph.estimation.information.redundancy` of groups ("pixel", d) and
     ("rotation", i) / ("translation", i) per stop.  ``robust``: the robot's levels from
     the median of the per-stop ratios (a few bad stops cannot inflate them; the plain
     Foerstner step, the sums, after the outliers are out).

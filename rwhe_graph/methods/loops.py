@@ -7,12 +7,12 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
-from ..covariance import LOOP_ROWS, pose_covariances
+from ..graph.builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
+from ..estimation.covariance import LOOP_ROWS, pose_covariances
 from ..errors import CalibrationError
-from ..keys import KEYS
-from ..limits import ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
-from ..solvers import levenberg_marquardt
+from ..graph.keys import KEYS
+from ..model.limits import ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
+from ..estimation.lm import levenberg_marquardt
 from .base import Method, MethodInput, Option, Solution
 
 

@@ -8,12 +8,12 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import (add_intrinsics, add_reprojection_factors, add_skew_priors,
-                        calibration_of, pose_values, reprojection_row_stops)
-from ..covariance import pose_covariances
-from ..keys import KEYS
-from ..measurements import require_stops
-from ..solvers import levenberg_marquardt
+from ..graph.builders import (add_intrinsics, add_reprojection_factors, add_skew_priors,
+                              calibration_of, pose_values, reprojection_row_stops)
+from ..estimation.covariance import pose_covariances
+from ..graph.keys import KEYS
+from ..graph.measurements import require_stops
+from ..estimation.lm import levenberg_marquardt
 from .base import Method, MethodInput, Solution
 from .loops import history_recorder, solve_loops
 

@@ -8,12 +8,12 @@ import time
 import gtsam
 import numpy as np
 
-from ..builders import add_rotation_factors, loop_row_stops, rotation_values
-from ..covariance import larger, left_out_scores
-from ..geometry import make_pose
-from ..keys import KEYS
-from ..solvers import levenberg_marquardt
-from ..translations import poses_of, solve_translations, translation_system
+from ..graph.builders import add_rotation_factors, loop_row_stops, rotation_values
+from ..estimation.covariance import larger, left_out_scores
+from ..model.geometry import make_pose
+from ..graph.keys import KEYS
+from ..estimation.lm import levenberg_marquardt
+from ..estimation.translations import poses_of, solve_translations, translation_system
 from .base import Method, MethodInput, Solution
 from .loops import history_recorder
 

@@ -1,0 +1,1 @@
+"""Diagnostics: metrics, convention checks, observability and outliers."""

@@ -1,0 +1,1 @@
+"""Files in and out: dataset readers, images, writers, atomic outputs, signals."""

@@ -1,0 +1,1 @@
+"""The data model: problems, stops, frames, targets and the checks on their values."""

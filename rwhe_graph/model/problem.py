@@ -1,0 +1,351 @@
+"""The data model: target, cameras, robot stops and what each camera saw at each stop.
+
+Frames (README "Frames"): the board's frame (the paper's ``world`` when the board
+stands still), ``base`` the robot base, ``hand`` the end-effector, ``camera`` one
+camera.  A stop always holds the robot's ``hand_T_base``; what the paper's A, B, X
+and Z are for the problem's mount is :mod:`.frames`' business.
+
+Validation builds new objects: the caller's stops and observations are never
+changed, and validating an already valid problem again (``replace``) changes no
+number.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+from . import checks, limits
+from .checks import shown
+from ..errors import CalibrationError
+from .frames import EYE_IN_HAND, Mount, mount as mount_named
+from .geometry import ROTATION_TOLERANCE, orthonormalize, rotation_problem
+from .targets import Chessboard, Target
+
+MIN_STOPS = 3
+
+
+@dataclass(frozen=True)
+class Camera:
+    """One camera.
+
+    Attributes
+    ----------
+    name : str - folder / key name, e.g. ``"camera0"``
+    image_size : (width, height) pixels, optional
+    K : (3, 3) array, optional - intrinsic matrix, pixels
+    dist : (5,) array, optional - OpenCV distortion k1 k2 p1 p2 [k3]
+    intrinsics_from : "dataset" (given, taken as exact), "calibrateCamera" (estimated from
+        this problem's images, with an uncertainty of their own) or "refined" (solved with
+        the hand-eye unknowns)
+    """
+
+    name: str
+    image_size: tuple[int, int] | None = None
+    K: np.ndarray | None = None
+    dist: np.ndarray | None = None
+    intrinsics_from: str = "dataset"
+
+    def __post_init__(self):
+        where = f"camera {shown(self.name)}"
+        checks.text(self.name, f"{where}: name", name_like=True)
+        if self.image_size is not None:
+            object.__setattr__(self, "image_size",
+                               checks.image_size(_listed(self.image_size), f"{where}: image_size"))
+        if self.K is not None:
+            object.__setattr__(self, "K", checks.intrinsic_matrix(self.K, f"{where}: K"))
+        if self.dist is not None:
+            object.__setattr__(self, "dist", checks.distortion(self.dist, f"{where}: dist"))
+
+
+def _listed(value):
+    return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one camera saw at one stop.
+
+    Attributes
+    ----------
+    image : Path, optional - the image file (None for pose-only data)
+    corners : (k, 2) array, optional - detected target points, pixels
+    camera_T_world : (4, 4) array, optional - the board's pose in the camera (PnP or
+        the file), dataset units; the paper's A_i
+    searched : bool - detection has looked at ``image``; an image without the board
+        keeps its observation (the viewer shows it) with no corners and no pose
+    point_ids : (k,) int array, optional - which target points ``corners`` are (rows
+        of ``Target.points``); None means all of them, in order
+    """
+
+    image: Path | None = None
+    corners: np.ndarray | None = None
+    camera_T_world: np.ndarray | None = None
+    searched: bool = False
+    point_ids: np.ndarray | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Stop:
+    """One robot stop: ``hand_T_base`` (4, 4), and per-camera observations by camera name.
+
+    A problem's stops are validated copies whose observations are read-only.
+    """
+
+    hand_T_base: np.ndarray
+    observations: dict[str, Observation] = field(default_factory=dict)
+
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Everything one calibration needs, validated on construction.
+
+    Attributes
+    ----------
+    board : Target - the calibration target (a :class:`~.targets.Chessboard`, ...)
+    cameras : list of Camera
+    stops : list of Stop - at least 3
+    mount : Mount or its name - ``"eye-in-hand"`` (default) or ``"eye-to-hand"``
+    units : str - the unit of every translation (``"mm"``)
+    source : str - where it came from, for messages
+    internal_images : {camera name: [Path]} - extra images for intrinsics only
+    ground_truth : dict, optional - ``ground_truth.json``
+    """
+
+    board: Target
+    cameras: list[Camera]
+    stops: list[Stop]
+    mount: Mount = EYE_IN_HAND
+    units: str = "mm"
+    source: str = "<memory>"
+    internal_images: dict[str, list[Path]] = field(default_factory=dict)
+    ground_truth: dict | None = None
+
+    def __post_init__(self):
+        where = self.source
+        try:
+            object.__setattr__(self, "mount", mount_named(self.mount))
+        except CalibrationError as exc:
+            raise CalibrationError(f"{where}: {exc}") from None
+        if not isinstance(self.board, Target):
+            raise CalibrationError(f"{where}: board must be a calibration target, got"
+                                   f" {type(self.board).__name__}")
+        names = self._checked_cameras()
+        if len(self.stops) < MIN_STOPS:
+            raise CalibrationError(
+                f"{where}: {len(self.stops)} robot stops; at least {MIN_STOPS} are needed"
+                " (more, with varied rotations, for a good calibration)")
+        if len(self.stops) > limits.MAX_STOPS:
+            raise CalibrationError(f"{where}: {len(self.stops)} robot stops; at most"
+                                   f" {limits.MAX_STOPS} are accepted")
+        object.__setattr__(self, "stops", [self._checked_stop(i, s, names)
+                                           for i, s in enumerate(self.stops)])
+        self._check_ground_truth()
+
+    def _checked_cameras(self) -> list[str]:
+        """Checks the cameras (and keeps a list of them); returns their names."""
+        where = self.source
+        if not self.cameras:
+            raise CalibrationError(f"{where}: no cameras")
+        if len(self.cameras) > limits.MAX_CAMERAS:
+            raise CalibrationError(f"{where}: {len(self.cameras)} cameras; at most"
+                                   f" {limits.MAX_CAMERAS} are accepted")
+        for c in self.cameras:
+            if not isinstance(c, Camera):
+                raise CalibrationError(f"{where}: cameras must be Camera objects, got"
+                                       f" {type(c).__name__}")
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise CalibrationError(f"{where}: camera names repeat: {names}")
+        object.__setattr__(self, "cameras", list(self.cameras))
+        return names
+
+    def _check_ground_truth(self) -> None:
+        """Counts of ``ground_truth`` against the cameras and stops (the reader checked the
+        file's shapes); an entry that cannot be used is an error now, not after the solve."""
+        gt = self.ground_truth
+        if gt is None:
+            return
+        where = f"{self.source}: ground truth"
+        if not isinstance(gt, dict):
+            raise CalibrationError(f"{where}: expected an object, got {checks.kind(gt)}")
+        n_cameras = len(self.cameras)
+        for key in ("world_T_base", "hand_T_board"):
+            if key in gt:
+                _checked_pose(gt[key], f"{where}: {key}")
+        for key, count, what in (("camera_T_hand", n_cameras, "cameras"),
+                                 ("camera_T_base", n_cameras, "cameras"),
+                                 ("intrinsics", n_cameras, "cameras"),
+                                 ("hand_T_base", len(self.stops), "robot stops")):
+            if key not in gt:
+                continue
+            entries = gt[key]
+            if not isinstance(entries, (list, tuple)) or len(entries) != count:
+                got = len(entries) if isinstance(entries, (list, tuple)) else checks.kind(entries)
+                raise CalibrationError(f"{where}: {key} has {got} entries but the dataset has"
+                                       f" {count} {what}; give one per {what[:-1]}")
+            if key != "intrinsics":
+                for k, pose in enumerate(entries):
+                    _checked_pose(pose, f"{where}: {key}[{k}]")
+
+    def _checked_stop(self, i: int, stop: Stop, names: list[str]) -> Stop:
+        where = f"{self.source}: stop {i}"
+        if not isinstance(stop, Stop):
+            raise CalibrationError(f"{where}: expected a Stop, got {type(stop).__name__}")
+        for cam, obs in stop.observations.items():
+            if not isinstance(obs, Observation):
+                raise CalibrationError(f"{where}, camera {cam}: expected an Observation, got"
+                                       f" {type(obs).__name__}")
+        for cam in stop.observations:
+            if cam not in names:
+                raise CalibrationError(f"{where} has an observation for unknown camera {cam!r}"
+                                       f" (cameras: {names})")
+        observations = {cam: self._checked_observation(f"{where}, camera {cam}", obs)
+                        for cam, obs in stop.observations.items()}
+        return Stop(_checked_pose(stop.hand_T_base, f"{where}: hand_T_base"),
+                    MappingProxyType(observations))
+
+    def _checked_observation(self, where: str, obs: Observation) -> Observation:
+        pose, corners, ids = obs.camera_T_world, obs.corners, obs.point_ids
+        if pose is not None:
+            pose = _checked_pose(pose, f"{where}: camera_T_world")
+        if corners is not None:
+            if isinstance(corners, np.ndarray) and corners.dtype.kind in "iuf" \
+                    and corners.size % 2 == 0:
+                corners = corners.astype(float).reshape(-1, 2)
+            corners = checks.array(corners, f"{where}: corners", (None, 2),
+                                   "a list of [x, y] pixel positions", bound=limits.MAX_PIXEL)
+            n = self.board.n_points
+            if ids is None:
+                if corners.shape[0] != n:
+                    raise CalibrationError(
+                        f"{where}: expected {n} corners (or point ids beside them), got"
+                        f" {corners.shape[0]}")
+                ids = np.arange(n)
+            else:
+                ids = np.asarray(ids).ravel()
+                if ids.shape != (len(corners),) or not np.issubdtype(ids.dtype, np.integer) \
+                        or (ids.size and (ids.min() < 0 or ids.max() >= n)) \
+                        or len(np.unique(ids)) != ids.size:
+                    raise CalibrationError(
+                        f"{where}: point_ids must be {len(corners)} distinct whole numbers in"
+                        f" 0..{n - 1}, one per corner")
+            if not np.all(np.isfinite(corners)):
+                raise CalibrationError(f"{where}: corners have NaN or inf")
+        elif ids is not None:
+            raise CalibrationError(f"{where}: point_ids without corners")
+        return dataclasses.replace(obs, camera_T_world=pose, corners=corners, point_ids=ids)
+
+    # -- convenience views -------------------------------------------------
+
+    @property
+    def camera_names(self) -> list[str]:
+        return [c.name for c in self.cameras]
+
+    def camera(self, name: str) -> Camera:
+        return self.cameras[self.camera_names.index(name)]
+
+    def replace(self, **changes) -> Problem:
+        if set(changes) == {"cameras"} and self.camera_names == [
+                getattr(c, "name", None) for c in changes["cameras"]]:
+            # New intrinsics for the same cameras: the stops were validated against these
+            # names and this board, and validating them again would change no number
+            # (module docstring); only the cameras are checked.
+            new = copy.copy(self)
+            object.__setattr__(new, "cameras", changes["cameras"])
+            new._checked_cameras()
+            return new
+        return dataclasses.replace(self, **changes)
+
+    def with_board_poses(self, cameras: list[Camera], camera: str,
+                         poses: dict[int, np.ndarray]) -> Problem:
+        """The problem with new intrinsics for the same cameras and new board poses
+        (camera_T_world, (4, 4), dataset units) for ``camera`` at the stops in ``poses``.
+
+        Equal to ``replace(cameras=..., stops=...)`` with those poses changed, without
+        validating the unchanged stops again: only the cameras and the new poses are
+        checked (and snapped, as on construction).
+        """
+        if self.camera_names != [getattr(c, "name", None) for c in cameras]:
+            raise CalibrationError(f"{self.source}: with_board_poses keeps the cameras' names")
+        if camera not in self.camera_names:
+            raise CalibrationError(f"{self.source}: no camera {camera!r}")
+        stops = list(self.stops)
+        checked = _checked_poses(list(poses.values()), [
+            f"{self.source}: stop {i}, camera {camera}: camera_T_world" for i in poses])
+        for i, pose in zip(poses, checked):
+            stop = stops[i]
+            obs = stop.observations[camera]
+            seen = dict(stop.observations)
+            seen[camera] = dataclasses.replace(obs, camera_T_world=pose)
+            stops[i] = Stop(stop.hand_T_base, MappingProxyType(seen))
+        new = copy.copy(self)
+        object.__setattr__(new, "cameras", list(cameras))
+        new._checked_cameras()
+        object.__setattr__(new, "stops", stops)
+        return new
+
+    def pose_stops(self, camera: str) -> list[int]:
+        """Indices of stops where ``camera`` has a board pose (its set S_d)."""
+        return [i for i, s in enumerate(self.stops)
+                if camera in s.observations and s.observations[camera].camera_T_world is not None]
+
+    def corner_stops(self, camera: str) -> list[int]:
+        return [i for i, s in enumerate(self.stops)
+                if camera in s.observations and s.observations[camera].corners is not None]
+
+
+def _checked_poses(matrices: list[np.ndarray], whats: list[str]) -> list[np.ndarray]:
+    """:func:`_checked_pose` of many new (n, 4, 4) float poses at once, snapped together;
+    the first pose that fails is refused with its own message."""
+    if not matrices:
+        return []
+    stack = np.asarray(matrices, dtype=float)
+    rotation = stack[:, :3, :3]
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(stack).all(axis=(1, 2))
+        bad |= (np.abs(stack[:, 3] - [0.0, 0.0, 0.0, 1.0]) >
+                ROTATION_TOLERANCE + 1e-5 * np.array([0.0, 0.0, 0.0, 1.0])).any(axis=1)
+        bad |= np.abs(np.swapaxes(rotation, 1, 2) @ rotation - np.eye(3)).max(axis=(1, 2)) \
+            > ROTATION_TOLERANCE
+        bad |= np.abs(np.linalg.det(rotation) - 1.0) > ROTATION_TOLERANCE
+        bad |= np.abs(stack[:, :3, 3]).max(axis=1) > limits.MAX_TRANSLATION
+    if bad.any():
+        # The loose test above may refuse a borderline pose the exact one accepts.
+        for matrix, what in zip(matrices, whats):
+            _checked_pose(matrix, what)
+    u, _, vt = np.linalg.svd(rotation)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    stack[:, :3, :3] = u @ vt
+    stack[:, 3] = [0.0, 0.0, 0.0, 1.0]
+    stack.flags.writeable = False
+    return list(stack)
+
+
+def _checked_pose(matrix, what: str) -> np.ndarray:
+    if isinstance(matrix, np.ndarray) and matrix.dtype.kind in "iuf":
+        matrix = matrix.astype(float, copy=False)
+    else:
+        matrix = checks.array(matrix, what, (4, 4), "a numeric 4x4 matrix")
+    problem = rotation_problem(matrix)
+    if problem:
+        raise CalibrationError(f"{what}: {problem}; fix the pose in the file")
+    checks.check_translation(matrix, what)
+    if not matrix.flags.writeable and rotation_problem(matrix, 1e-12) is None:
+        return matrix  # snapped before (see below)
+    # Snapped once and made read-only, so that validating again (replace, new stops
+    # from detection) never re-projects it: an SVD of a rotation is not bit-exact, and
+    # that drift once flipped a borderline rp2 run.
+    snapped = orthonormalize(matrix)
+    snapped.flags.writeable = False
+    return snapped
+
+
+__all__ = ["Camera", "Chessboard", "MIN_STOPS", "Observation", "Problem", "Stop"]

@@ -1,0 +1,1 @@
+"""Simulation: synthetic robots, rendered images and injected faults."""
