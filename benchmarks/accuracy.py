@@ -18,15 +18,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.pipeline import calibrate
-from rwhe_graph.vision.detect import detect
-from rwhe_graph.model.geometry import rotation_error_deg
+from rwhe_graph.diagnostics.metrics import rrmse
 from rwhe_graph.estimation.starts import opencv_robot_world_hand_eye
 from rwhe_graph.graph.measurements import loops_of, loops_per_camera
-from rwhe_graph.diagnostics.metrics import rrmse
-from rwhe_graph.sim.simulate import RenderConfig, rendered
-
 from rwhe_graph.methods import METHODS as REGISTRY
+from rwhe_graph.model.geometry import rotation_error_deg
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.sim.simulate import RenderConfig, rendered
+from rwhe_graph.vision.detect import detect
 
 #: Every method but the seven comparison methods (OpenCV's SHAH and LI stand in for them).
 METHODS = [name for name, m in REGISTRY.items() if m.family != "comparison"]

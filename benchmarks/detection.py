@@ -18,8 +18,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rwhe_graph.io.readers import load_dataset
-from rwhe_graph.vision.find import default_jobs, find_in_images
 from rwhe_graph.sim.simulate import RenderConfig, write_rendered
+from rwhe_graph.vision.find import default_jobs, find_in_images
 
 
 def dataset(folder: Path):

@@ -36,9 +36,9 @@ def main():
         plain = best_of(base, args.repeat)
         logged = best_of(base + ["--rerun", str(Path(tmp) / "s.rrd")], args.repeat)
         sys.path.insert(0, str(ROOT))
-        from rwhe_graph.pipeline import calibrate
-        from rwhe_graph.io.readers import load_dataset
         from rwhe_graph.app.viz import log_calibration
+        from rwhe_graph.io.readers import load_dataset
+        from rwhe_graph.pipeline import calibrate
 
         problem = load_dataset(SAMPLE)
         log_calibration(calibrate(problem, "rp1", record_history=True), Path(tmp) / "w.rrd")

@@ -41,14 +41,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rwhe_graph.pipeline import calibrate
-from rwhe_graph.vision.detect import detect
-from rwhe_graph.model.geometry import invert, make_pose, rotation_error_deg
 from rwhe_graph.estimation.starts import closed_form_start
 from rwhe_graph.graph.measurements import loops_of, loops_per_camera
 from rwhe_graph.methods import METHODS, MethodInput
 from rwhe_graph.methods.loops import solve_loops
+from rwhe_graph.model.geometry import invert, make_pose, rotation_error_deg
+from rwhe_graph.pipeline import calibrate
 from rwhe_graph.sim.simulate import RenderConfig, rendered
+from rwhe_graph.vision.detect import detect
 
 PROBLEMS = {"dataset1": {"n_stops": 88, "n_cameras": 1},
             "dataset8": {"n_stops": 42, "n_cameras": 3}}

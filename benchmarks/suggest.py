@@ -29,11 +29,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rwhe_graph import calibrate
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.model.geometry import invert, make_pose, rotation_angle_deg
 from rwhe_graph.model.problem import Camera, Observation, Stop
-from rwhe_graph.sim.simulate import RenderConfig, corners_at, rendered, workspace_poses
 from rwhe_graph.online.suggest import rank, state_of
+from rwhe_graph.sim.simulate import RenderConfig, corners_at, rendered, workspace_poses
+from rwhe_graph.vision.detect import detect
 
 ROBOT_ROTATION_DEG = 0.05
 ROBOT_TRANSLATION_MM = 0.5

@@ -30,9 +30,9 @@ import numpy as np
 
 from rwhe_graph import calibrate
 from rwhe_graph.errors import CalibrationError
+from rwhe_graph.estimation.stats import chi2_quantile
 from rwhe_graph.sim.faults import false_detections, wrong_robot_poses
 from rwhe_graph.sim.simulate import corner_problem
-from rwhe_graph.estimation.stats import chi2_quantile
 
 METHODS = ["c1", "c2", "c2-separable", "rp1", "rp2", "shah", "joint"]
 ROBOT_NOISE = [(0.0, 0.0), (0.02, 0.2), (0.05, 0.5), (0.1, 1.0), (0.2, 2.0)]
@@ -60,7 +60,7 @@ def evaluate(result, problem):
     without covariance) and the error along its own direction in sigmas."""
     X, Zs = truth(problem)
     row = {"X": angle_trans(result.X, X), "Z": [angle_trans(z, t) for z, t in zip(result.Z, Zs)],
-           "warned": bool(result.warnings), "outliers": result.outliers}
+           "warned": bool(result.warnings), "outliers": result.outliers.to_dict()}
     if result.covariance is not None:
         nees, along = [], []
         for name, est, true in [("X", result.X, X)] + [(f"Z{d}", z, t) for d, (z, t) in

@@ -1,7 +1,8 @@
 """One calibration run: dataset -> problem -> (detection) -> method -> Result.
 
-The graph works in the paper's symbols ``A_i X = Z_d B_i``; :mod:`.frames` says
-which frames they are for the problem's mount, so every method serves both mounts.
+The graph works in the paper's symbols ``A_i X = Z_d B_i``;
+:mod:`rwhe_graph.model.frames` says which frames they are for the problem's mount, so
+every method serves both mounts.
 """
 
 from __future__ import annotations
@@ -9,38 +10,22 @@ from __future__ import annotations
 import os
 import time
 
+import numpy as np
+
 from .diagnostics.conventions import preflight
-from .vision.detect import DISTORTION_MODELS, detect, needs_detection
-from .errors import CalibrationError
-from .estimation.starts import STARTS, remembered_closed_forms, starting_point
-from .graph.measurements import loops_of, require_stops
-from .methods import METHODS, MethodInput
 from .diagnostics.metrics import evaluate
 from .diagnostics.observability import check_motions, weak_directions
 from .diagnostics.outliers import screen
-from .model.problem import Camera, Problem
+from .errors import CalibrationError
+from .estimation.estimates import Covariance, NoiseLevels, Outliers
+from .estimation.starts import STARTS, ClosedForm, starting_point
+from .graph.measurements import loops_of, require_stops
 from .io.readers import load_dataset
-from .result import Covariance, OptimizerReport, Result, Timing
+from .methods import COMMON_OPTIONS, METHODS, MethodInput, method_options
 from .methods.uncertainty import add_intrinsics_uncertainty
-
-import numpy as np
-
-#: Options every method takes (the method's own are in its registry entry).
-COMMON_OPTIONS = ("start", "weights", "distortion", "record_history", "covariance", "checks",
-                  "jobs", "progress")
-
-
-def method_options(method: str, options: dict) -> dict:
-    """The method's own options, defaults filled in and each checked; unknown ones refused."""
-    entry = METHODS[method]
-    known = {o.name: o for o in entry.options}
-    unknown = sorted(set(options) - set(known))
-    if unknown:
-        allowed = sorted(known) + list(COMMON_OPTIONS)
-        raise CalibrationError(f"method {method} has no option {', '.join(unknown)}; it takes"
-                               f" {', '.join(allowed)}")
-    return {name: o.checked(options.get(name, o.default)) for name, o in known.items()}
-
+from .model.problem import Camera, Problem
+from .result import OptimizerReport, Result, Timing
+from .vision.detect import DISTORTION_MODELS, DetectionReport, detect, needs_detection
 
 #: The default on datasets with images (or corners) and on pose-only ones: joint is the
 #: most accurate with noisy robot poses and its sigmas cover the truth (issue 9's study);
@@ -91,7 +76,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if method is not None:
         own = method_options(method, options)
     t_start = time.perf_counter()
-    clock = _StageClock()
+    clock = StageClock()
     problem = dataset if isinstance(dataset, Problem) else load_dataset(dataset)
     clock.lap("load")
     if method is None:
@@ -102,69 +87,90 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
     clock.lap("detection")
-    with remembered_closed_forms():  # the preflight's closed form is the start's
-        warnings = check_motions(problem)
-        if checks:
-            warnings += preflight(problem)
-        require_stops(problem)
-        clock.lap("checks")
-        loops = loops_of(problem)
-        if entry.uses_start:
-            start_values = starting_point(loops, len(problem.cameras), start)
-        else:
-            start, start_values = None, None
+    warnings = check_motions(problem)
+    loops = loops_of(problem)
+    # One closed form serves the checks' loop test and the start.
+    closed = ClosedForm.of(loops, len(problem.cameras))
+    if checks:
+        warnings += preflight(problem, closed)
+    require_stops(problem)
+    clock.lap("checks")
+    if entry.uses_start:
+        start_values = starting_point(loops, len(problem.cameras), start, closed)
+    else:
+        start, start_values = None, None
     inp = MethodInput(problem, loops, start_values, weights, own, record_history, covariance)
     clock.lap("start")
     solution = entry.solve(inp)
     clock.lap("solve")
-    estimated = any(c.intrinsics_from == "calibrateCamera" for c in problem.cameras)
-    if solution.covariance is not None:
-        cov_doc = solution.covariance
-        if solution.calibrations is not None:
-            cov_doc.setdefault("intrinsics", "refined with the rest")
-        elif not estimated:
-            cov_doc.setdefault("intrinsics", "taken as exact (given by the dataset)")
-        elif entry.holds_intrinsics:
-            cov_doc["blocks"], lost = add_intrinsics_uncertainty(entry, inp, solution)
-            cov_doc["intrinsics"] = ("held exact (could not be carried)" if lost else
-                                     "calibrateCamera's uncertainty carried in")
-            solution.warnings += lost
-        else:
-            cov_doc.setdefault("intrinsics", "held exact")
+    cov, lost = (None, []) if solution.covariance is None else \
+        _intrinsics_in_covariance(entry, inp, solution)
     clock.lap("intrinsics_uncertainty")
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             Camera(c.name, c.image_size, cal.K(),
                    np.r_[cal.k(), c.dist[4:] if c.dist is not None else []], "refined")
             for c, cal in zip(problem.cameras, solution.calibrations)])
-    metrics, triangulated = evaluate(problem, solution.X, solution.Zs, solution.robot_poses)
+    return assemble(method, problem, solution.X, solution.Zs, solution.robot_poses,
+                    covariance=cov, outliers=solution.outliers, noise=solution.noise,
+                    warnings=warnings + solution.warnings + lost, start=start, detection=report,
+                    optimizer=OptimizerReport(solution.iterations, solution.initial_error,
+                                              solution.final_error, solution.history),
+                    clock=clock, timing=lambda total, stages: Timing(
+                        detection=report.detection_s if report else 0.0,
+                        intrinsics=report.intrinsics_s if report else 0.0,
+                        solve=solution.solve_s, total=total,
+                        solve_stages=dict(solution.stages), stages=stages),
+                    t_start=t_start)
+
+
+def _intrinsics_in_covariance(entry, inp: MethodInput, solution) -> tuple[Covariance, list]:
+    """The solution's covariance with how the intrinsics enter it said, and
+    calibrateCamera's own uncertainty carried in where the method held them."""
+    cov, lost = solution.covariance, []
+    estimated = any(c.intrinsics_from == "calibrateCamera" for c in inp.problem.cameras)
+    if cov.intrinsics:
+        return cov, lost
+    if solution.calibrations is not None:
+        return cov.replace(intrinsics="refined with the rest"), lost
+    if not estimated:
+        return cov.replace(intrinsics="taken as exact (given by the dataset)"), lost
+    if entry.holds_intrinsics:
+        blocks, lost = add_intrinsics_uncertainty(entry, inp, solution)
+        return Covariance.of(blocks, cov.variance_scale, cov.basis,
+                             "held exact (could not be carried)" if lost else
+                             "calibrateCamera's uncertainty carried in"), lost
+    return cov.replace(intrinsics="held exact"), lost
+
+
+def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
+             covariance: Covariance | None, outliers: Outliers | None,
+             noise: NoiseLevels | None, warnings: list[str], start: str | None,
+             detection: DetectionReport | None, optimizer: OptimizerReport, clock,
+             timing, t_start: float) -> Result:
+    """The one place a Result is made: the answer's metrics, its outliers (screened where
+    the method tested none), the warnings its covariance gives, and the timing
+    (``timing(total seconds, stages) -> Timing``, called last)."""
+    metrics, triangulated = evaluate(problem, X, Zs, robot_poses)
     clock.lap("metrics")
-    warnings += solution.warnings
-    outliers = solution.outliers if solution.outliers is not None else screen(problem, metrics)
+    outliers = outliers if outliers is not None else screen(problem, metrics)
     clock.lap("outliers")
-    if outliers.get("warning"):
-        warnings.append(outliers["warning"])
-    cov = None
-    if solution.covariance is not None:
-        names = ["X"] + [f"Z{d}" for d in range(len(solution.Zs))]
-        cov = Covariance(dict(zip(names, solution.covariance["blocks"])),
-                         solution.covariance["variance_scale"],
-                         solution.covariance.get("basis", ""),
-                         solution.covariance.get("intrinsics", ""))
-        warnings += weak_directions(cov.blocks, problem.board.scale, problem.units)
+    warnings = list(warnings)
+    if outliers.warning:
+        warnings.append(outliers.warning)
+    if covariance is not None:
+        warnings += weak_directions(covariance.blocks, problem.board.scale, problem.units)
     clock.lap("covariance")
     # The Result's own construction is timed up to here only; it builds nothing costly.
-    timing = Timing(detection=report.detection_s if report else 0.0,
-                    intrinsics=report.intrinsics_s if report else 0.0,
-                    solve=solution.solve_s, total=time.perf_counter() - t_start,
-                    solve_stages=dict(solution.stages), stages=clock.stages)
-    return Result(method, problem, solution.X, solution.Zs, metrics, cov, timing,
-                  OptimizerReport(solution.iterations, solution.initial_error,
-                                  solution.final_error, solution.history),
-                  report, start, triangulated, warnings, solution.noise, outliers)
+    return Result(method=method, problem=problem, X=X, Z=list(Zs), metrics=metrics,
+                  covariance=covariance, timing=timing(time.perf_counter() - t_start,
+                                                       clock.stages),
+                  optimizer=optimizer, detection=detection, start=start,
+                  triangulated=triangulated, warnings=warnings, noise=noise,
+                  outliers=outliers)
 
 
-class _StageClock:
+class StageClock:
     """Wall seconds of each of calibrate()'s stages, in the order they ran."""
 
     def __init__(self):
@@ -177,4 +183,4 @@ class _StageClock:
         self._last = now
 
 
-__all__ = ["COMMON_OPTIONS", "STARTS", "calibrate", "method_options"]
+__all__ = ["COMMON_OPTIONS", "STARTS", "StageClock", "assemble", "calibrate", "method_options"]

@@ -11,45 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .vision.detect import DetectionReport
-from .model.frames import Mount, mount as mount_named
 from .diagnostics.metrics import UNITS, Metrics
+from .estimation.estimates import Covariance, NoiseLevels, Outliers
+from .model.frames import Mount
+from .model.frames import mount as mount_named
 from .model.problem import Problem
-
-#: The tangent of every covariance block (gtsam's right perturbation).
-TANGENT = ("right perturbation [rx, ry, rz (rad), tx, ty, tz (units)] of X and each Z_d (the"
-           " paper's symbols; see README Frames)")
-
-
-@dataclass(frozen=True)
-class Covariance:
-    """Marginal covariances of the paper's X and each Z_d.
-
-    Attributes
-    ----------
-    blocks : {"X": (6, 6), "Z0": (6, 6), ...} - right-perturbation tangent
-        ``[rx, ry, rz (rad), tx, ty, tz (dataset units)]``
-    variance_scale : the residual variance the blocks were scaled by
-    basis : how the blocks were computed, i.e. which errors they account for
-    intrinsics : how the cameras' intrinsics enter them ("refined with the rest",
-        "calibrateCamera's uncertainty carried in", "taken as exact (given by the
-        dataset)", "held exact")
-    """
-
-    blocks: dict[str, np.ndarray]
-    variance_scale: float
-    basis: str = ""
-    intrinsics: str = ""
-
-    def sigma(self, name: str) -> np.ndarray:
-        """(6,) one-sigma per axis of ``name`` ("X", "Z0", ...): rad, then dataset units."""
-        return np.sqrt(np.diag(self.blocks[name]))
-
-    def to_dict(self) -> dict:
-        return {"tangent": TANGENT, "variance_scale": self.variance_scale,
-                "basis": self.basis, "intrinsics": self.intrinsics,
-                **{n: c.tolist() for n, c in self.blocks.items()},
-                "sigma": {n: self.sigma(n).tolist() for n in self.blocks}}
+from .vision.detect import DetectionReport
 
 
 @dataclass(frozen=True)
@@ -86,7 +53,7 @@ class OptimizerReport:
                 "final_error": self.final_error}
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, kw_only=True)
 class Result:
     """One calibration.
 
@@ -109,8 +76,8 @@ class Result:
     start : "closed-form", "identity" or None (closed-form methods)
     triangulated : (n, 3) array or None - target points triangulated for rae
     warnings : what makes this calibration less trustworthy, each with what to do
-    noise : the noise levels the solution was weighted with (joint), or None
-    outliers : {"stops", "images", "dropped", "evidence"} - what did not fit
+    noise : NoiseLevels the solution was weighted with (joint), or None
+    outliers : Outliers - what did not fit
     """
 
     method: str
@@ -125,8 +92,8 @@ class Result:
     start: str | None = "closed-form"
     triangulated: np.ndarray | None = None
     warnings: list[str] = field(default_factory=list)
-    noise: dict | None = None
-    outliers: dict = field(default_factory=lambda: {"stops": [], "images": [], "evidence": []})
+    noise: NoiseLevels | None = None
+    outliers: Outliers = field(default_factory=Outliers)
 
     # -- named frames ----------------------------------------------------------------
 
@@ -190,9 +157,9 @@ class Result:
         if self.covariance is not None:
             doc["covariance"] = self.covariance.to_dict()
         doc["warnings"] = list(self.warnings)
-        doc["outliers"] = self.outliers
+        doc["outliers"] = self.outliers.to_dict()
         if self.noise is not None:
-            doc["noise"] = self.noise
+            doc["noise"] = self.noise.to_dict()
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:

@@ -74,9 +74,9 @@ def pose_only(folder: Path, n_stops: int = 6, seed: int = 1) -> Path:
 def native_images(folder: Path, paper: Path) -> Path:
     """A native set of the paper subset's images with K, dist, and the corners and poses
     of detection at every other stop (image paths relative to the folder)."""
-    from rwhe_graph.vision.detect import detect
-    from rwhe_graph.model.problem import Observation, Stop
     from rwhe_graph.io.readers import load_dataset, native
+    from rwhe_graph.model.problem import Observation, Stop
+    from rwhe_graph.vision.detect import detect
 
     folder = Path(folder)
     shutil.copytree(paper / "images", folder / "images")
@@ -123,8 +123,8 @@ def foreign_seeds(base: Path, names=FOREIGN) -> dict[str, Path]:
     """Small samples of other tools' layouts, written by the layouts' own writers (and
     a ROS bag by rosbags) from a 4-stop paper subset and a pose-only set; each with an
     ``rwhe.json`` that names the board.  {name: folder}."""
-    from rwhe_graph.model.problem import Observation, Stop
     from rwhe_graph.io.readers import csv_poses, easy_handeye, load_dataset, rwhe_calib, visp
+    from rwhe_graph.model.problem import Observation, Stop
 
     base = Path(base)
     paper = load_dataset(paper_subset(base / "_paper"))

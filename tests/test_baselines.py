@@ -5,14 +5,13 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
-from rwhe_graph.estimation.baselines import BASELINES
-from rwhe_graph.pipeline import calibrate
-from rwhe_graph.errors import CalibrationError
-from rwhe_graph.estimation.starts import opencv_robot_world_hand_eye, shah_closed_form
-from rwhe_graph.sim.simulate import shah_protocol
-
 from conftest import SAMPLE
+
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.estimation.baselines import BASELINES
+from rwhe_graph.estimation.starts import opencv_robot_world_hand_eye, shah_closed_form
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.sim.simulate import shah_protocol
 
 
 def _poses(eta, scale, seed):

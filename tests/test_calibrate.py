@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
-
-from rwhe_graph.pipeline import calibrate
-from rwhe_graph.io.readers import load_dataset
-from rwhe_graph.sim.simulate import RenderConfig, shah_protocol, write_rendered
-
 from conftest import SAMPLE
+
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.sim.simulate import RenderConfig, shah_protocol, write_rendered
 
 
 def _gt_errors(result):
@@ -102,8 +101,8 @@ def test_result_document_contract():
 def test_half_turns_between_stops_are_not_refused():
     """Relative rotations of exactly 180 degrees: the axis of R - R^T vanishes there; the
     log map does not, so such stops count as rotating."""
-    from rwhe_graph.model.geometry import make_pose
     from rwhe_graph.diagnostics.observability import check_motions
+    from rwhe_graph.model.geometry import make_pose
     from rwhe_graph.model.problem import Camera, Chessboard, Observation, Problem, Stop
 
     half_x = np.diag([1.0, -1.0, -1.0])

@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import numpy as np
-
 from conftest import SAMPLE
 
 
@@ -50,8 +49,8 @@ def test_version():
 
 
 def test_help_lists_every_method_and_metric_units():
-    from rwhe_graph.methods import METHODS
     from rwhe_graph.diagnostics.metrics import UNITS
+    from rwhe_graph.methods import METHODS
 
     text = _run("calibrate", "--help").stdout
     for name in METHODS:

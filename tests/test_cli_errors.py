@@ -8,7 +8,6 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
 from conftest import SAMPLE
 
 
@@ -111,8 +110,8 @@ def test_board_found_in_no_image(tmp_path):
 
 
 def test_single_rotation_axis_is_degenerate(tmp_path):
-    from rwhe_graph.model.geometry import make_pose
     from rwhe_graph.io.readers.native import write as write_native
+    from rwhe_graph.model.geometry import make_pose
     from rwhe_graph.model.problem import Camera, Chessboard, Observation, Problem, Stop
 
     stops = []

@@ -3,11 +3,11 @@ import json
 import subprocess
 import sys
 
+from conftest import SAMPLE
+
 from rwhe_graph.app import experiment
 from rwhe_graph.app.compare import compare, format_table
 from rwhe_graph.sim.simulate import shah_protocol
-
-from conftest import SAMPLE
 
 
 def _run(*args):

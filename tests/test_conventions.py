@@ -12,16 +12,15 @@ import sys
 import cv2
 import numpy as np
 import pytest
+from conftest import ROOT
 
-from rwhe_graph.pipeline import calibrate
 from rwhe_graph.diagnostics.conventions import PROBLEM, WARNING, check, preflight
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io.readers import load_dataset, native
 from rwhe_graph.model.geometry import invert
 from rwhe_graph.model.problem import Stop
-from rwhe_graph.io.readers import load_dataset, native
-
-from conftest import ROOT
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.vision.detect import detect
 
 
 @pytest.fixture

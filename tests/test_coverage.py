@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from rwhe_graph import calibrate
-from rwhe_graph.sim.simulate import corner_problem
 from rwhe_graph.estimation.stats import chi2_quantile
+from rwhe_graph.sim.simulate import corner_problem
 
 
 def _nees(method, seeds):

@@ -4,9 +4,9 @@ import dataclasses
 
 import numpy as np
 
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.model.problem import Stop
 from rwhe_graph.sim.simulate import RenderConfig, rendered
+from rwhe_graph.vision.detect import detect
 
 
 def _corner_problem(seed=2, stops=12):

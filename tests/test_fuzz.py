@@ -7,9 +7,8 @@ import collections
 import random
 from pathlib import Path
 
-import pytest
-
 import fuzzing
+import pytest
 
 LOADER_MUTATIONS = 400
 CLI_MUTATIONS = 300       # in this process (rwhe_graph.app.cli.main), with a timeout each

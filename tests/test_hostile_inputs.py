@@ -11,13 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from rwhe_graph.errors import CalibrationError
-from rwhe_graph.io.readers import load_dataset
-
 from conftest import SAMPLE, SHARED_DATASETS, error_line, run_cli
 from fuzzing import paper_subset, pose_only
 
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io.readers import load_dataset
 
 cli = run_cli
 
@@ -213,8 +211,8 @@ def test_covariance_guards_its_scaling():
     names scale or sigmas, never LinAlgError."""
     import gtsam
 
-    from rwhe_graph.graph.builders import add_loop_factors, pose_values
     from rwhe_graph.estimation.covariance import pose_covariances
+    from rwhe_graph.graph.builders import add_loop_factors, pose_values
     from rwhe_graph.graph.keys import KEYS
     from rwhe_graph.graph.measurements import loops_of
     from rwhe_graph.sim.simulate import shah_protocol
@@ -234,8 +232,8 @@ def test_covariance_guards_its_scaling():
 
 def test_triangulation_never_raises_and_counts_what_it_leaves_out():
     """rae's triangulation raised LinAlgError: Singular matrix after a successful solve."""
-    from rwhe_graph.model.geometry import make_pose
     from rwhe_graph.diagnostics.metrics import left_out, triangulate_views
+    from rwhe_graph.model.geometry import make_pose
 
     K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
     world = np.array([[0.0, 0, 0], [100, 0, 0], [0, 100, 0], [100, 100, 0]])
@@ -259,9 +257,9 @@ def test_triangulation_never_raises_and_counts_what_it_leaves_out():
 
 def test_focal_length_5_solves_and_rp2_names_the_intrinsics(paper, tmp_path):
     """K with a focal length of 5: LinAlgError in rae for c2, and rp2 blamed the rotations."""
-    from rwhe_graph.vision.detect import detect
-    from rwhe_graph.model.problem import Observation, Stop
     from rwhe_graph.io.readers import native
+    from rwhe_graph.model.problem import Observation, Stop
+    from rwhe_graph.vision.detect import detect
 
     detected, _ = detect(load_dataset(paper))
     stops = [Stop(s.hand_T_base, {k: Observation(corners=o.corners, point_ids=o.point_ids,
@@ -354,8 +352,8 @@ def test_symlinks_out_of_the_paper_layout_are_refused(paper, tmp_path):
 def test_a_text_file_posing_as_an_image_never_enters_a_recording(paper, tmp_path):
     """With corners, K and poses in the JSON, a 'png' symlinked to a text file outside
     went verbatim into the .rrd."""
-    from rwhe_graph.vision.detect import detect
     from rwhe_graph.io.readers import native
+    from rwhe_graph.vision.detect import detect
 
     detected, _ = detect(load_dataset(paper))
     secret = tmp_path / "secret.txt"

@@ -3,16 +3,16 @@ import shutil
 
 import numpy as np
 import pytest
+from conftest import SAMPLE, SHARED_DATASETS
 
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.model.geometry import invert
 from rwhe_graph.io.readers import load_dataset
 from rwhe_graph.io.readers.native import write as write_native
-from rwhe_graph.io.readers.paper import read_robot_cali, write as write_paper_layout
+from rwhe_graph.io.readers.paper import read_robot_cali
+from rwhe_graph.io.readers.paper import write as write_paper_layout
 from rwhe_graph.io.writers import write_json_atomic
+from rwhe_graph.model.geometry import invert
 from rwhe_graph.sim.simulate import shah_protocol
-
-from conftest import SAMPLE, SHARED_DATASETS
 
 
 def _same_problem(a, b, with_poses=True):

@@ -12,13 +12,12 @@ import subprocess
 import sys
 
 import pytest
+from conftest import run_cli
 
 from rwhe_graph.app import experiment
 from rwhe_graph.app.jobs import Failed, runner
 from rwhe_graph.io.readers import native
 from rwhe_graph.sim.simulate import shah_protocol
-
-from conftest import run_cli
 
 distributed = pytest.importorskip("distributed")
 

@@ -28,10 +28,10 @@ def test_noise_levels_are_estimated():
     problem = corner_problem(1, seed=4, pixel_noise=0.5, robot_rotation_noise_deg=0.1,
                              robot_translation_noise_mm=1.0)
     noise = calibrate(problem, "joint").noise
-    assert abs(noise["pixel_px"][0] / 0.5 - 1) < 0.1, noise
+    assert abs(noise.pixel[0] / 0.5 - 1) < 0.1, noise
     # The simulator's rotation noise is an angle about a random axis: per axis / sqrt(3).
-    assert 0.4 < noise["robot_rotation_deg"] / (0.1 / np.sqrt(3)) < 2.5, noise
-    assert 0.4 < noise["robot_translation"] / 1.0 < 2.5, noise
+    assert 0.4 < np.degrees(noise.robot_rotation) / (0.1 / np.sqrt(3)) < 2.5, noise
+    assert 0.4 < noise.robot_translation / 1.0 < 2.5, noise
 
 
 def test_joint_beats_the_paper_methods_under_robot_noise():
@@ -51,8 +51,8 @@ def test_wrong_robot_poses_are_flagged_and_left_out():
     clean = calibrate(problem, "joint")
     faulty, bad = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(3))
     result = calibrate(faulty, "joint")
-    assert result.outliers["stops"] == bad and result.outliers["dropped"]
-    assert all(e["statistic"] > e["bound"] for e in result.outliers["evidence"])
+    assert list(result.outliers.stops) == bad and result.outliers.dropped
+    assert all(e.statistic > e.bound for e in result.outliers.evidence)
     for a, b in zip(_errors(result), _errors(clean)):
         assert a.angle_deg < 2 * b.angle_deg + 0.05 and a.e_t < 2 * b.e_t + 0.5
     doc = result.to_json()
@@ -78,8 +78,8 @@ def test_partial_views():
     """Views that show only part of the board (point ids) work as whole ones do."""
     import dataclasses
 
-    from rwhe_graph.vision.detect import detect
     from rwhe_graph.model.problem import Stop
+    from rwhe_graph.vision.detect import detect
 
     raw = corner_problem(1, seed=9, detected=False, robot_rotation_noise_deg=0.05,
                          robot_translation_noise_mm=0.5)
@@ -122,15 +122,15 @@ def test_sigmas_cover_the_truth_small_monte_carlo():
 def test_flipped_board_detection_is_flagged():
     """A board found turned by 180 degrees fits its own PnP, so detection keeps it; the
     joint tests find that its stop does not fit, and the answer stays right."""
-    from rwhe_graph.vision.detect import detect
     from rwhe_graph.sim.faults import false_detections
+    from rwhe_graph.vision.detect import detect
 
     raw = corner_problem(1, seed=12, detected=False, robot_rotation_noise_deg=0.05,
                          robot_translation_noise_mm=0.5)
     faulty, picks = false_detections(raw, 1, np.random.default_rng(2), "flipped")
     result = calibrate(detect(faulty)[0], "joint")
     (stop, camera), = picks
-    assert stop in result.outliers["stops"] or [stop, camera] in result.outliers["images"]
+    assert stop in result.outliers.stops or (stop, camera) in result.outliers.images
     clean = calibrate(detect(raw)[0], "joint")
     for a, b in zip(_errors(result), _errors(clean)):
         assert a.angle_deg < 1.5 * b.angle_deg + 0.05 and a.e_t < 1.5 * b.e_t + 0.5
@@ -141,13 +141,13 @@ def test_flipped_detections_do_not_bend_the_intrinsics():
     refined into K in the robust stage they collapsed its focal length 566 -> 65 px and
     the answer was 10.7 deg off with the right images flagged; the robust stage now holds
     K, and the plain stage refines it without them."""
-    from rwhe_graph.vision.detect import detect
     from rwhe_graph.sim.faults import false_detections
+    from rwhe_graph.vision.detect import detect
 
     raw = corner_problem(2, seed=2, detected=False)
     faulty, picks = false_detections(raw, 2, np.random.default_rng(1002), "flipped")
     result = calibrate(detect(faulty)[0], "joint")
-    assert sorted(map(tuple, result.outliers["images"])) == sorted(picks)
+    assert sorted(map(tuple, result.outliers.images)) == sorted(picks)
     assert result.metrics.ground_truth.X.angle_deg < 0.2
     assert all(z.angle_deg < 0.5 for z in result.metrics.ground_truth.Z)
     focal = result.problem.camera(faulty.camera_names[1]).K[0, 0]
@@ -165,7 +165,7 @@ def test_wrong_stops_found_with_intrinsics_held_in_the_robust_stage():
                            robot_translation_noise_mm=0.5)
     faulty, bad = wrong_robot_poses(clean, 0.2, "swap", np.random.default_rng(1005))
     result = calibrate(faulty, "joint")
-    assert sorted(result.outliers["stops"]) == sorted(bad)
+    assert sorted(result.outliers.stops) == sorted(bad)
     assert result.metrics.ground_truth.X.angle_deg < 0.2
 
 

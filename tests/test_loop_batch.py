@@ -3,12 +3,17 @@
 import gtsam
 import numpy as np
 import pytest
-
 from factor_checks import check_factor_jacobians, random_pose
+
 from factors.loop import RESIDUALS
-from factors.loop_batch import (STACKED, STACKED_ROTATION, by_board_poses,
-                                make_stacked_loop_factor, make_stacked_rotation_factor,
-                                stacked_noise)
+from factors.loop_batch import (
+    STACKED,
+    STACKED_ROTATION,
+    by_board_poses,
+    make_stacked_loop_factor,
+    make_stacked_rotation_factor,
+    stacked_noise,
+)
 from factors.rotation import ROTATION_RESIDUALS
 
 

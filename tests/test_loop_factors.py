@@ -1,9 +1,9 @@
 import gtsam
 import numpy as np
 import pytest
+from factor_checks import check_factor_matches_residual, check_pose_pair_jacobians, random_pose
 
 from factors.loop import RESIDUALS, make_loop_factor
-from factor_checks import check_factor_matches_residual, check_pose_pair_jacobians, random_pose
 
 
 @pytest.mark.parametrize("kind", sorted(RESIDUALS))

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from rwhe_graph.pipeline import calibrate
 from rwhe_graph.methods import method_names
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.model.geometry import rotation_error_deg
+from rwhe_graph.pipeline import calibrate
 from rwhe_graph.sim.simulate import RenderConfig, rendered, shah_protocol
+from rwhe_graph.vision.detect import detect
 
 
 def _corner_problem(n_cameras=1, seed=0, mount="eye-in-hand", miss=0.0, stops=20):

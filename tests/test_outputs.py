@@ -14,14 +14,13 @@ import time
 from pathlib import Path
 
 import pytest
-
-from rwhe_graph.io import outputs
-from rwhe_graph.errors import CalibrationError
-from rwhe_graph.io.outputs import OutputPlan, sweep
-
 from conftest import SAMPLE
 from fuzzing import paper_subset, pose_only
 from test_hostile_inputs import cli, error_line
+
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io import outputs
+from rwhe_graph.io.outputs import OutputPlan, sweep
 
 
 def _popen(*args):

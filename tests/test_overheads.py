@@ -3,15 +3,15 @@
 import dataclasses
 from unittest import mock
 
-import cv2
 import numpy as np
 import pytest
 
+from rwhe_graph import calibrate
 from rwhe_graph.diagnostics import metrics
 from rwhe_graph.errors import CalibrationError
+from rwhe_graph.estimation.starts import ClosedForm, opencv_robot_world_hand_eye, shah_closed_form
+from rwhe_graph.graph.measurements import loops_of
 from rwhe_graph.model.geometry import make_pose, random_rotation
-from rwhe_graph.estimation.starts import (opencv_robot_world_hand_eye, remembered_closed_forms,
-                                          shah_closed_form)
 from rwhe_graph.model.problem import _checked_pose, _checked_poses
 from rwhe_graph.sim.simulate import corner_problem
 
@@ -86,41 +86,33 @@ def test_reprojection_residuals_equal_per_view_projection():
         np.testing.assert_allclose(r, np.linalg.norm(px - c, axis=1), rtol=0, atol=1e-9)
 
 
-def test_closed_forms_remembered_only_inside_the_block(rng):
-    problem = corner_problem(1, n_stops=8, seed=4)
-    name = problem.camera_names[0]
-    A = [problem.stops[i].observations[name].camera_T_world for i in problem.pose_stops(name)]
-    B = [problem.stops[i].hand_T_base for i in problem.pose_stops(name)]
-    real = cv2.calibrateRobotWorldHandEye
-    with mock.patch.object(cv2, "calibrateRobotWorldHandEye", side_effect=real) as spy:
-        plain = opencv_robot_world_hand_eye(A, B)
-        with remembered_closed_forms():
-            first = opencv_robot_world_hand_eye(A, B)
-            first[0][0, 0] = 7.0  # the caller's copy; the remembered answer is untouched
-            second = opencv_robot_world_hand_eye(A, B)
-        third = opencv_robot_world_hand_eye(A, B)
-    assert spy.call_count == 3  # plain, first, third
-    for got in (second, third):
-        np.testing.assert_array_equal(got[0], plain[0])
-        np.testing.assert_array_equal(got[1], plain[1])
-
-
-def test_numpy_closed_form_remembered_apart_from_opencvs():
-    """shah_closed_form answers once per inputs inside the block, under its own key: an
-    OpenCV answer for the same inputs is not taken for it, nor the other way round."""
+def test_one_closed_form_serves_the_checks_and_the_start():
+    """calibrate() solves Shah's closed form of the loops once for the preflight's loop test
+    and the start (it was remembered by a hash of the inputs; now it is handed over):
+    the checks solve only the inverted poses' besides, and the answer is the same as with
+    the start solved on its own."""
     from rwhe_graph.estimation import baselines
 
     problem = corner_problem(1, n_stops=8, seed=4)
+    real_shah = baselines.shah
+    with mock.patch.object(baselines, "shah", side_effect=real_shah) as spy:
+        checked = calibrate(problem, "c2", covariance=False)
+    assert spy.call_count == 2  # the poses as given (checks and start), and inverted
+    with mock.patch.object(baselines, "shah", side_effect=real_shah) as spy:
+        unchecked = calibrate(problem, "c2", covariance=False, checks=False)
+    assert spy.call_count == 1
+    np.testing.assert_array_equal(checked.X, unchecked.X)
+
+
+def test_a_closed_form_hands_out_copies(rng):
+    problem = corner_problem(1, n_stops=8, seed=4)
+    closed = ClosedForm.of(loops_of(problem), 1)
+    first = closed.solve()
+    first[0][0, 0] = 7.0  # the caller's copy; the solved answer is untouched
     name = problem.camera_names[0]
     A = [problem.stops[i].observations[name].camera_T_world for i in problem.pose_stops(name)]
     B = [problem.stops[i].hand_T_base for i in problem.pose_stops(name)]
-    real_cv, real_shah = cv2.calibrateRobotWorldHandEye, baselines.shah
-    with mock.patch.object(cv2, "calibrateRobotWorldHandEye", side_effect=real_cv) as cv_spy, \
-            mock.patch.object(baselines, "shah", side_effect=real_shah) as shah_spy:
-        with remembered_closed_forms():
-            opencv_robot_world_hand_eye(A, B)
-            first = shah_closed_form(A, B)
-            second = shah_closed_form(A, B)
-    assert (cv_spy.call_count, shah_spy.call_count) == (1, 1)
-    np.testing.assert_array_equal(first[0], second[0])
-    np.testing.assert_array_equal(first[1], second[1])
+    plain = shah_closed_form(A, B)
+    for got, want in zip(closed.solve(), plain):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(opencv_robot_world_hand_eye(A, B)[0], plain[0], atol=1e-9)

@@ -8,15 +8,22 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
-from rwhe_graph.errors import CalibrationError
-from rwhe_graph.model.geometry import invert, make_pose
-from rwhe_graph.io.readers import (READERS, csv_poses, easy_handeye, load_dataset, native,
-                                   rosbag, rwhe_calib, visp)
-from rwhe_graph.sim.simulate import shah_protocol
-
 from conftest import ROOT
 from fuzzing import write_bag
+
+from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io.readers import (
+    READERS,
+    csv_poses,
+    easy_handeye,
+    load_dataset,
+    native,
+    rosbag,
+    rwhe_calib,
+    visp,
+)
+from rwhe_graph.model.geometry import invert, make_pose
+from rwhe_graph.sim.simulate import shah_protocol
 
 BOARD = {"type": "chessboard", "rows": 6, "cols": 8, "square": 25.0}
 

@@ -7,9 +7,8 @@ CalibrationError of one line that names where it is; the CLI exits 0, or 2 with 
 
 import collections
 
-import pytest
-
 import fuzzing
+import pytest
 
 LAYOUTS = list(fuzzing.FOREIGN)
 LOADER_CASES = 50      # a layout, through load_dataset and the images' decoding

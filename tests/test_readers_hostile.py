@@ -13,14 +13,13 @@ import shutil
 import time
 from pathlib import Path
 
+import fuzzing
 import pytest
+from conftest import error_line, run_cli
 
-from rwhe_graph.model import limits
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.io.readers import load_dataset
-
-import fuzzing
-from conftest import error_line, run_cli
+from rwhe_graph.model import limits
 
 LAYOUTS = list(fuzzing.FOREIGN)
 #: Each layout's main file (the robot poses), relative to its folder.

@@ -4,13 +4,21 @@ against the per-image factor it must equal."""
 import gtsam
 import numpy as np
 import pytest
-
 from factor_checks import check_factor_jacobians
-from factors.reprojection import (CheiralityError, intrinsics_vector,
-                                  make_joint_reprojection_factor, make_reprojection_factor,
-                                  reprojection_residual)
-from factors.reprojection_batch import (ImageStack, make_camera_reprojection_factor,
-                                        make_shared_joint_reprojection_factors, stack_residual)
+
+from factors.reprojection import (
+    CheiralityError,
+    intrinsics_vector,
+    make_joint_reprojection_factor,
+    make_reprojection_factor,
+    reprojection_residual,
+)
+from factors.reprojection_batch import (
+    ImageStack,
+    make_camera_reprojection_factor,
+    make_shared_joint_reprojection_factors,
+    stack_residual,
+)
 
 CAL = gtsam.Cal3DS2(600.0, 605.0, 0.3, 320.0, 240.0, -0.12, 0.05, 1e-3, -2e-3)
 

@@ -2,13 +2,21 @@ import cv2
 import gtsam
 import numpy as np
 import pytest
-from gtsam.utils.numerical_derivative import (numericalDerivative31, numericalDerivative32,
-                                              numericalDerivative33)
+from gtsam.utils.numerical_derivative import (
+    numericalDerivative21,
+    numericalDerivative22,
+    numericalDerivative31,
+    numericalDerivative32,
+    numericalDerivative33,
+)
 
-from factors.reprojection import (intrinsics_vector, make_reprojection_factor,
-                                  project_with_jacobians, reprojection_residual)
+from factors.reprojection import (
+    intrinsics_vector,
+    make_reprojection_factor,
+    project_with_jacobians,
+    reprojection_residual,
+)
 from factors.rotation import ROTATION_RESIDUALS, make_rotation_factor
-from gtsam.utils.numerical_derivative import numericalDerivative21, numericalDerivative22
 
 
 def _scene(rng):

@@ -6,12 +6,11 @@ import subprocess
 import sys
 
 import numpy as np
-
-from rwhe_graph.io.readers import load_dataset
-from rwhe_graph.app.cli.progress import ProgressBar
-from rwhe_graph.vision.find import find_in_images
-
 from conftest import ROOT, SAMPLE
+
+from rwhe_graph.app.cli.progress import ProgressBar
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.vision.find import find_in_images
 
 
 def test_pool_finds_what_a_serial_search_finds():

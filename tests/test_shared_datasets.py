@@ -9,16 +9,15 @@ beat.  Skipped when the folder is absent (a user's clone).
 import json
 
 import pytest
+from conftest import SHARED_DATASETS
 
-from rwhe_graph.pipeline import calibrate
 from rwhe_graph.diagnostics.conventions import check, preflight
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io.readers import load_dataset
 from rwhe_graph.model.geometry import invert
 from rwhe_graph.model.problem import Stop
-from rwhe_graph.io.readers import load_dataset
-
-from conftest import SHARED_DATASETS
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.vision.detect import detect
 
 pytestmark = pytest.mark.skipif(not SHARED_DATASETS.exists(),
                                 reason="shared third-party datasets absent")

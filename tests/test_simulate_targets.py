@@ -6,14 +6,13 @@ import subprocess
 import sys
 
 import pytest
+from conftest import ROOT
 
-from rwhe_graph.pipeline import calibrate
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.io.readers import load_dataset
-from rwhe_graph.sim.simulate import RenderConfig, rendered, write_rendered
 from rwhe_graph.model.targets import Charuco, Chessboard
-
-from conftest import ROOT
+from rwhe_graph.pipeline import calibrate
+from rwhe_graph.sim.simulate import RenderConfig, rendered, write_rendered
 
 
 def _ground_truth_errors(board, partial, folder):

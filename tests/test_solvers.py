@@ -4,13 +4,13 @@ import gtsam
 import numpy as np
 import pytest
 
+from rwhe_graph.estimation.lm import levenberg_marquardt
+from rwhe_graph.estimation.starts import closed_form_start
+from rwhe_graph.graph.measurements import loops_of, loops_per_camera
 from rwhe_graph.methods.base import MethodInput
 from rwhe_graph.methods.joint import JointGraph, NoiseLevels
 from rwhe_graph.methods.loops import solve_loops
-from rwhe_graph.estimation.starts import closed_form_start
-from rwhe_graph.graph.measurements import loops_of, loops_per_camera
 from rwhe_graph.sim.simulate import corner_problem
-from rwhe_graph.estimation.lm import levenberg_marquardt
 
 
 def _joint_graph(problem, refine, noise):
@@ -68,10 +68,9 @@ def test_information_form_statistics_equal_the_rows(refine):
     """Covariances, variance-component redundancies and Baarda's statistics from the
     images' information form (one pass per camera) equal those from gtsam's per-image
     linearisation, for factors in the solution and left out; a wrong stop included."""
-    from rwhe_graph.sim.faults import wrong_robot_poses
-    from rwhe_graph.estimation.information import (covariances, linearise, redundancy,
-                                                   standardised)
+    from rwhe_graph.estimation.information import covariances, linearise, redundancy, standardised
     from rwhe_graph.graph.keys import KEYS
+    from rwhe_graph.sim.faults import wrong_robot_poses
 
     problem = corner_problem(2, seed=6, n_stops=14, robot_rotation_noise_deg=0.05,
                              robot_translation_noise_mm=0.5)

@@ -6,14 +6,24 @@ import numpy as np
 import pytest
 
 from rwhe_graph import CalibrationError, calibrate
-from rwhe_graph.vision.detect import detect
 from rwhe_graph.model.geometry import make_pose
-from rwhe_graph.online.calibrator import replay
 from rwhe_graph.model.problem import Camera, Observation, Stop
-from rwhe_graph.sim.simulate import (RenderConfig, corner_problem, corners_at, rendered,
-                                     workspace_poses)
-from rwhe_graph.online.suggest import (candidate_views, predicted_view, rank, read_candidates,
-                                       state_of)
+from rwhe_graph.online.calibrator import replay
+from rwhe_graph.online.suggest import (
+    candidate_views,
+    predicted_view,
+    rank,
+    read_candidates,
+    state_of,
+)
+from rwhe_graph.sim.simulate import (
+    RenderConfig,
+    corner_problem,
+    corners_at,
+    rendered,
+    workspace_poses,
+)
+from rwhe_graph.vision.detect import detect
 
 
 def _log_det_sigma(result, n_cameras):

@@ -5,12 +5,21 @@ import pickle
 import numpy as np
 import pytest
 
+from rwhe_graph.diagnostics.metrics import project
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.model.geometry import invert, make_pose
-from rwhe_graph.diagnostics.metrics import project
+from rwhe_graph.model.targets import (
+    TARGETS,
+    AprilGrid,
+    AprilTags,
+    Charuco,
+    Chessboard,
+    CircleGrid,
+    Detection,
+    TagGrid,
+    target_from_dict,
+)
 from rwhe_graph.sim.render import pixel_rays, render
-from rwhe_graph.model.targets import (TARGETS, AprilGrid, AprilTags, Charuco, Chessboard,
-                                      CircleGrid, Detection, TagGrid, target_from_dict)
 
 SIZE = (480, 360)
 K = np.array([[430.0, 0, 242.0], [0, 430.4, 178.0], [0, 0, 1]])

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from rwhe_graph import calibrate
-from rwhe_graph.graph.builders import calibration_of
 from rwhe_graph.estimation.covariance import larger, pose_covariances
+from rwhe_graph.graph.builders import calibration_of
 from rwhe_graph.graph.measurements import loops_of
 from rwhe_graph.methods import METHODS, MethodInput
 from rwhe_graph.methods.base import Solution
-from rwhe_graph.sim.simulate import corner_problem
 from rwhe_graph.methods.uncertainty import _tangent, _with_intrinsics
+from rwhe_graph.sim.simulate import corner_problem
 
 
 @pytest.fixture(scope="module")

@@ -8,12 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from rwhe_graph.pipeline import calibrate
-from rwhe_graph.model.geometry import invert
-from rwhe_graph.io.readers import load_dataset
-
 from conftest import SAMPLE
+
+from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.model.geometry import invert
+from rwhe_graph.pipeline import calibrate
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
@@ -142,9 +141,9 @@ def test_math_modules_do_not_import_rerun():
 
 def test_eye_to_hand_tree(tmp_path):
     """Cameras fixed under base, the board under base/hand."""
-    from rwhe_graph.vision.detect import detect
-    from rwhe_graph.sim.simulate import RenderConfig, rendered
     from rwhe_graph.app.viz import log_calibration
+    from rwhe_graph.sim.simulate import RenderConfig, rendered
+    from rwhe_graph.vision.detect import detect
 
     cfg = RenderConfig(n_stops=8, n_cameras=1, render_images=False, mount="eye-to-hand", seed=3)
     problem = detect(rendered(cfg)[0])[0]
@@ -162,17 +161,17 @@ def test_flagged_stops_are_marked(tmp_path):
     """A joint calibration with a wrong robot pose: the stop is red and its evidence logged."""
     import numpy as np
 
+    from rwhe_graph.app.viz import log_calibration
     from rwhe_graph.sim.faults import wrong_robot_poses
     from rwhe_graph.sim.simulate import corner_problem
-    from rwhe_graph.app.viz import log_calibration
 
     problem = corner_problem(1, seed=6, robot_rotation_noise_deg=0.05,
                              robot_translation_noise_mm=0.5)
     faulty, bad = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(3))
     result = calibrate(faulty, "joint")
-    assert result.outliers["stops"] == bad
+    assert list(result.outliers.stops) == bad
     log_calibration(result, tmp_path / "o.rrd", images=False)
     chunks = _chunks(_print(tmp_path / "o.rrd"))
-    assert _rows(chunks, "/outliers", "TextLog:text") == len(result.outliers["evidence"]) >= 2
+    assert _rows(chunks, "/outliers", "TextLog:text") == len(result.outliers.evidence) >= 2
     text = _print(tmp_path / "o.rrd", "-vvv")
     assert "robot's pose against the images" in text

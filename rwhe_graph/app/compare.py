@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import time
 
-from ..pipeline import calibrate
-from ..vision.detect import detect, needs_detection
 from ..errors import CalibrationError
 from ..methods import METHODS
 from ..model.problem import Problem
+from ..pipeline import calibrate
 from ..result import Result
+from ..vision.detect import detect, needs_detection
 
 
 def methods_for(problem: Problem, include_baselines: bool | None = None) -> list[str]:

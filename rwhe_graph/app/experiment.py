@@ -13,11 +13,11 @@ import os
 
 import numpy as np
 
-from ..pipeline import calibrate
 from ..errors import CalibrationError
-from .jobs import Failed, runner
 from ..methods import METHODS as REGISTRY
+from ..pipeline import calibrate
 from ..sim.simulate import shah_protocol
+from .jobs import Failed, runner
 
 DATASETS = {"I": 1.0, "II": 1000.0}
 #: The paper's Sect. 4 line-up: the comparison methods, then its own pose methods.

@@ -14,8 +14,12 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..model.checks import shown
 from ..errors import CalibrationError
+from ..io.readers import input_paths, load_dataset
+from ..io.writers import json_text
+from ..model.checks import shown
+from ..pipeline import calibrate
+from .jobs import error_line
 
 #: summary.csv's columns before the per-camera ``rrmse_px_<k>`` (k = camera index).
 SUMMARY_FIELDS = ("dataset", "status", "error", "method", "cameras", "stops", "e_R2_deg", "e_t",
@@ -68,11 +72,6 @@ def calibrate_one(job: DatasetJob) -> dict:
         row), ``document`` (result.json's text, or None), ``inputs`` (the files the run
         read, for the output plan), ``warnings`` (library warnings, one line each)
     """
-    from ..pipeline import calibrate
-    from .jobs import error_line
-    from ..io.readers import input_paths, load_dataset
-    from ..io.writers import json_text
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import uuid
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from ..errors import CalibrationError
@@ -91,8 +92,6 @@ class Runner:
                 f.cancel()
 
     def _map_pool(self, fn, jobs, progress):
-        from concurrent.futures import as_completed
-
         with deferred_signals():  # the workers fork inside submit (as for detection)
             futures = {self.pool.submit(fn, job): k for k, job in enumerate(jobs)}
         outcomes: list = [None] * len(jobs)
@@ -162,8 +161,6 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
     if backend == "serial":
         yield Runner("serial")
     elif backend == "processes":
-        from concurrent.futures import ProcessPoolExecutor
-
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(
             preload=["rwhe_graph.pipeline"]))
         try:

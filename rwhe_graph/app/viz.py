@@ -34,9 +34,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
+from ..diagnostics.metrics import chain_camera_T_world, project
+from ..io.images import read_encoded
+from ..io.outputs import OutputPlan
 from ..model.frames import mount as mount_named
+from ..model.geometry import invert
+from .experiment import summary
 
 STOP_TIMELINE = "stop"
 ITERATION_TIMELINE = "iteration"
@@ -142,9 +148,6 @@ def log_scene(rec, rr, result, paths: Paths, prefix: str = "", images: bool = Tr
 
 
 def _log_stop_images(rec, rr, result, paths, i, B):
-    from ..io.images import read_encoded
-    from ..diagnostics.metrics import chain_camera_T_world, project
-
     p = result.problem
     points = p.board.points
     for d, cam in enumerate(p.cameras):
@@ -283,7 +286,6 @@ def _emit(rec, target, default_blueprint, log_fn):
         if sink.output is not None:
             _write(rec, sink.output, default_blueprint, log_fn)
             return
-        from ..io.outputs import OutputPlan
 
         with OutputPlan() as plan:
             _write(rec, plan.file("recording", sink.path), default_blueprint, log_fn)
@@ -339,8 +341,6 @@ def _origin_covariance(covariance: np.ndarray, U: np.ndarray, inverted: bool) ->
 def log_uncertainty(rec, rr, result, paths: Paths):
     """3-sigma ellipsoids of the origins of the frames X and each Z_d place, and a text
     with 1-sigma per axis."""
-    import gtsam
-
     if result.covariance is None:
         return
     mount = result.mount
@@ -376,8 +376,8 @@ def log_outliers(rec, rr, result, paths: Paths):
     """Every stop's hand as a point (red where the stop or one of its images was flagged),
     and a text line per flag on the stop timeline."""
     mount = result.mount
-    flagged_stops = set(result.outliers.get("stops", []))
-    flagged_images = {int(i) for i, _ in result.outliers.get("images", [])}
+    flagged_stops = set(result.outliers.stops)
+    flagged_images = {int(i) for i, _ in result.outliers.images}
     chain = []
     frame = "hand"
     parents = {child: parent for parent, child in mount.scene_links}
@@ -396,11 +396,11 @@ def log_outliers(rec, rr, result, paths: Paths):
     rec.log(f"{paths.root}/robot_stops", rr.Points3D(
         positions, colors=colors, radii=2.0 * result.problem.board.scale / 25.0,
         labels=[f"stop {i}" for i in range(len(positions))]), static=True)
-    for e in result.outliers.get("evidence", []):
-        rec.set_time(STOP_TIMELINE, sequence=int(e["stop"]))
-        where = f"stop {e['stop']}" + (f" {e['camera']}" if e.get("camera") else "")
-        rec.log("outliers", rr.TextLog(f"{where}: {e['test']}: {e['statistic']:.3g} >"
-                                       f" {e['bound']:.3g} ({e['meaning']})", level="WARN"))
+    for e in result.outliers.evidence:
+        rec.set_time(STOP_TIMELINE, sequence=int(e.stop))
+        where = f"stop {e.stop}" + (f" {e.camera}" if e.camera else "")
+        rec.log("outliers", rr.TextLog(f"{where}: {e.test}: {e.statistic:.3g} >"
+                                       f" {e.bound:.3g} ({e.meaning})", level="WARN"))
 
 
 def log_online(rec, rr, history: list[dict]):
@@ -429,8 +429,6 @@ def log_candidates(rec, rr, state, candidates, ranking, root: str = "suggest"):
     """Each candidate stop as the point where camera 0 (or the first camera that would see
     the board) would stand, in the board's frame, coloured by its gain alone (grey: sees
     nothing; dark to bright yellow), the picks labelled by their rank."""
-    from ..model.geometry import invert
-
     gains = np.asarray(ranking.first_gain, float)
     top = gains.max() if gains.size and gains.max() > 0 else 1.0
     rank_of = {k: r for r, k in enumerate(ranking.order)}
@@ -521,8 +519,6 @@ def log_comparison(results, target):
 
 def log_experiment(rows, target):
     """The Shah-protocol curves (mean error vs eta) as scalar series, one per method."""
-    from .experiment import summary
-
     rr = _rr()
     rec = rr.RecordingStream(APP_ID + "-experiment")
     import rerun.blueprint as rrb

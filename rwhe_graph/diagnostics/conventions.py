@@ -2,8 +2,8 @@
 
 Each check tests a dataset's convention against the data, by the residual of the
 loop ``A_i X = Z_d B_i`` after Shah's closed-form solve (OpenCV's algorithm,
-:func:`.init.shah_closed_form`), or by the images' own geometry, and says what it
-found with the evidence and the fix:
+:func:`~rwhe_graph.estimation.starts.shah_closed_form`), or by the images' own geometry,
+and says what it found with the evidence and the fix:
 
 - robot pose direction: the loop fits far better with every pose inverted
   (``hand_T_base`` <-> ``base_T_hand``, or the mount is the other one);
@@ -28,12 +28,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from . import metrics
 from ..errors import CalibrationError
-from ..model.geometry import invert, rotation_angle_deg
-from ..estimation.starts import shah_closed_form
-from ..model.problem import Problem
+from ..estimation.starts import ClosedForm, shah_closed_form
 from ..io.readers.common import natural_key
+from ..model.geometry import invert, rotation_angle_deg
+from ..model.problem import Problem
+from ..model.targets import Chessboard
+from ..vision.detect import detect, needs_detection
+from . import metrics
 
 OK, WARNING, PROBLEM = "ok", "warning", "problem"
 
@@ -91,13 +93,15 @@ def _loops(problem: Problem, inverted: bool = False, order: dict | None = None):
     return out
 
 
-def _solve(loops, n_cameras: int):
-    """Closed-form X and every Z_d (None for a camera with fewer than 3 loops)."""
+def _solve(loops, n_cameras: int, closed: ClosedForm | None = None):
+    """Closed-form X and every Z_d (None for a camera with fewer than 3 loops);
+    ``closed``: the solve of these loops' busiest camera, when calibrate() made it."""
     per_camera = [[(a, b) for d, _, a, b in loops if d == c] for c in range(n_cameras)]
     best = int(np.argmax([len(p) for p in per_camera]))
     if len(per_camera[best]) < 3:
         return None
-    X, Z_best = shah_closed_form(*zip(*per_camera[best]))
+    X, Z_best = closed.solve() if closed is not None else \
+        shah_closed_form(*zip(*per_camera[best]))
     Zs = []
     for d, pairs in enumerate(per_camera):
         if len(pairs) < 3 or d == best:
@@ -115,19 +119,22 @@ def _solve(loops, n_cameras: int):
 
 
 #: Within one :func:`check_detected`: {(inverted, loops' (camera, stop)s): closed form}
-#: and {inverted: loop errors} of its problem - the checks ask for the same ones again.
+#: and {inverted: loop errors} of its problem - the checks ask for the same ones again -
+#: and under "closed" the ClosedForm calibrate() handed in.
 _MEMO: ContextVar[dict | None] = ContextVar("conventions_memo", default=None)
 
 
-def _solved(loops, n_cameras: int, inverted: bool):
+def _solved(loops, n_cameras: int, inverted: bool, every_loop: bool = False):
     """:func:`_solve` of loops as :func:`_loops` gives them (no re-pairing), remembered
-    within one check_detected."""
+    within one check_detected; ``every_loop``: all of the problem's (with the poses as
+    given, the handed closed form's)."""
     memo = _MEMO.get()
     if memo is None:
         return _solve(loops, n_cameras)
     key = ("solve", inverted, tuple((d, i) for d, i, _, _ in loops))
     if key not in memo:
-        memo[key] = _solve(loops, n_cameras)
+        closed = memo.get("closed") if every_loop and not inverted else None
+        memo[key] = _solve(loops, n_cameras, closed)
     return memo[key]
 
 
@@ -145,7 +152,7 @@ def loop_errors(problem: Problem, inverted: bool = False, order: dict | None = N
 def _loop_errors(problem: Problem, inverted: bool, order: dict | None):
     loops = _loops(problem, inverted, order)
     solved = (_solve(loops, len(problem.cameras)) if order else
-              _solved(loops, len(problem.cameras), inverted))
+              _solved(loops, len(problem.cameras), inverted, every_loop=True))
     if solved is None:
         return None
     X, Zs = solved
@@ -210,7 +217,7 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
     """
     bad, _, _ = _outliers(problem, inverted)
     loops = [lp for lp in _loops(problem, inverted) if (lp[0], lp[1]) not in bad]
-    solved = _solved(loops, len(problem.cameras), inverted)
+    solved = _solved(loops, len(problem.cameras), inverted, every_loop=not bad)
     if solved is None:
         return None
     _, Zs = solved
@@ -341,7 +348,6 @@ def square_aspect(problem: Problem) -> Finding | None:
     height = getattr(board, "square_height", None)
     if height is None or abs(height / board.square - 1) < 1e-6:
         return None
-    from ..model.targets import Chessboard
 
     square = Chessboard(board.rows, board.cols, board.square)
     results = {}
@@ -459,9 +465,11 @@ def board_ambiguity(problem: Problem) -> Finding | None:
 
 # -- entry points ------------------------------------------------------------------------
 
-def check_detected(problem: Problem) -> list[Finding]:
-    """Every check that needs board poses, on a problem after detection."""
-    token = _MEMO.set({})
+def check_detected(problem: Problem, closed_form: ClosedForm | None = None) -> list[Finding]:
+    """Every check that needs board poses, on a problem after detection; ``closed_form``:
+    the closed-form solve of its loops (:func:`~rwhe_graph.graph.measurements.loops_of`),
+    when the caller made it."""
+    token = _MEMO.set({"closed": closed_form})
     try:
         findings = [pose_direction(problem), image_order(problem)]
         inverted = findings[0] is not None and findings[0].level == PROBLEM
@@ -473,10 +481,10 @@ def check_detected(problem: Problem) -> list[Finding]:
     return [f for f in findings if f is not None]
 
 
-def preflight(problem: Problem) -> list[str]:
+def preflight(problem: Problem, closed_form: ClosedForm | None = None) -> list[str]:
     """What ``calibrate`` runs before solving: raises CalibrationError on a definite
     problem (one line, with the fix) and returns the likely ones as warnings."""
-    findings = check_detected(problem)
+    findings = check_detected(problem, closed_form)
     for f in findings:
         if f.level == PROBLEM:
             raise CalibrationError(f"{problem.source}: {f.check}: {f.evidence}; fix: {f.fix}"
@@ -489,8 +497,6 @@ def check(problem: Problem, distortion: str = "k1k2p1p2", jobs: int | None = Non
     """Every check on a problem (detection first where there are images), for
     ``rwhe check``.  Findings that stop the rest (mixed image sizes, a board found
     nowhere) come back as one problem."""
-    from ..vision.detect import detect, needs_detection
-
     if needs_detection(problem):
         try:
             problem, _ = detect(problem, distortion=distortion, jobs=jobs, progress=progress)

@@ -17,12 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..graph.builders import Loop
 from ..errors import CalibrationError
-from ..model.geometry import (average_poses, invert, make_pose, project_to_so3,
-                              quaternion_to_rotation, rotation_to_quaternion)
+from ..graph.builders import Loop
+from ..model.geometry import (
+    average_poses,
+    invert,
+    make_pose,
+    project_to_so3,
+    quaternion_to_rotation,
+    rotation_to_quaternion,
+)
 from .translations import solve_translations
-
 
 # -- quaternion algebra (w, x, y, z) --------------------------------------------
 
@@ -44,22 +49,6 @@ def quat_mul(p, q):
 
 def quat_conj(q):
     return q * np.array([1.0, -1, -1, -1])
-
-
-def _null_vector(M: np.ndarray) -> np.ndarray:
-    """The right singular vector of the least singular value (a thin SVD: memory linear in
-    the rows)."""
-    return np.linalg.svd(M, full_matrices=False)[2][-1]
-
-
-def _quat_mul_many(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Row-wise products p_k * q_k of (m, 4) quaternions."""
-    pw, px, py, pz = p.T
-    qw, qx, qy, qz = q.T
-    return np.column_stack([pw * qw - px * qx - py * qy - pz * qz,
-                            pw * qx + px * qw + py * qz - pz * qy,
-                            pw * qy - px * qz + py * qw + pz * qx,
-                            pw * qz + px * qy - py * qx + pz * qw])
 
 
 def _quat_left_many(p: np.ndarray) -> np.ndarray:

@@ -7,8 +7,11 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
-from ..errors import CalibrationError
+from factors.reprojection import intrinsics_vector
+from factors.reprojection_batch import CHUNK_CORNERS, ImageBlocks, ImageStack, image_blocks
 
+from ..errors import CalibrationError
+from ..graph.builders import calibration_of
 
 #: The c1 / c2 residual is the top 3x4 block of the loop error, row-major: these rows are
 #: its translation, the other nine its rotation (unitless); geodesic: [rot, trans].
@@ -229,10 +232,6 @@ class ViewBlocks:
 
 def view_blocks(problem, camera: str) -> ViewBlocks:
     """:class:`ViewBlocks` of ``camera`` in ``problem``, from one vectorised pass."""
-    from factors.reprojection import intrinsics_vector
-    from factors.reprojection_batch import CHUNK_CORNERS, ImageBlocks, ImageStack, image_blocks
-
-    from ..graph.builders import calibration_of
 
     cam = problem.camera(camera)
     cal, k3 = calibration_of(cam.K, cam.dist)

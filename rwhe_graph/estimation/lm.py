@@ -139,69 +139,77 @@ def _python_levenberg_marquardt(graph, initial, params, on_iteration, error_of,
     if params.getDiagonalDamping() or not params.getUseFixedLambdaFactor():
         raise ValueError("python_loop supports gtsam's default damping only")
     t0 = time.perf_counter()
-    values = gtsam.Values(initial)
-    if system is None:
-        ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
-        zero = values.zeroVectors()
-        dims = [(key, zero.at(key).size) for key in values.keys()]
-
-        def linearize(at):
-            return _Eliminated(graph, at, ordering, dims, zero)
-    else:
-        linearize = system.linearize
-    error = error_of(values)
-    lam, factor = params.getlambdaInitial(), params.getlambdaFactor()
-    upper, lower = params.getlambdaUpperBound(), params.getlambdaLowerBound()
-    rel_tol, abs_tol, err_tol = (params.getRelativeErrorTol(), params.getAbsoluteErrorTol(),
-                                 params.getErrorTol())
-    first_error = error
-    iterations = 0
+    lm = _PythonLM(graph, initial, params, error_of, system)
+    first_error = lm.error
     if on_iteration:
-        on_iteration(0, values, error)
-    if error <= err_tol or params.getMaxIterations() == 0:
-        return SolveReport(values, 0, error, error, time.perf_counter() - t0)
+        on_iteration(0, lm.values, lm.error)
+    if lm.error <= params.getErrorTol() or params.getMaxIterations() == 0:
+        return SolveReport(lm.values, 0, lm.error, lm.error, time.perf_counter() - t0)
     while True:
-        before = error
-        linear = linearize(values)
-        old_linear = linear.error0
-        while True:  # tryLambda until it returns true
-            success, stop = False, False
-            try:
-                delta, linear_change = linear.solve(lam)
-                solved = True
-            except (RuntimeError, np.linalg.LinAlgError):
-                solved = False
-            if solved:
-                if linear_change >= 0:
-                    new_values = values.retract(delta)
-                    new_error = error_of(new_values)
-                    change = error - new_error
-                    if linear_change > np.finfo(float).eps * old_linear:
-                        fidelity = change / linear_change
-                        success = fidelity > MIN_MODEL_FIDELITY
-                    if abs(change) < rel_tol * error:
-                        stop = True
-            if success:
-                values, error = new_values, new_error
-                lam = max(lower, lam / factor)
-                iterations += 1
-                break
-            if stop:
-                break
-            lam *= factor
-            if lam >= upper:
-                break
+        before = lm.error
+        lm.iterate()
         if on_iteration:
-            on_iteration(iterations, values, error)
-        if not (iterations < params.getMaxIterations() and np.isfinite(before)) or \
-                _converged(rel_tol, abs_tol, err_tol, before, error):
+            on_iteration(lm.iterations, lm.values, lm.error)
+        if not (lm.iterations < params.getMaxIterations() and np.isfinite(before)) or \
+                gtsam.checkConvergence(params, before, lm.error):
             break
-    return SolveReport(values, iterations, first_error, error, time.perf_counter() - t0)
+    return SolveReport(lm.values, lm.iterations, first_error, lm.error,
+                       time.perf_counter() - t0)
 
 
-def _converged(rel_tol, abs_tol, err_tol, before, after) -> bool:
-    """gtsam's checkConvergence."""
-    if after <= err_tol:
-        return True
-    decrease = before - after
-    return decrease / before <= rel_tol or decrease <= abs_tol
+class _PythonLM:
+    """The state of gtsam's LM (values, error, lambda) and its two steps, named as in
+    gtsam's LevenbergMarquardtOptimizer: ``iterate`` linearises once and calls
+    ``try_lambda`` until a step is taken or lambda runs out."""
+
+    def __init__(self, graph, initial, params, error_of, system):
+        self.params, self.error_of = params, error_of
+        self.values = gtsam.Values(initial)
+        if system is None:
+            ordering = gtsam.Ordering.ColamdNonlinearFactorGraph(graph)
+            zero = self.values.zeroVectors()
+            dims = [(key, zero.at(key).size) for key in self.values.keys()]
+
+            def linearize(at):
+                return _Eliminated(graph, at, ordering, dims, zero)
+
+            self.linearize = linearize
+        else:
+            self.linearize = system.linearize
+        self.error = error_of(self.values)
+        self.lam = params.getlambdaInitial()
+        self.iterations = 0
+
+    def iterate(self) -> None:
+        linear = self.linearize(self.values)
+        while not self.try_lambda(linear):
+            pass
+
+    def try_lambda(self, linear) -> bool:
+        """One damped step at the current lambda: taken (lambda falls) if the model
+        predicted the decrease well enough; True when this iteration is over (a step
+        taken, a decrease too small to go on, or lambda at its bound)."""
+        params = self.params
+        success, stop = False, False
+        try:
+            delta, linear_change = linear.solve(self.lam)
+            solved = True
+        except (RuntimeError, np.linalg.LinAlgError):
+            solved = False
+        if solved and linear_change >= 0:
+            new_values = self.values.retract(delta)
+            new_error = self.error_of(new_values)
+            change = self.error - new_error
+            if linear_change > np.finfo(float).eps * linear.error0:
+                success = change / linear_change > MIN_MODEL_FIDELITY
+            if abs(change) < params.getRelativeErrorTol() * self.error:
+                stop = True
+        if success:
+            self.values, self.error = new_values, new_error
+            self.lam = max(params.getlambdaLowerBound(), self.lam / params.getlambdaFactor())
+            self.iterations += 1
+            return True
+        if stop:
+            return True
+        self.lam *= params.getlambdaFactor()
+        return self.lam >= params.getlambdaUpperBound()

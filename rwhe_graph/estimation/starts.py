@@ -3,21 +3,19 @@
 ``identity`` is the paper's start (Sect. 2.1); ``closed-form`` runs Shah's Kronecker
 method (OpenCV's ``calibrateRobotWorldHandEye`` algorithm, in numpy:
 :func:`shah_closed_form`) on the camera with the most stops, then each Z_d for that X.
+A :class:`ClosedForm` is that solve, made once: calibrate() hands it to the convention
+checks, which test the loops with it, and then starts from it.
 """
 
 from __future__ import annotations
 
-import hashlib
-from contextlib import contextmanager
-from contextvars import ContextVar
-
 import cv2
 import numpy as np
 
-from . import baselines
 from ..errors import CalibrationError
-from ..model.geometry import average_poses, invert, make_pose
 from ..graph.measurements import busiest_camera, loops_per_camera
+from ..model.geometry import average_poses, invert, make_pose
+from . import baselines
 
 STARTS = ("closed-form", "identity")
 
@@ -33,16 +31,13 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
     A = np.asarray(camera_T_worlds, dtype=np.float64)
     B = np.asarray(hand_T_bases, dtype=np.float64)
 
-    def solve():
-        # OpenCV wants (3, 1) translations; 1-D ones trip a gemm assertion.
-        r_a = [np.ascontiguousarray(a[:3, :3]) for a in A]
-        t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in A]
-        r_b = [np.ascontiguousarray(b[:3, :3]) for b in B]
-        t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in B]
-        r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
-        return make_pose(r_x, t_x), make_pose(r_z, t_z)
-
-    return _remembered(A, B, str(int(method)), solve)
+    # OpenCV wants (3, 1) translations; 1-D ones trip a gemm assertion.
+    r_a = [np.ascontiguousarray(a[:3, :3]) for a in A]
+    t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in A]
+    r_b = [np.ascontiguousarray(b[:3, :3]) for b in B]
+    t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in B]
+    r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
+    return make_pose(r_x, t_x), make_pose(r_z, t_z)
 
 
 def shah_closed_form(camera_T_worlds, hand_T_bases):
@@ -56,46 +51,37 @@ def shah_closed_form(camera_T_worlds, hand_T_bases):
     check_motions refuses such data first."""
     A = np.asarray(camera_T_worlds, dtype=np.float64)
     B = np.asarray(hand_T_bases, dtype=np.float64)
-
-    def solve():
-        try:
-            return baselines.shah(A, B)
-        except (CalibrationError, np.linalg.LinAlgError):
-            return opencv_robot_world_hand_eye(A, B)
-
-    return _remembered(A, B, "shah", solve)
-
-
-def _remembered(A: np.ndarray, B: np.ndarray, tag: str, solve):
-    """``solve()``, answered once per inputs (byte for byte) and ``tag`` inside
-    :func:`remembered_closed_forms`."""
-    memo = _REMEMBERED.get()
-    if memo is None:
-        return solve()
-    key = hashlib.blake2b(A.tobytes() + B.tobytes() + str(A.shape + B.shape).encode()
-                          + tag.encode(), digest_size=20).digest()
-    if key not in memo:
-        X, Z = solve()
-        memo[key] = (X.copy(), Z.copy())
-    return memo[key][0].copy(), memo[key][1].copy()
-
-
-#: Inside :func:`remembered_closed_forms`: {digest of the inputs: (X, Z)}.
-_REMEMBERED: ContextVar[dict | None] = ContextVar("closed_forms", default=None)
-
-
-@contextmanager
-def remembered_closed_forms():
-    """Within the block, the closed forms answer the same inputs (byte for byte) once:
-    calibrate() asks for the same solve in its preflight and for its start."""
-    token = _REMEMBERED.set({})
     try:
-        yield
-    finally:
-        _REMEMBERED.reset(token)
+        return baselines.shah(A, B)
+    except (CalibrationError, np.linalg.LinAlgError):
+        return opencv_robot_world_hand_eye(A, B)
 
 
-def closed_form_start(loops_per_camera):
+class ClosedForm:
+    """Shah's closed form on the camera with the most stops, solved when first asked.
+
+    calibrate() makes one from the loops and hands it to the convention checks (their
+    loop test with the poses as given) and to :func:`starting_point`, so the solve runs
+    once, where the first of them needs it (its errors are raised there).
+    """
+
+    def __init__(self, per_camera):
+        self.per_camera = per_camera
+        self.busiest = busiest_camera(per_camera)
+        self._solved = None
+
+    @classmethod
+    def of(cls, loops, n_cameras: int) -> ClosedForm:
+        return cls(loops_per_camera(loops, n_cameras))
+
+    def solve(self) -> tuple[np.ndarray, np.ndarray]:
+        """(X, Z of the busiest camera), (4, 4) each, the paper's symbols."""
+        if self._solved is None:
+            self._solved = shah_closed_form(*self.per_camera[self.busiest])
+        return self._solved[0].copy(), self._solved[1].copy()
+
+
+def closed_form_start(loops_per_camera, closed: ClosedForm | None = None):
     """Shah's closed form (:func:`shah_closed_form`) on the camera with the most stops
     gives X; each Z_d is then the least-squares hand-eye for that X.
 
@@ -103,12 +89,13 @@ def closed_form_start(loops_per_camera):
     ----------
     loops_per_camera : [(As, Bs)] per camera - the paper's A_i and B_i, (4, 4) each
         (:func:`~rwhe_graph.graph.measurements.loops_per_camera`), dataset units
+    closed : that closed form, when it is already made (of these loops)
 
     Returns
     -------
     (X (4, 4), [Z_d (4, 4) per camera]) in the paper's symbols
     """
-    X, _ = shah_closed_form(*loops_per_camera[busiest_camera(loops_per_camera)])
+    X, _ = (closed or ClosedForm(loops_per_camera)).solve()
     # Every Z from the same X keeps the start consistent across cameras.
     return X, [hand_eye_given_world(X, a, b) for a, b in loops_per_camera]
 
@@ -123,10 +110,13 @@ def identity_start(n_cameras: int):
     return np.eye(4), [np.eye(4) for _ in range(n_cameras)]
 
 
-def starting_point(loops, n_cameras: int, start: str):
-    """(X, [Z_d]) to iterate from: ``"closed-form"`` or ``"identity"``."""
+def starting_point(loops, n_cameras: int, start: str, closed: ClosedForm | None = None):
+    """(X, [Z_d]) to iterate from: ``"closed-form"`` (``closed``: its solve, when made)
+    or ``"identity"``."""
     if start == "identity":
         return identity_start(n_cameras)
     if start == "closed-form":
-        return closed_form_start(loops_per_camera(loops, n_cameras))
+        per_camera = closed.per_camera if closed is not None else \
+            loops_per_camera(loops, n_cameras)
+        return closed_form_start(per_camera, closed)
     raise CalibrationError(f"unknown start {start!r}; use one of {STARTS}")

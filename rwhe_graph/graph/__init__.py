@@ -7,10 +7,21 @@ measurements (:class:`Loop`, :class:`ImageCorners`, and :func:`loops_of`,
 :mod:`rwhe_graph.vision`; the factors themselves in the ``factors`` package.
 """
 
-from .builders import (ImageCorners, Loop, add_intrinsics, add_joint_reprojection_factors,
-                       add_loop_factors, add_reprojection_factors, add_robot_priors,
-                       add_rotation_factors, calibration_of, camera_weights, loop_noise,
-                       loop_noise_models, pose_values)
+from .builders import (
+                       ImageCorners,
+                       Loop,
+                       add_intrinsics,
+                       add_joint_reprojection_factors,
+                       add_loop_factors,
+                       add_reprojection_factors,
+                       add_robot_priors,
+                       add_rotation_factors,
+                       calibration_of,
+                       camera_weights,
+                       loop_noise,
+                       loop_noise_models,
+                       pose_values,
+)
 from .keys import KEYS, Keys
 from .measurements import corner_images, loops_of, loops_per_camera
 

@@ -6,8 +6,8 @@ larger graph beside variables of yours.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from gtsam.symbol_shorthand import H, K, X, Z
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .builders import ImageCorners, Loop
 from ..errors import CalibrationError
 from ..model.problem import MIN_STOPS, Problem
+from .builders import ImageCorners, Loop
 
 
 def robot_poses(problem: Problem) -> list[np.ndarray]:

@@ -22,9 +22,9 @@ import zlib
 import cv2
 import numpy as np
 
+from ..errors import CalibrationError
 from ..model import limits
 from ..model.checks import shown
-from ..errors import CalibrationError
 from .inputs import read_bytes
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -21,9 +21,9 @@ import os
 import stat
 from pathlib import Path
 
+from ..errors import CalibrationError
 from ..model import limits
 from ..model.checks import shown
-from ..errors import CalibrationError
 
 _ALLOW_OUTSIDE: contextvars.ContextVar[bool] = contextvars.ContextVar("allow_outside",
                                                                       default=False)

@@ -33,8 +33,8 @@ import stat
 import threading
 from pathlib import Path
 
-from ..model.checks import shown
 from ..errors import CalibrationError
+from ..model.checks import shown
 from .inputs import file_kind
 from .signals import SIGNALS, deferred_signals, on_signal
 

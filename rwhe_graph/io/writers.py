@@ -52,11 +52,6 @@ def json_text(data) -> str:
     return json.dumps(data, indent=1, default=_json_default) + "\n"
 
 
-def write_csv_atomic(path: str | os.PathLike, rows: list[dict], fields: list[str]) -> None:
-    """Rows (dicts) as CSV with these columns, written atomically; other keys are left out."""
-    write_text_atomic(Path(path), csv_text(rows, fields))
-
-
 def make_public(path) -> None:
     """mkstemp makes 0600 files; give the result the mode a plain open() would."""
     umask = os.umask(0)

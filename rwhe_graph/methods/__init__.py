@@ -8,12 +8,17 @@ the benchmarks read this registry.  To add a method: write a module here with a
 from __future__ import annotations
 
 from . import comparison, joint, loops, reprojection, separable
-from .base import Method, MethodInput, Option, Solution
+from .base import COMMON_OPTIONS, Method, MethodInput, Option, Solution
 
 _MODULES = (loops, separable, reprojection, joint, comparison)
 
 #: name -> Method, in the order the CLI and tables list them.
 METHODS: dict[str, Method] = {m.name: m for module in _MODULES for m in module.METHODS}
+
+
+def method_options(method: str, options: dict) -> dict:
+    """The method's own options, defaults filled in and each checked; unknown ones refused."""
+    return METHODS[method].checked_options(options)
 
 
 def method_names(**where) -> list[str]:
@@ -22,4 +27,5 @@ def method_names(**where) -> list[str]:
             if all(getattr(m, k) == v for k, v in where.items())]
 
 
-__all__ = ["METHODS", "Method", "MethodInput", "Option", "Solution", "method_names"]
+__all__ = ["COMMON_OPTIONS", "METHODS", "Method", "MethodInput", "Option", "Solution",
+           "method_names", "method_options"]

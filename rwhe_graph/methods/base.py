@@ -1,24 +1,30 @@
 """What a method is: a registry entry (name, help, family, options) and a solve function.
 
-A method's ``solve(MethodInput) -> Solution`` builds its graph with :mod:`..builders`,
-runs a solver from :mod:`..solvers` and, when asked, :mod:`..covariance`.  It sees
-the problem after detection, the loops, a start, and its own options.
+A method's ``solve(MethodInput) -> Solution`` builds its graph with
+:mod:`rwhe_graph.graph`, runs a solver from :mod:`rwhe_graph.estimation.lm` and, when
+asked, :mod:`rwhe_graph.estimation.covariance`.  It sees the problem after detection, the
+loops, a start, and its own options.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
-from collections.abc import Callable
 
 import gtsam
 import numpy as np
 
-from ..graph.builders import ImageCorners, Loop, camera_weights
 from ..errors import CalibrationError
+from ..estimation.estimates import Covariance, NoiseLevels, Outliers
+from ..graph.builders import ImageCorners, Loop, camera_weights
 from ..graph.measurements import corner_images
 from ..model.problem import Problem
+
+#: Options every method takes: calibrate()'s own keywords (the method's are in its entry).
+COMMON_OPTIONS = ("start", "weights", "distortion", "record_history", "covariance", "checks",
+                  "jobs", "progress")
 
 
 @dataclass(frozen=True)
@@ -91,6 +97,16 @@ class Method:
     intrinsics_sensitivity: Callable[[MethodInput, Solution], list[np.ndarray]] | None = None
     board_pose_sensitivity: Callable[[MethodInput, Solution], list[np.ndarray]] | None = None
 
+    def checked_options(self, options: dict) -> dict:
+        """Its own options, defaults filled in and each checked; unknown ones refused."""
+        known = {o.name: o for o in self.options}
+        unknown = sorted(set(options) - set(known))
+        if unknown:
+            allowed = sorted(known) + list(COMMON_OPTIONS)
+            raise CalibrationError(f"method {self.name} has no option {', '.join(unknown)}; it"
+                                   f" takes {', '.join(allowed)}")
+        return {name: o.checked(options.get(name, o.default)) for name, o in known.items()}
+
 
 @dataclass(frozen=True)
 class MethodInput:
@@ -149,10 +165,10 @@ class Solution:
     Zs : list of (4, 4) arrays - the paper's Z_d per camera (frames: ``problem.mount.Z``)
     stages : {stage name: seconds} - graph building plus solving, per stage
     iterations, initial_error, final_error : the last stage's optimiser figures
-    covariance : ``{"variance_scale", "blocks": [(6, 6) of X, of each Z_d]}`` or None
+    covariance : Covariance of X and each Z_d, or None
     history : [(iteration, X, [Z_d], error)] of the last stage, when recorded
     calibrations : refined gtsam calibrations per camera (rp2), or None
-    noise : the noise levels the solution was weighted with (joint), as a document
+    noise : the noise levels the solution was weighted with (joint)
     outliers : the stops and images that did not fit, with the evidence (joint)
     """
 
@@ -162,12 +178,12 @@ class Solution:
     iterations: int = 0
     initial_error: float = float("nan")
     final_error: float = float("nan")
-    covariance: dict | None = None
+    covariance: Covariance | None = None
     history: list = field(default_factory=list)
     calibrations: list | None = None
     values: gtsam.Values | None = None
-    noise: dict | None = None
-    outliers: dict | None = None
+    noise: NoiseLevels | None = None
+    outliers: Outliers | None = None
     #: {stop: B_i} the method estimated (joint: the robot poses are variables)
     robot_poses: dict | None = None
     #: what the method itself found worth telling the user

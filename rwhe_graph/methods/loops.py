@@ -7,12 +7,15 @@ import time
 import gtsam
 import numpy as np
 
-from ..graph.builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
-from ..estimation.covariance import LOOP_ROWS, pose_covariances
+from factors.loop_batch import STACKED, by_board_poses
+
 from ..errors import CalibrationError
+from ..estimation.covariance import LOOP_ROWS, pose_covariances
+from ..estimation.estimates import Covariance
+from ..estimation.lm import levenberg_marquardt
+from ..graph.builders import GEODESIC_SIGMAS, add_loop_factors, loop_noise_models, pose_values
 from ..graph.keys import KEYS
 from ..model.limits import ROTATION_SIGMA_DEG, TRANSLATION_SIGMA
-from ..estimation.lm import levenberg_marquardt
 from .base import Method, MethodInput, Option, Solution
 
 
@@ -43,8 +46,9 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
     values = report.values
     want_cov = inp.covariance if covariance is None else covariance
     per_factor = 6 if kind == "geodesic" else 12
-    cov = pose_covariances(graph, values, keys, per_factor * len(inp.loops),
-                           groups=LOOP_ROWS[kind]) if want_cov else None
+    cov = Covariance.from_document(pose_covariances(
+        graph, values, keys, per_factor * len(inp.loops), groups=LOOP_ROWS[kind])) \
+        if want_cov else None
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={kind: elapsed}, iterations=report.iterations,
@@ -58,8 +62,6 @@ def board_pose_sensitivity(kind: str):
     J_t^T W (dr/dA_i) dA_i (Gauss-Newton, as the re-solves are to first order), with
     dr/dA_i the top 3x4 of G_k A_i X (c1) or G_k A_i (c2), and -dLog(r_i) Ad((Z B_i)^-1)
     for geodesic's r_i = Log((A_i X)^-1 Z B_i)."""
-    from factors.loop_batch import STACKED, by_board_poses
-
     residuals = STACKED[kind]
     rows = 6 if kind == "geodesic" else 12
 

@@ -8,12 +8,22 @@ import time
 import gtsam
 import numpy as np
 
-from ..graph.builders import (add_intrinsics, add_reprojection_factors, add_skew_priors,
-                              calibration_of, pose_values, reprojection_row_stops)
+from factors.reprojection import intrinsics_vector
+from factors.reprojection_batch import ImageStack, stack_normal_equations
+
 from ..estimation.covariance import pose_covariances
+from ..estimation.estimates import Covariance
+from ..estimation.lm import levenberg_marquardt
+from ..graph.builders import (
+    add_intrinsics,
+    add_reprojection_factors,
+    add_skew_priors,
+    calibration_of,
+    pose_values,
+    reprojection_row_stops,
+)
 from ..graph.keys import KEYS
 from ..graph.measurements import require_stops
-from ..estimation.lm import levenberg_marquardt
 from .base import Method, MethodInput, Solution
 from .loops import history_recorder, solve_loops
 
@@ -52,9 +62,10 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
         rows = build(reduced=False)
         if refine_intrinsics:
             add_skew_priors(rows, calibrations)
-        cov = pose_covariances(rows, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
-                               sum(2 * len(im.corners) for im in inp.images), len(extra),
-                               clusters=reprojection_row_stops(inp.images, per_camera=True))
+        cov = Covariance.from_document(pose_covariances(
+            rows, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
+            sum(2 * len(im.corners) for im in inp.images), len(extra),
+            clusters=reprojection_row_stops(inp.images, per_camera=True)))
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={"rp2" if refine_intrinsics else "rp1": elapsed},
@@ -71,9 +82,6 @@ def intrinsics_sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndar
     J_t^T J_k dk (Gauss-Newton's normal equations with K a variable, as rp2 builds them,
     at rp1's answer): first order, as the carry's re-solves are.
     """
-    from factors.reprojection import intrinsics_vector
-    from factors.reprojection_batch import ImageStack, stack_normal_equations
-
     n = inp.n_cameras
     dim = 6 * (1 + n)
     information, cross = np.zeros((dim, dim)), [np.zeros((dim, 9)) for _ in range(n)]

@@ -8,12 +8,14 @@ import time
 import gtsam
 import numpy as np
 
-from ..graph.builders import add_rotation_factors, loop_row_stops, rotation_values
+from ..errors import UnobservableError
 from ..estimation.covariance import larger, left_out_scores
-from ..model.geometry import make_pose
-from ..graph.keys import KEYS
+from ..estimation.estimates import Covariance
 from ..estimation.lm import levenberg_marquardt
 from ..estimation.translations import poses_of, solve_translations, translation_system
+from ..graph.builders import add_rotation_factors, loop_row_stops, rotation_values
+from ..graph.keys import KEYS
+from ..model.geometry import make_pose
 from .base import Method, MethodInput, Solution
 from .loops import history_recorder
 
@@ -37,8 +39,8 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     camera_R_hands = [report.values.atRot3(KEYS.z(d)).matrix() for d in range(n)]
     X, Zs = solve_translations(kind, inp.loops, n, world_R_base, camera_R_hands, weights)
     elapsed = time.perf_counter() - t0
-    cov = separable_covariance(kind, inp, graph, report.values, weights) \
-        if inp.covariance else None
+    cov = Covariance.from_document(separable_covariance(kind, inp, graph, report.values,
+                                                        weights)) if inp.covariance else None
     return Solution(X, Zs, stages={f"{kind}-separable": elapsed}, iterations=report.iterations,
                     initial_error=report.initial_error, final_error=report.final_error,
                     covariance=cov, history=history)
@@ -129,8 +131,6 @@ def _stop_sandwich(rotation, translation, G) -> np.ndarray:
 
 
 def _inverse(matrix, what):
-    from ..errors import UnobservableError
-
     scale = 1.0 / np.sqrt(np.maximum(np.diag(matrix), 1e-300))
     scaled = matrix * np.outer(scale, scale)
     eigvals, eigvecs = np.linalg.eigh((scaled + scaled.T) / 2)

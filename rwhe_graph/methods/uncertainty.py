@@ -20,12 +20,13 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from ..graph.builders import calibration_of
-from ..estimation.covariance import FREE_INTRINSICS, intrinsics_covariance, view_blocks
-from ..vision.detect import solve_pnp
 from ..errors import CalibrationError
+from ..estimation.covariance import FREE_INTRINSICS, intrinsics_covariance, view_blocks
+from ..graph.builders import calibration_of
 from ..graph.measurements import loops_of
 from ..model.problem import Camera
+from ..vision.detect import solve_pnp
+from .base import MethodInput
 
 #: Directions of the intrinsics' correlation matrix whose eigenvalue is below this share
 #: of the largest are left out (combinations the data pin down; PnP noise would dominate
@@ -116,8 +117,6 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
     """The covariance blocks of X and each Z_d with calibrateCamera's intrinsics
     uncertainty added (cameras whose intrinsics came from the dataset are exact), and
     warnings for directions that could not be carried."""
-    from .base import MethodInput
-
     problem = inp.problem
     base = [solution.X] + list(solution.Zs)
     n = 6 * len(base)
@@ -174,5 +173,5 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
                     " their uncertainty into X and Z (moving them by 1% of a sigma already"
                     " leaves no valid solution); the sigmas hold them exact - add views with"
                     " the board tilted and in the image corners, or use the joint method")
-    blocks = solution.covariance["blocks"]
+    blocks = solution.covariance.ordered()
     return [b + extra[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k, b in enumerate(blocks)], warnings

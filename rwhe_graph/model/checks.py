@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import limits
 from ..errors import CalibrationError
+from . import limits
+from .geometry import rotation_problem
 
 
 class Where:
@@ -188,8 +189,6 @@ def _entry_kind(arr: np.ndarray) -> str:
 
 def rigid(value, where, what: str = "a 4x4 pose") -> np.ndarray:
     """A 4x4 rigid transform (rotation to 1e-4, translation bounded), as given."""
-    from .geometry import rotation_problem
-
     matrix = array(value, where, (4, 4), what)
     if np.abs(matrix[:3, :3]).max() > 1.0 + limits.ROTATION_TOLERANCE:
         fail(where, f"rotation part has an entry of {np.abs(matrix[:3, :3]).max():.3g}; a"

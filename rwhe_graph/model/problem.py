@@ -20,10 +20,11 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ..errors import CalibrationError
 from . import checks, limits
 from .checks import shown
-from ..errors import CalibrationError
-from .frames import EYE_IN_HAND, Mount, mount as mount_named
+from .frames import EYE_IN_HAND, Mount
+from .frames import mount as mount_named
 from .geometry import ROTATION_TOLERANCE, orthonormalize, rotation_problem
 from .targets import Chessboard, Target
 

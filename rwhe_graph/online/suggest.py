@@ -22,15 +22,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from factors.reprojection import intrinsics_vector, reprojection_residual
 
-from ..estimation.covariance import FREE_INTRINSICS
-from ..errors import CalibrationError
-from ..model.frames import Mount
-from ..model.geometry import invert, make_pose
 from ..diagnostics.metrics import project
+from ..errors import CalibrationError
+from ..estimation.covariance import FREE_INTRINSICS
+from ..graph.builders import calibration_of
+from ..graph.measurements import corner_images, require_stops
+from ..methods import METHODS
+from ..methods.joint import solve_batch
+from ..model import checks
+from ..model.frames import Mount
+from ..model.geometry import invert, make_pose, orthonormalize, rotation_problem
 from ..model.problem import Camera, Problem
 from ..model.targets import Target
 
@@ -80,7 +86,7 @@ class CalibrationState:
 
     def covariance(self, information: np.ndarray | None = None) -> np.ndarray:
         """(6 (1 + n), 6 (1 + n)) covariance of X and the Z_d, intrinsics marginalised."""
-        return _inverse(self.information if information is None else information)[
+        return inverse(self.information if information is None else information)[
             :self.pose_dims, :self.pose_dims]
 
     def sigma(self, information: np.ndarray | None = None) -> dict[str, list[float]]:
@@ -90,7 +96,7 @@ class CalibrationState:
         return {name: s[6 * k:6 * k + 6].tolist() for k, name in enumerate(names)}
 
 
-def _inverse(information: np.ndarray) -> np.ndarray:
+def inverse(information: np.ndarray) -> np.ndarray:
     scale = 1.0 / np.sqrt(np.maximum(np.diag(information), 1e-300))
     scaled = information * np.outer(scale, scale)
     try:
@@ -159,8 +165,6 @@ def _inside(board_points: np.ndarray, camera: Camera, camera_T_board: np.ndarray
 def _stop_information(state: CalibrationState, B: np.ndarray, views) -> np.ndarray:
     """(g, g) information one stop adds: its views [(d, (k, 3) points, (k, 2) pixels)]
     and its robot prior at B (the paper's), the stop's pose eliminated."""
-    from ..graph.builders import calibration_of
-
     n = state.n_cameras
     g = state.information.shape[0]
     A = np.zeros((g, g))
@@ -295,26 +299,17 @@ def state_of(problem: Problem, **options) -> CalibrationState:
     information with the stops' poses eliminated.  When too few stops leave the robot's
     noise unobservable the joint method solves as rp2 / rp1; the ranking then assumes the
     joint method's starting robot noise (0.05 / sqrt(3) deg, 0.02 board squares)."""
-    from ..pipeline import method_options
-    from ..estimation.starts import starting_point
-    from ..graph.measurements import corner_images, loops_of, require_stops
-    from ..methods import METHODS, MethodInput
-
     require_stops(problem, corners=True)
-    own = method_options("joint", options)
-    loops = loops_of(problem)
-    start = starting_point(loops, len(problem.cameras), "closed-form")
-    solution = METHODS["joint"].solve(MethodInput(problem, loops, start, False, own,
-                                                  covariance=False))
+    own = METHODS["joint"].checked_options(options)
+    solution = solve_batch(problem, **own)
     cameras = list(problem.cameras)
     if solution.calibrations is not None:
         cameras = [Camera(c.name, c.image_size, cal.K(),
                           np.r_[cal.k(), c.dist[4:] if c.dist is not None else []], "refined")
                    for c, cal in zip(cameras, solution.calibrations)]
     if solution.noise is not None:
-        pixel = list(solution.noise["pixel_px"])
-        rotation = np.radians(solution.noise["robot_rotation_deg"])
-        translation = solution.noise["robot_translation"]
+        pixel = list(solution.noise.pixel)
+        rotation, translation = solution.noise.robot_rotation, solution.noise.robot_translation
     else:
         pixel = [0.5] * len(cameras)
         rotation, translation = np.radians(0.05) / np.sqrt(3), 0.02 * problem.board.scale
@@ -370,17 +365,12 @@ def sample_candidates(state: CalibrationState, problem: Problem, count: int,
 
 
 def _rotation(rotation_vector: np.ndarray) -> np.ndarray:
-    import cv2
-
     return cv2.Rodrigues(np.asarray(rotation_vector, float).reshape(3, 1))[0]
 
 
 def read_candidates(document, where: str = "candidates") -> list[np.ndarray]:
     """hand_T_base (4, 4) per candidate from ``{"hand_T_base": [4x4, ...]}`` or
     ``{"base_T_hand": [...]}`` (a parsed JSON document)."""
-    from ..model import checks
-    from ..model.geometry import orthonormalize, rotation_problem
-
     entry = checks.obj(document, where)
     keys = [k for k in ("hand_T_base", "base_T_hand") if k in entry]
     if len(keys) != 1:

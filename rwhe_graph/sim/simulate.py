@@ -13,15 +13,22 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..model.frames import EYE_IN_HAND, Mount, mount as mount_named, reframe
-from ..model.geometry import (invert, make_pose, quaternion_to_rotation, random_rotation,
-                              rotation_to_quaternion)
+from ..diagnostics.metrics import project
 from ..errors import CalibrationError
 from ..io.readers import load_dataset, native, paper
-from ..diagnostics.metrics import project
-from .render import render as render_texture
+from ..model.frames import EYE_IN_HAND, Mount, reframe
+from ..model.frames import mount as mount_named
+from ..model.geometry import (
+    invert,
+    make_pose,
+    quaternion_to_rotation,
+    random_rotation,
+    rotation_to_quaternion,
+)
 from ..model.problem import Camera, Observation, Problem, Stop
 from ..model.targets import Chessboard, Target
+from ..vision.detect import detect
+from .render import render as render_texture
 
 
 def ground_truth_doc(mount: Mount, X, Zs, cameras=None) -> dict:
@@ -325,8 +332,6 @@ def corner_problem(n_cameras: int = 1, seed: int = 0, n_stops: int = 20,
     the angle about a random axis, deg; translation: std per axis, mm); with ``detected``,
     intrinsics by calibrateCamera and board poses by PnP.  ``config``: other
     :class:`RenderConfig` fields."""
-    from ..vision.detect import detect
-
     cfg = RenderConfig(n_stops=n_stops, n_cameras=n_cameras, render_images=False,
                        corner_noise_px=pixel_noise,
                        robot_rotation_noise_deg=robot_rotation_noise_deg,

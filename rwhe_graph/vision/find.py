@@ -14,11 +14,11 @@ from pathlib import Path
 
 import cv2
 
-from ..io import images
-from ..model.checks import shown
 from ..errors import CalibrationError
+from ..io import images
 from ..io.signals import deferred_signals
 from ..io.workers import default_jobs, worker_context
+from ..model.checks import shown
 from ..model.targets import Detection, Target
 
 #: Below this many images a pool costs more than it saves.

@@ -15,10 +15,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ...model.checks import shown
 from ...errors import CalibrationError
-from ..inputs import reading_policy
+from ...model.checks import shown
 from ...model.problem import Problem
+from ..inputs import reading_policy
 from . import csv_poses, easy_handeye, ground_truth, native, paper, rosbag, rwhe_calib, visp
 from .common import matching
 

@@ -22,13 +22,18 @@ import os
 import re
 from pathlib import Path
 
+import cv2
 import numpy as np
+import yaml
 
-from ...model import checks, limits
-from .. import inputs
-from ...model.checks import Where, shown
 from ...errors import CalibrationError
+from ...model import checks, limits
+from ...model.checks import Where, shown
+from ...model.frames import MOUNTS, Mount
 from ...model.geometry import make_pose, quaternion_to_rotation
+from ...model.targets import Target, target_from_dict
+from .. import inputs
+from ..writers import write_json_atomic
 from .validate import decimal, load_json, spells_number, text_number
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
@@ -94,8 +99,6 @@ class _Refused(Exception):
 def _loader():
     """PyYAML's safe loader, on libyaml when PyYAML has it (a 16 MiB document composed
     by the pure-Python one takes minutes)."""
-    import yaml
-
     return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
@@ -107,8 +110,6 @@ def _check_events(text: str) -> None:
     being expanded by whoever walks the result); an alias to a node that contains it
     (a recursive structure) is refused too.  This pass over libyaml's events costs
     about a second at the bound."""
-    import yaml
-
     values, depth = 0, 0
     open_nodes = []   # (anchor, values before it, deepest level inside it so far)
     sizes = {}        # anchor -> (values, levels) of its node once complete
@@ -160,8 +161,6 @@ def _check_events(text: str) -> None:
 
 def parse_yaml(text: str, where: str):
     """A YAML document (one) from text, with the bounds of :func:`_check_events`."""
-    import yaml
-
     loader = None
     try:
         _check_events(text)
@@ -302,8 +301,6 @@ def pose_from_quaternion(t, q_xyzw, where, factor: float = 1.0) -> np.ndarray:
 def pose_from_thetau(values, where, factor: float = 1.0) -> np.ndarray:
     """(4, 4) pose from ViSP's vpPoseVector [tx ty tz tux tuy tuz] (theta-u = axis-angle,
     radians), its translation multiplied by ``factor`` and bounded."""
-    import cv2
-
     v = checks.array(values, where, (6,), "6 numbers tx ty tz tux tuy tuz")
     t = _translation(v[:3], where, factor)
     if np.abs(v[3:]).max() > limits.MAX_ROTATION_VECTOR:
@@ -338,14 +335,10 @@ def unit_factor(unit, where) -> float:
 # -- rwhe.json and the settings a layout does not hold -------------------------------
 
 def _board(value, where):
-    from ...model.targets import Target, target_from_dict
-
     return value if isinstance(value, Target) else target_from_dict(value, str(where))
 
 
 def _mount(value, where):
-    from ...model.frames import MOUNTS, Mount
-
     return value.name if isinstance(value, Mount) else checks.choice(value, where, tuple(MOUNTS))
 
 
@@ -455,8 +448,6 @@ def board_of(folder: Path, config: Settings, layout: str):
 
 
 def write_settings(folder: Path, problem, extra: dict | None = None) -> None:
-    from ..writers import write_json_atomic
-
     doc = {"board": problem.board.to_dict(), "mount": problem.mount.name,
            "units": problem.units, **(extra or {})}
     write_json_atomic(Path(folder) / SETTINGS_FILE, doc)

@@ -30,17 +30,28 @@ from pathlib import Path
 
 import numpy as np
 
+from ...errors import CalibrationError
 from ...model import checks, limits
 from ...model.checks import shown
-from ...errors import CalibrationError
 from ...model.geometry import invert, rotation_to_quaternion
 from ...model.problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
+from .common import (
+    SETTINGS_FILE,
+    board_of,
+    images_in,
+    line_numbers,
+    lines_of,
+    matrix_pose,
+    pose_from_quaternion,
+    scaled,
+    settings,
+    subfolders,
+    unit_factor,
+    write_settings,
+)
 from .validate import spells_number
-from .common import (SETTINGS_FILE, board_of, images_in, line_numbers, lines_of, matrix_pose,
-                     pose_from_quaternion, scaled, settings, subfolders, unit_factor,
-                     write_settings)
 
 NAME = "csv"
 SETTINGS = True

@@ -31,17 +31,26 @@ import re
 from pathlib import Path
 
 import numpy as np
+import yaml
 
+from ...errors import CalibrationError
 from ...model import checks, limits
 from ...model.checks import Where, shown
-from ...errors import CalibrationError
 from ...model.frames import mount as mount_named
 from ...model.geometry import invert, rotation_to_quaternion
 from ...model.problem import Camera, Observation, Problem, Stop
 from ...model.targets import TagGrid
 from ..writers import write_text_atomic
-from .common import (SETTINGS_FILE, load_yaml, matching, pose_from_quaternion, scaled,
-                     settings, unit_factor)
+from .common import (
+    SETTINGS_FILE,
+    board_of,
+    load_yaml,
+    matching,
+    pose_from_quaternion,
+    scaled,
+    settings,
+    unit_factor,
+)
 
 NAME = "easy_handeye"
 SETTINGS = True
@@ -86,8 +95,6 @@ def _transform(entry, where: Where, factor: float) -> np.ndarray:
 
 
 def read(folder: Path, **given) -> Problem:
-    from .common import board_of
-
     folder = Path(folder)
     config = settings(folder, given)
     files = _files(folder)
@@ -148,7 +155,6 @@ def write(problem: Problem, folder: str | os.PathLike) -> None:
             continue
         robot = invert(problem.mount.robot_pose(stop.hand_T_base))
         samples.append({"robot": transform(robot), "optical": transform(obs.camera_T_world)})
-    import yaml
 
     write_text_atomic(folder / "rwhe.samples", yaml.safe_dump(
         {"parameters": {"eye_on_hand": eye_on_hand}, "samples": samples}, sort_keys=False))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .. import inputs
 from ...model.checks import shown
+from .. import inputs
 from ..writers import write_json_atomic
 from . import validate
 

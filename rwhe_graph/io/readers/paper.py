@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ...model import checks, limits
-from .. import inputs
-from ...model.checks import shown
 from ...errors import CalibrationError
+from ...model import checks, limits
+from ...model.checks import shown
 from ...model.problem import Camera, Observation, Problem, Stop
 from ...model.targets import Chessboard
+from .. import inputs
 from ..writers import write_text_atomic
 from . import ground_truth, validate
 from .common import images_in

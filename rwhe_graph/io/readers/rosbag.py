@@ -39,16 +39,25 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path, PurePath
 
+import cv2
 import numpy as np
 
-from ...model import checks, limits
-from .. import images
-from ...model.checks import Where, shown
 from ...errors import CalibrationError
+from ...model import checks, limits
+from ...model.checks import Where, shown
 from ...model.geometry import invert, rotation_angle_deg
 from ...model.problem import Camera, Observation, Problem, Stop
-from .common import (SETTINGS_FILE, board_of, layout_file, load_yaml, matching, one_line,
-                     pose_from_quaternion, settings)
+from .. import images
+from .common import (
+    SETTINGS_FILE,
+    board_of,
+    layout_file,
+    load_yaml,
+    matching,
+    one_line,
+    pose_from_quaternion,
+    settings,
+)
 
 NAME = "rosbag"
 SETTINGS = True
@@ -326,8 +335,6 @@ class TfBuffer:
 
 def _raw_image(msg, where: str) -> np.ndarray:
     """A sensor_msgs/Image as an OpenCV image (BGR or grey), its size and data checked."""
-    import cv2
-
     encoding = str(msg.encoding).lower()
     if encoding not in ENCODINGS:
         raise CalibrationError(f"{where}: image encoding {shown(msg.encoding)!r} is not"
@@ -356,8 +363,6 @@ def _raw_image(msg, where: str) -> np.ndarray:
 def _image_file(msg, msgtype: str, where: str, base: Path) -> Path:
     """The image of a message written under ``base`` (``.png``, or the compressed file's
     own bytes and suffix once :mod:`..images` has checked they decode)."""
-    import cv2
-
     if msgtype.endswith("CompressedImage"):
         data = np.asarray(msg.data, dtype=np.uint8).tobytes()
         image = images.decode_gray(data, where)

@@ -24,15 +24,25 @@ from pathlib import Path
 
 import numpy as np
 
+from ...errors import CalibrationError
 from ...model import limits
 from ...model.checks import shown
-from ...errors import CalibrationError
 from ...model.geometry import invert
 from ...model.problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
-from .common import (IMAGE_SUFFIXES, SETTINGS_FILE, board_of, images_in, line_numbers,
-                     lines_of, matrix_pose, scaled, settings, write_settings)
+from .common import (
+    IMAGE_SUFFIXES,
+    SETTINGS_FILE,
+    board_of,
+    images_in,
+    line_numbers,
+    lines_of,
+    matrix_pose,
+    scaled,
+    settings,
+    write_settings,
+)
 
 NAME = "rwhe-calib"
 SETTINGS = True

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ...model import checks, limits
-from .. import inputs
-from ...model.checks import Where, shown
 from ...errors import CalibrationError
+from ...model import checks, limits
+from ...model.checks import Where, shown
+from .. import inputs
 
 
 def load_json(path: Path, limit: int = limits.MAX_JSON_BYTES):

@@ -32,21 +32,35 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import cv2
 import numpy as np
 
+from ...errors import CalibrationError
 from ...model import checks, limits
 from ...model.checks import Where, shown
-from ...errors import CalibrationError
 from ...model.geometry import invert
 from ...model.problem import Camera, Observation, Problem, Stop
 from ..writers import write_text_atomic
 from . import ground_truth
-from .common import (IMAGE_SUFFIXES, SETTINGS_FILE, board_of, layout_file, load_yaml, matching,
-                     pose_from_thetau, read_text, scaled, settings, text_number,
-                     write_settings, yaml_number)
+from .common import (
+    IMAGE_SUFFIXES,
+    SETTINGS_FILE,
+    board_of,
+    layout_file,
+    load_yaml,
+    matching,
+    pose_from_thetau,
+    read_text,
+    scaled,
+    settings,
+    text_number,
+    write_settings,
+    yaml_number,
+)
 
 NAME = "visp"
 SETTINGS = True
@@ -113,8 +127,6 @@ def read_pose_vector(path: Path, root: Path | None = None) -> np.ndarray:
 
 
 def write_pose_vector(path: Path, pose_m: np.ndarray) -> None:
-    import cv2
-
     rvec = cv2.Rodrigues(np.ascontiguousarray(pose_m[:3, :3]))[0].ravel()
     values = list(pose_m[:3, 3]) + list(rvec)
     write_text_atomic(path, "rows: 6\ncols: 1\ndata:\n"
@@ -222,8 +234,6 @@ def read(folder: Path, **given) -> Problem:
 def write(problem: Problem, folder: str | os.PathLike) -> None:
     """pose_rPe_N.yaml (base_T_hand, m), image-N.* (copied), camera.xml, rwhe.json; one
     camera (the first), stops numbered from 1 as ViSP does."""
-    import shutil
-
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     if problem.units != "mm":

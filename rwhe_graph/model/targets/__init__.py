@@ -6,8 +6,9 @@ To add a target: write a module with a :class:`~.base.Target` subclass and add i
 
 from __future__ import annotations
 
-from ..checks import kind as kind_of, shown
 from ...errors import CalibrationError
+from ..checks import kind as kind_of
+from ..checks import shown
 from .base import Detection, Target, Texture
 from .charuco import Charuco
 from .chessboard import Chessboard

@@ -13,8 +13,8 @@ from functools import cached_property
 import cv2
 import numpy as np
 
-from .. import checks, limits
 from ...errors import CalibrationError
+from .. import checks, limits
 from .base import Detection, Target, Texture, grid_texture, read_only
 
 SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)

@@ -29,8 +29,7 @@ import cv2
 import numpy as np
 
 from ...errors import CalibrationError
-from .aruco import (detector_parameters, dictionary, dictionary_name, dictionary_size,
-                    marker_bits)
+from .aruco import detector_parameters, dictionary, dictionary_name, dictionary_size, marker_bits
 from .base import Detection, Target, Texture, downsample, grid_texture, read_only
 from .fields import Fields
 

@@ -1,0 +1,170 @@
+"""What a method returns beside X and the Z_d: noise levels, covariances, outliers.
+
+Typed values, so that every layer above (the pipeline, the online calibrator, the
+suggestions, the result file) reads one shape; each has ``to_dict`` for result.json.
+Angles are radians inside and degrees only in documents and text.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: The tangent of every covariance block (gtsam's right perturbation).
+TANGENT = ("right perturbation [rx, ry, rz (rad), tx, ty, tz (units)] of X and each Z_d (the"
+           " paper's symbols; see README Frames)")
+
+_NOISE_MEANING = ("1-sigma per image coordinate (pixels), and per axis of the robot's pose"
+                  " error in the hand frame (rotation deg, translation in dataset units)")
+
+
+@dataclass(frozen=True)
+class NoiseLevels:
+    """The noise a graph is weighted with.
+
+    Attributes
+    ----------
+    pixel : per camera, px per image coordinate
+    robot_rotation : the robot's, rad per axis (hand frame,
+        :meth:`~rwhe_graph.model.frames.Mount.robot_noise_whitening`)
+    robot_translation : the robot's, dataset units per axis (hand frame)
+    robot_estimated, pixel_estimated : by variance components (False: given)
+    held : fixed at a start and held since (the online mode)
+    """
+
+    pixel: tuple[float, ...]
+    robot_rotation: float
+    robot_translation: float
+    robot_estimated: bool = True
+    pixel_estimated: bool = True
+    held: bool = False
+
+    @property
+    def estimated(self) -> bool:
+        return self.robot_estimated or self.pixel_estimated
+
+    def replace(self, **changes) -> NoiseLevels:
+        return dataclasses.replace(self, **changes)
+
+    def robot_option(self) -> tuple[float, float]:
+        """The robot's levels as the ``robot_noise`` option takes them: (deg, units)."""
+        return float(np.degrees(self.robot_rotation)), float(self.robot_translation)
+
+    def text(self, units: str) -> str:
+        rot_deg, trans = self.robot_option()
+        return ", ".join(f"{p:.3f} px" for p in self.pixel) + \
+            f"; robot {rot_deg:.4f} deg, {trans:.4f} {units}"
+
+    def to_dict(self) -> dict:
+        """result.json's ``noise``."""
+        rot_deg, trans = self.robot_option()
+        return {"pixel_px": [float(p) for p in self.pixel], "robot_rotation_deg": rot_deg,
+                "robot_translation": trans, "robot_estimated": self.robot_estimated,
+                "pixel_estimated": self.pixel_estimated,
+                "meaning": _NOISE_MEANING + (", held from the start on" if self.held else "")}
+
+
+@dataclass(frozen=True)
+class Covariance:
+    """Marginal covariances of the paper's X and each Z_d.
+
+    Attributes
+    ----------
+    blocks : {"X": (6, 6), "Z0": (6, 6), ...} - right-perturbation tangent
+        ``[rx, ry, rz (rad), tx, ty, tz (dataset units)]``
+    variance_scale : the residual variance the blocks were scaled by
+    basis : how the blocks were computed, i.e. which errors they account for
+    intrinsics : how the cameras' intrinsics enter them ("refined with the rest",
+        "calibrateCamera's uncertainty carried in", "taken as exact (given by the
+        dataset)", "held exact")
+    """
+
+    blocks: dict[str, np.ndarray]
+    variance_scale: float = 1.0
+    basis: str = ""
+    intrinsics: str = ""
+
+    @classmethod
+    def of(cls, blocks, variance_scale: float = 1.0, basis: str = "",
+           intrinsics: str = "") -> Covariance:
+        """From blocks in the order X, Z_0, Z_1, ...."""
+        names = ["X"] + [f"Z{d}" for d in range(len(blocks) - 1)]
+        return cls(dict(zip(names, blocks)), variance_scale, basis, intrinsics)
+
+    @classmethod
+    def from_document(cls, doc: dict) -> Covariance:
+        """From :func:`~rwhe_graph.estimation.covariance.pose_covariances`' dict."""
+        return cls.of(doc["blocks"], doc["variance_scale"], doc.get("basis", ""))
+
+    def replace(self, **changes) -> Covariance:
+        return dataclasses.replace(self, **changes)
+
+    def ordered(self) -> list[np.ndarray]:
+        """The blocks in the order X, Z_0, Z_1, ...."""
+        return list(self.blocks.values())
+
+    def sigma(self, name: str) -> np.ndarray:
+        """(6,) one-sigma per axis of ``name`` ("X", "Z0", ...): rad, then dataset units."""
+        return np.sqrt(np.diag(self.blocks[name]))
+
+    def to_dict(self) -> dict:
+        return {"tangent": TANGENT, "variance_scale": self.variance_scale,
+                "basis": self.basis, "intrinsics": self.intrinsics,
+                **{n: c.tolist() for n, c in self.blocks.items()},
+                "sigma": {n: self.sigma(n).tolist() for n in self.blocks}}
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """Why a stop or an image was flagged: its test's statistic above its bound."""
+
+    stop: int
+    test: str
+    statistic: float
+    bound: float
+    meaning: str
+    camera: str | None = None
+
+    def to_dict(self) -> dict:
+        doc = {"stop": self.stop}
+        if self.camera is not None:
+            doc["camera"] = self.camera
+        return doc | {"test": self.test, "statistic": self.statistic, "bound": self.bound,
+                      "meaning": self.meaning}
+
+
+@dataclass(frozen=True)
+class Outliers:
+    """The stops and images that did not fit, with the evidence.
+
+    Attributes
+    ----------
+    stops : stop indices whose robot pose does not fit the images
+    images : (stop, camera name) of images that do not fit the rest
+    dropped : whether the answer was solved again without them
+    evidence : one :class:`Evidence` per flag
+    warning : what the tests said about the data as a whole (flags in bulk)
+    note : how this result treats outliers, where it differs from the batch methods
+    """
+
+    stops: tuple[int, ...] = ()
+    images: tuple[tuple[int, str], ...] = ()
+    dropped: bool = False
+    evidence: tuple[Evidence, ...] = field(default=())
+    warning: str | None = None
+    note: str | None = None
+
+    def to_dict(self) -> dict:
+        doc = {"stops": [int(i) for i in self.stops],
+               "images": [[int(i), camera] for i, camera in self.images],
+               "dropped": self.dropped, "evidence": [e.to_dict() for e in self.evidence]}
+        if self.warning is not None:
+            doc["warning"] = self.warning
+        if self.note is not None:
+            doc["note"] = self.note
+        return doc
+
+
+__all__ = ["TANGENT", "Covariance", "Evidence", "NoiseLevels", "Outliers"]
