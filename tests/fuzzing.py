@@ -1,6 +1,6 @@
 """Seeded mutations of datasets, and the contract every run must keep (issue 11).
 
-Used by tests/test_fuzz.py (a few hundred mutations) and benchmarks/fuzz.py (thousands).
+Used by tests/app/test_fuzz.py (a few hundred mutations) and benchmarks/fuzz.py (thousands).
 A mutation changes one dataset file: its bytes, one of its tokens, one JSON value, or
 the file itself (gone, a folder, a FIFO, a symlink out of the dataset, a name that is
 not UTF-8, an image of another size...).  The contract: loading raises nothing but

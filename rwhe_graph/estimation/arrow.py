@@ -9,7 +9,7 @@ vectorised pass (:class:`factors.reprojection_batch.SharedImages`); gtsam's own 
 (robot priors, robust or not, skew priors) are linearised by gtsam.  The damped system
 (H + lambda I) d = -g is then solved by eliminating every stop's 6x6 block (batched),
 a dense solve in the global variables, and back-substitution: time and memory linear in
-the stops.  The step is gtsam's elimination's to rounding (``tests/test_solvers.py``).
+the stops.  The step is gtsam's elimination's to rounding (``tests/estimation/test_solvers.py``).
 """
 
 from __future__ import annotations

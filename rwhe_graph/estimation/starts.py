@@ -42,13 +42,10 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
 
 def shah_closed_form(camera_T_worlds, hand_T_bases):
     """Shah's closed form on one camera, (X, Z): numpy's (:func:`.baselines.shah`,
-    OpenCV's algorithm: its answers to 1e-12 on consistent data, 1e-9 on pairs that fit
-    no loop; 4-6x faster at 100-300 stops), OpenCV's own where that one refuses (too
-    few stops, a near-singular rotation vector, rank-deficient translations, a
-    decomposition that fails), which OpenCV answers or raises on as it always did.  On
-    motions that leave X unobservable (rotations about one axis) the two refuse and
-    answer on different draws, and no answer means anything: calibrate()'s
-    check_motions refuses such data first."""
+    OpenCV's algorithm, faster: benchmarks/README.md), OpenCV's own where that one
+    refuses (too few stops, a near-singular rotation vector, rank-deficient
+    translations, a decomposition that fails).  On motions that leave X unobservable no
+    answer means anything: calibrate()'s check_motions refuses such data first."""
     A = np.asarray(camera_T_worlds, dtype=np.float64)
     B = np.asarray(hand_T_bases, dtype=np.float64)
     try:

@@ -56,7 +56,7 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
     elapsed = time.perf_counter() - t0
     values = report.values
     # A stop's images share its robot pose error, which neither method models: cluster
-    # by stop (the model-based sigma of rp2 covered 0 of 20 at 0.1 deg / 1 mm).
+    # by stop (the model-based sigma covers little then: benchmarks/README.md).
     cov = None
     if covariance:
         rows = build(reduced=False)

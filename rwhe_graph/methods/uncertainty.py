@@ -3,7 +3,7 @@
 A method that takes the intrinsics as exact (c1, c2, geodesic, the separable ones, rp1)
 reports a covariance conditional on them; when calibrateCamera estimated them from the
 same images, their error moves every board pose A_i the same way and bounds Z from
-below (the trust study: 0.2 deg / 1.2 mm, sigmas covering 0-6% of trials).  Here the
+below (benchmarks/README.md: how much).  Here the
 intrinsics are moved along each principal direction of their covariance by one sigma
 each way, the board poses moved with them (PnP's first-order response,
 :class:`PnPResponse`; not for a method that does without them, ``Method.resolve``) and

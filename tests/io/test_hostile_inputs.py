@@ -1,6 +1,6 @@
 """Issue 11's measured defects, one test (or one case) each: hostile or careless input
 gives exit 0, or exit 2 with one ``rwhe: error:`` line that says what to fix; never a
-crash, a hang, a traceback or an internal error.  Outputs: tests/test_outputs.py."""
+crash, a hang, a traceback or an internal error.  Outputs: tests/io/test_outputs.py."""
 
 import json
 import os
