@@ -4,7 +4,6 @@ other tools' files into the native layout.  (Registered by :func:`add_commands`.
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from ...errors import CalibrationError
@@ -108,36 +107,13 @@ def cmd_convert(args) -> int:
             target = plan.new_folder("OUT", out).temporary
         problem = load_dataset(args.dataset, **_settings(args))
         plan.add_inputs(*input_paths(dataset, problem))
-        problem = copy_images(problem, target)
+        problem = native.copy_images(problem, target)
         native.write(problem, target)
         plan.publish()
     images = sum(o.image is not None for s in problem.stops for o in s.observations.values())
     print(f"wrote {out / native.FILE}: {len(problem.stops)} stops, {len(problem.cameras)}"
           f" camera(s), {images} images, {problem.board.describe()}")
     return 0
-
-
-def copy_images(problem, out: Path):
-    """The problem with every image copied to ``out/images/<camera>/NNN.ext`` (and
-    internal images to ``out/internal_images/<camera>/``)."""
-    import dataclasses
-
-    from ...model.problem import Stop
-
-    def place(src: Path, folder: Path, k: int) -> Path:
-        folder.mkdir(parents=True, exist_ok=True)
-        dst = folder / f"{k:03d}{Path(src).suffix.lower()}"
-        shutil.copyfile(src, dst)
-        return dst
-
-    stops = []
-    for i, stop in enumerate(problem.stops):
-        seen = {cam: dataclasses.replace(obs, image=place(obs.image, out / "images" / cam, i))
-                if obs.image is not None else obs for cam, obs in stop.observations.items()}
-        stops.append(Stop(stop.hand_T_base, seen))
-    internal = {cam: [place(p, out / "internal_images" / cam, k) for k, p in enumerate(paths)]
-                for cam, paths in problem.internal_images.items()}
-    return problem.replace(stops=stops, internal_images=internal)
 
 
 def add_commands(sub) -> None:

@@ -7,7 +7,9 @@ the full list of board points in order, or any subset with ``point_ids`` beside 
 
 from __future__ import annotations
 
+import dataclasses
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -139,3 +141,25 @@ def write(problem: Problem, folder: str | os.PathLike) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     write_json_atomic(folder / FILE, to_document(problem, folder))
     ground_truth.write(problem.ground_truth, folder)
+
+
+def copy_images(problem: Problem, folder: str | os.PathLike) -> Problem:
+    """The problem with every image copied to ``folder/images/<camera>/NNN.ext`` (and the
+    internal images to ``folder/internal_images/<camera>/``), the layout's own names, so that
+    :func:`write` can name them inside ``folder``."""
+    folder = Path(folder)
+
+    def place(src: Path, into: Path, k: int) -> Path:
+        into.mkdir(parents=True, exist_ok=True)
+        dst = into / f"{k:03d}{Path(src).suffix.lower()}"
+        shutil.copyfile(src, dst)
+        return dst
+
+    stops = []
+    for i, stop in enumerate(problem.stops):
+        seen = {cam: dataclasses.replace(obs, image=place(obs.image, folder / "images" / cam, i))
+                if obs.image is not None else obs for cam, obs in stop.observations.items()}
+        stops.append(Stop(stop.hand_T_base, seen))
+    internal = {cam: [place(p, folder / "internal_images" / cam, k) for k, p in enumerate(paths)]
+                for cam, paths in problem.internal_images.items()}
+    return problem.replace(stops=stops, internal_images=internal)
