@@ -22,8 +22,17 @@ import sys
 import warnings
 
 from ...errors import CalibrationError
-from . import (calibrate, calibrate_many, check, compare, convert, experiment, simulate,
-               suggest, view)
+from . import (
+    calibrate,
+    calibrate_many,
+    check,
+    compare,
+    convert,
+    experiment,
+    simulate,
+    suggest,
+    view,
+)
 
 #: The subcommands, in the order ``rwhe --help`` lists them.
 COMMANDS = (calibrate, calibrate_many, suggest, view, compare, experiment, simulate, check,

@@ -57,7 +57,7 @@ def run(args) -> int:
     import numpy as np
 
     from ...io.writers import json_text
-    from ...online.suggest import read_candidates, rank, sample_candidates, state_of
+    from ...online.suggest import rank, read_candidates, sample_candidates, state_of
     from ...vision.detect import detect
 
     sink = common.recording_sink(args)
