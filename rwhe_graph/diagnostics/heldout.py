@@ -1,0 +1,269 @@
+"""Held-out stops: calibrate on some stops, predict the board's corners in the others.
+
+The yardstick on real data without ground truth (DESIGN.md): K folds of the stops, each
+held out once; the rest calibrated from scratch (calibrateCamera's intrinsics estimated
+again from the training stops' views), then every held-out image's corners predicted
+through the robot's *reported* pose, ``camera_T_world_i = Z_d B_i X^-1``, with the fold's
+own intrinsics.  A better fit to a method's own model is not a better answer; a better
+prediction of stops it has not seen is what a user relies on when the robot moves
+somewhere new.
+
+Each held-out image also gets the error it was expected to have: the fold's misfit of
+its own images through the reported poses (per camera, as an RMS per corner) plus what
+the fold's covariance of X and Z_d puts on those corners.  Observed over predicted far
+above 1 says the calibration does not carry to new stops as its own fit suggests: an
+error that depends on where the robot is (its kinematics), not on chance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from ..errors import CalibrationError
+from ..estimation.estimates import Covariance
+from ..model.problem import MIN_STOPS, Camera, Problem
+from ..vision.detect import calibrate_intrinsics, solve_pnp
+from .metrics import chain_camera_T_world, project, rms
+
+#: Folds by default; fewer when the stops are too few for every training set to have
+#: MIN_TRAINING stops.
+FOLDS = 5
+MIN_TRAINING = 5
+
+
+@dataclass(frozen=True)
+class Fit:
+    """What a fold's calibration hands the prediction: the paper's X and Z_d, each
+    camera's (K, dist) in use, the in-sample RMS per camera through the robot's poses
+    (px per corner, None without corners), and the covariance of X and the Z_d (or
+    None)."""
+
+    X: np.ndarray
+    Zs: list[np.ndarray]
+    intrinsics: list[tuple[np.ndarray, np.ndarray]]
+    in_sample_px: list[float | None]
+    covariance: Covariance | None = None
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """One held-out image: its stop and camera, the RMS per corner of its predicted
+    corners (px), the RMS it was expected to have, and its corners."""
+
+    stop: int
+    camera: str
+    observed_px: float
+    predicted_px: float | None
+    corners: int
+
+    def to_dict(self) -> dict:
+        return {"stop": self.stop, "camera": self.camera, "observed_px": self.observed_px,
+                "predicted_px": self.predicted_px, "corners": self.corners}
+
+
+@dataclass(frozen=True)
+class Score:
+    """One method over every fold.
+
+    Attributes
+    ----------
+    method : its name
+    rms_px : per camera, the RMS over all its held-out corners (None: none held out)
+    predicted_rms_px : per camera, the RMS the folds expected
+    held_out : every held-out image
+    seconds : wall time of its folds
+    failed : why a fold could not be calibrated (the score is then not usable)
+    """
+
+    method: str
+    rms_px: list[float | None]
+    predicted_rms_px: list[float | None]
+    held_out: tuple[HeldOut, ...] = field(default=(), repr=False)
+    seconds: float = 0.0
+    failed: str | None = None
+
+    @property
+    def total_rms_px(self) -> float | None:
+        """The RMS over every held-out corner of every camera."""
+        squares = [h.observed_px ** 2 * h.corners for h in self.held_out]
+        corners = sum(h.corners for h in self.held_out)
+        return float(np.sqrt(sum(squares) / corners)) if corners and not self.failed else None
+
+    def ratios(self) -> list[float]:
+        """Observed over predicted RMS of every held-out image that has a prediction."""
+        return [h.observed_px / h.predicted_px for h in self.held_out
+                if h.predicted_px and h.predicted_px > 0]
+
+    def to_dict(self) -> dict:
+        ratios = self.ratios()
+        doc = {"rms_px": self.rms_px, "predicted_rms_px": self.predicted_rms_px,
+               "total_rms_px": self.total_rms_px,
+               "median_observed_over_predicted": float(np.median(ratios)) if ratios else None,
+               "seconds": self.seconds}
+        if self.failed:
+            doc["failed"] = self.failed
+        return doc
+
+
+def folds_of(n_stops: int, k: int = FOLDS, seed: int = 0) -> list[list[int]]:
+    """The held-out stops of each fold: a seeded shuffle cut into ``k`` near-equal parts
+    (shuffled, so that stops recorded along a path are not held out a stretch at a
+    time).  With few stops ``k`` grows (up to one stop a fold) until every training set
+    keeps MIN_TRAINING stops."""
+    k = max(2, k)
+    while k < n_stops and n_stops - -(-n_stops // k) < MIN_TRAINING:
+        k += 1
+    if k > n_stops or n_stops - -(-n_stops // k) < MIN_TRAINING:
+        raise CalibrationError(
+            f"{n_stops} stops are too few to hold any out: cross-validation needs at least"
+            f" {MIN_TRAINING + 1} (every training set keeps {MIN_TRAINING})")
+    order = np.random.default_rng(seed).permutation(n_stops)
+    return [sorted(int(i) for i in part) for part in np.array_split(order, k)]
+
+
+def intrinsics_views(problem: Problem, camera: str, stops) -> list:
+    """[((k, 3) board points, (k, 2) pixels)] of ``camera`` at ``stops``."""
+    points = problem.board.points
+    out = []
+    for i in stops:
+        obs = problem.stops[i].observations.get(camera)
+        if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
+            out.append((points[obs.point_ids], obs.corners))
+    return out
+
+
+def training_problem(problem: Problem, train: list[int],
+                     extra_views: dict[str, list] | None = None,
+                     distortion: str = "k1k2p1p2") -> Problem:
+    """The stops ``train`` (renumbered 0..) as a problem after detection; cameras whose
+    intrinsics calibrateCamera estimated get them again from these stops' views (and
+    ``extra_views``: {camera: views for intrinsics only}), and their board poses again."""
+    cameras, stops = [], [problem.stops[i] for i in train]
+    for cam in problem.cameras:
+        if cam.intrinsics_from != "calibrateCamera":
+            cameras.append(cam)
+            continue
+        views = intrinsics_views(problem, cam.name, train) + list(
+            (extra_views or {}).get(cam.name, []))
+        if len(views) < MIN_STOPS:
+            raise CalibrationError(f"camera {cam.name}: {len(views)} training views; its"
+                                   f" intrinsics need {MIN_STOPS}")
+        K, dist, _, _ = calibrate_intrinsics(views, cam.image_size, distortion)
+        cameras.append(Camera(cam.name, cam.image_size, K, dist, "calibrateCamera"))
+        points = problem.board.points
+        posed = []
+        for stop in stops:
+            obs = stop.observations.get(cam.name)
+            if obs is not None and obs.corners is not None and obs.camera_T_world is not None:
+                pose = solve_pnp(points[obs.point_ids], obs.corners, K, dist)
+                observations = {**stop.observations,
+                                cam.name: dataclasses.replace(obs, camera_T_world=pose)}
+                posed.append(dataclasses.replace(stop, observations=observations))
+            else:
+                posed.append(stop)
+        stops = posed
+    return problem.replace(cameras=cameras, stops=stops, ground_truth=None)
+
+
+def _tangent_jacobian(K, dist, X, Z, B, points) -> np.ndarray:
+    """(2k, 12) derivative of the k projected corners by the right tangents of X and Z
+    (central differences: a dozen projections of one view)."""
+    columns = []
+    for which in (0, 1):
+        for axis in range(6):
+            step = np.zeros(6)
+            h = 1e-6 if axis < 3 else 1e-6 * max(1.0, float(np.abs(X[:3, 3]).max()))
+            step[axis] = h
+            moved = []
+            for sign in (1, -1):
+                delta = gtsam.Pose3.Expmap(sign * step).matrix()
+                Xm, Zm = (X @ delta, Z) if which == 0 else (X, Z @ delta)
+                moved.append(project(K, dist, chain_camera_T_world(Xm, Zm, B), points))
+            columns.append(((moved[0] - moved[1]) / (2 * h)).ravel())
+    return np.column_stack(columns)
+
+
+def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
+    """Every held-out image of ``test`` (stop indices of ``problem``) against ``fit``."""
+    out = []
+    mount = problem.mount
+    for d, name in enumerate(problem.camera_names):
+        K, dist = fit.intrinsics[d]
+        for i in test:
+            obs = problem.stops[i].observations.get(name)
+            if obs is None or obs.corners is None or K is None:
+                continue
+            points = problem.board.points[obs.point_ids]
+            B = mount.robot_pose(problem.stops[i].hand_T_base)
+            px = project(K, dist, chain_camera_T_world(fit.X, fit.Zs[d], B), points)
+            observed = rms(np.linalg.norm(px - obs.corners, axis=1))
+            predicted = None
+            if fit.in_sample_px[d] is not None:
+                expected = fit.in_sample_px[d] ** 2
+                if fit.covariance is not None:
+                    J = _tangent_jacobian(K, dist, fit.X, fit.Zs[d], B, points)
+                    S = np.zeros((12, 12))
+                    S[:6, :6], S[6:, 6:] = fit.covariance.blocks["X"], \
+                        fit.covariance.blocks[f"Z{d}"]
+                    # Per corner, both coordinates: tr(J S J^T) / corners.
+                    expected += float(np.einsum("ij,jk,ik->", J, S, J)) / len(points)
+                predicted = float(np.sqrt(expected))
+            out.append(HeldOut(i, name, float(observed), predicted, len(points)))
+    return out
+
+
+def cross_validate(problem: Problem, methods: list[str],
+                   solve: Callable[[Problem, str], Fit], k: int = FOLDS, seed: int = 0,
+                   extra_views: dict[str, list] | None = None,
+                   distortion: str = "k1k2p1p2") -> dict[str, Score]:
+    """Every method's held-out prediction over the same folds.
+
+    Parameters
+    ----------
+    problem : after detection (corners and board poses)
+    methods : names for ``solve``
+    solve : (training problem, method) -> Fit
+    k, seed : folds (:func:`folds_of`)
+    extra_views : {camera: views for intrinsics only} (the dataset's internal images)
+    """
+    folds = folds_of(len(problem.stops), k, seed)
+    trainings = []
+    for test in folds:
+        train = [i for i in range(len(problem.stops)) if i not in set(test)]
+        trainings.append((test, training_problem(problem, train, extra_views, distortion)))
+    names = problem.camera_names
+    scores = {}
+    for method in methods:
+        t0, held, failed = time.perf_counter(), [], None
+        for test, fold in trainings:
+            try:
+                fit = solve(fold, method)
+            except CalibrationError as exc:
+                failed = str(exc)
+                break
+            held += predict(problem, fit, test)
+        per_camera, predicted = [], []
+        for name in names:
+            mine = [h for h in held if h.camera == name]
+            corners = sum(h.corners for h in mine)
+            per_camera.append(float(np.sqrt(sum(h.observed_px ** 2 * h.corners
+                                                for h in mine) / corners))
+                              if corners and not failed else None)
+            with_prediction = [h for h in mine if h.predicted_px is not None]
+            n = sum(h.corners for h in with_prediction)
+            predicted.append(float(np.sqrt(sum(h.predicted_px ** 2 * h.corners
+                                               for h in with_prediction) / n))
+                             if n and not failed else None)
+        scores[method] = Score(method, per_camera, predicted, tuple(held),
+                               time.perf_counter() - t0, failed)
+    return scores
+
+
+__all__ = ["FOLDS", "Fit", "HeldOut", "Score", "cross_validate", "folds_of", "predict",
+           "training_problem"]
