@@ -18,7 +18,8 @@ from dataclasses import asdict, dataclass, field
 import cv2
 import numpy as np
 
-from factors.reprojection_batch import CHUNK_CORNERS, pieces
+from factors.reprojection_batch import CHUNK_CORNERS
+from factors.reprojection_stack import pieces
 
 from ..model.geometry import invert, rotation_angle_deg
 

@@ -217,7 +217,7 @@ class ViewBlocks:
     """A camera's views (board corners and a board pose) as its own calibrateCamera
     bundle sees them: the stops, their camera_T_world (n, 4, 4), the intrinsics vector k
     and k3, and per view the normal-equation pieces of its corners by a left perturbation
-    of its pose and by k (:class:`factors.reprojection_batch.ImageBlocks`, in the views'
+    of its pose and by k (:class:`factors.reprojection_stack.ImageBlocks`, in the views'
     order), with the views' residual rows."""
 
     stops: list[int]
@@ -230,7 +230,8 @@ class ViewBlocks:
 def view_blocks(problem, camera: str) -> ViewBlocks:
     """:class:`ViewBlocks` of ``camera`` in ``problem``, from one vectorised pass."""
     from factors.reprojection import intrinsics_vector
-    from factors.reprojection_batch import CHUNK_CORNERS, ImageBlocks, ImageStack, image_blocks
+    from factors.reprojection_batch import CHUNK_CORNERS
+    from factors.reprojection_stack import ImageBlocks, ImageStack, image_blocks
 
     from ..graph.builders import calibration_of
 

@@ -16,8 +16,8 @@ import numpy as np
 from factors.loop import make_loop_factor
 from factors.loop_batch import make_stacked_loop_factor, make_stacked_rotation_factor, stacked_noise
 from factors.reprojection import make_joint_reprojection_factor, make_reprojection_factor
-from factors.reprojection_batch import (ImageStack, make_camera_reprojection_factor,
-                                        shared_joint_reprojection)
+from factors.reprojection_batch import make_camera_reprojection_factor, shared_joint_reprojection
+from factors.reprojection_stack import ImageStack
 from factors.rotation import make_rotation_factor
 
 from ..errors import CalibrationError

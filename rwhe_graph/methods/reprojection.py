@@ -72,7 +72,7 @@ def intrinsics_sensitivity(inp: MethodInput, solution: Solution) -> list[np.ndar
     at rp1's answer): first order, as the carry's re-solves are.
     """
     from factors.reprojection import intrinsics_vector
-    from factors.reprojection_batch import ImageStack, stack_normal_equations
+    from factors.reprojection_stack import ImageStack, stack_normal_equations
 
     n = inp.n_cameras
     dim = 6 * (1 + n)
