@@ -9,7 +9,7 @@ import gtsam
 import numpy as np
 
 from factors.reprojection import intrinsics_vector
-from factors.reprojection_batch import ImageStack, stack_normal_equations
+from factors.reprojection_stack import ImageStack, stack_normal_equations
 
 from ..estimation.covariance import pose_covariances
 from ..estimation.estimates import Covariance
