@@ -136,10 +136,9 @@ def _intrinsics_in_covariance(entry, inp: MethodInput, solution) -> tuple[Covari
     if not estimated:
         return cov.replace(intrinsics="taken as exact (given by the dataset)"), lost
     if entry.holds_intrinsics:
-        blocks, lost = add_intrinsics_uncertainty(entry, inp, solution)
-        return Covariance.of(blocks, cov.variance_scale, cov.basis,
-                             "held exact (could not be carried)" if lost else
-                             "calibrateCamera's uncertainty carried in"), lost
+        carried, lost = add_intrinsics_uncertainty(entry, inp, solution)
+        return carried.replace(intrinsics="held exact (could not be carried)" if lost else
+                               "calibrateCamera's uncertainty carried in"), lost
     return cov.replace(intrinsics="held exact"), lost
 
 

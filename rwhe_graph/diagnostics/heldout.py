@@ -171,22 +171,61 @@ def training_problem(problem: Problem, train: list[int],
     return problem.replace(cameras=cameras, stops=stops, ground_truth=None)
 
 
-def _tangent_jacobian(K, dist, X, Z, B, points) -> np.ndarray:
-    """(2k, 12) derivative of the k projected corners by the right tangents of X and Z
-    (central differences: a dozen projections of one view)."""
+def _intrinsics_of(vector: np.ndarray, k3: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K, dist) of a Cal3DS2 vector [fx, fy, s, u0, v0, k1, k2, p1, p2] and OpenCV's k3."""
+    fx, fy, skew, u0, v0, k1, k2, p1, p2 = vector
+    return np.array([[fx, skew, u0], [0.0, fy, v0], [0.0, 0.0, 1.0]]), \
+        np.array([k1, k2, p1, p2, k3])
+
+
+def _jacobian(K, dist, X, Z, B, points, with_intrinsics: bool) -> np.ndarray:
+    """(2k, 12 or 21) derivative of the k projected corners by the right tangents of X and
+    Z (and the Cal3DS2 vector), by central differences: a few dozen projections."""
+    dist = np.zeros(5) if dist is None else np.r_[dist, np.zeros(5)][:5]
+    k0 = np.array([K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], *dist[:4]])
+
+    def corners(xi_x, xi_z, dk):
+        Kd, distd = _intrinsics_of(k0 + dk, dist[4])
+        chain = chain_camera_T_world(X @ gtsam.Pose3.Expmap(xi_x).matrix(),
+                                     Z @ gtsam.Pose3.Expmap(xi_z).matrix(), B)
+        return project(Kd, distd, chain, points).ravel()
+
+    scale = max(1.0, float(np.abs(X[:3, 3]).max()), float(np.abs(Z[:3, 3]).max()))
+    steps = [1e-6] * 3 + [1e-6 * scale] * 3
     columns = []
     for which in (0, 1):
-        for axis in range(6):
-            step = np.zeros(6)
-            h = 1e-6 if axis < 3 else 1e-6 * max(1.0, float(np.abs(X[:3, 3]).max()))
-            step[axis] = h
-            moved = []
-            for sign in (1, -1):
-                delta = gtsam.Pose3.Expmap(sign * step).matrix()
-                Xm, Zm = (X @ delta, Z) if which == 0 else (X, Z @ delta)
-                moved.append(project(K, dist, chain_camera_T_world(Xm, Zm, B), points))
-            columns.append(((moved[0] - moved[1]) / (2 * h)).ravel())
+        for axis, h in enumerate(steps):
+            e = np.zeros(6)
+            e[axis] = h
+            args = [np.zeros(6), np.zeros(6), np.zeros(9)]
+            plus, minus = list(args), list(args)
+            plus[which], minus[which] = e, -e
+            columns.append((corners(*plus) - corners(*minus)) / (2 * h))
+    if with_intrinsics:
+        for j in range(9):
+            h = 1e-6 * max(1.0, abs(k0[j]))
+            e = np.zeros(9)
+            e[j] = h
+            columns.append((corners(np.zeros(6), np.zeros(6), e)
+                            - corners(np.zeros(6), np.zeros(6), -e)) / (2 * h))
     return np.column_stack(columns)
+
+
+def _parameter_term(fit: Fit, d: int, K, dist, B, points) -> float:
+    """What the fold's covariance of X, Z_d (and K_d) puts on a view, per corner:
+    tr(J Sigma J^T) / corners, with the joint covariance where the fit has it (X and Z_d
+    are strongly correlated through the chain), else their blocks alone."""
+    cov = fit.covariance
+    names = ["X", f"Z{d}"]
+    S = cov.joint(names + [f"K{d}"])
+    with_intrinsics = S is not None
+    if S is None:
+        S = cov.joint(names)
+    if S is None:
+        S = np.zeros((12, 12))
+        S[:6, :6], S[6:, 6:] = cov.blocks["X"], cov.blocks[f"Z{d}"]
+    J = _jacobian(K, dist, fit.X, fit.Zs[d], B, points, with_intrinsics)
+    return float(np.einsum("ij,jk,ik->", J, S, J)) / len(points)
 
 
 def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
@@ -207,12 +246,7 @@ def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
             if fit.in_sample_px[d] is not None:
                 expected = fit.in_sample_px[d] ** 2
                 if fit.covariance is not None:
-                    J = _tangent_jacobian(K, dist, fit.X, fit.Zs[d], B, points)
-                    S = np.zeros((12, 12))
-                    S[:6, :6], S[6:, 6:] = fit.covariance.blocks["X"], \
-                        fit.covariance.blocks[f"Z{d}"]
-                    # Per corner, both coordinates: tr(J S J^T) / corners.
-                    expected += float(np.einsum("ij,jk,ik->", J, S, J)) / len(points)
+                    expected += _parameter_term(fit, d, K, dist, B, points)
                 predicted = float(np.sqrt(expected))
             out.append(HeldOut(i, name, float(observed), predicted, len(points)))
     return out

@@ -49,7 +49,8 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
     well observable.  A (relatively) zero eigenvalue means the data leave a
     direction unobservable.  ``extra_params``: 9-parameter calibrations also solved.
 
-    Returns ``{"variance_scale": float, "blocks": [(6, 6) per key]}``.
+    Returns ``{"variance_scale": float, "blocks": [(6, 6) per key], "full": the joint
+    covariance of every variable, "full_keys": their keys (``keys`` first), "full_dims"}``.
     """
     n_params = 6 * len(keys) + 9 * extra_params
     dof = residual_dim - n_params
@@ -82,13 +83,16 @@ def pose_covariances(graph, values, keys, residual_dim: int, extra_params: int =
                                              diag, values))
     covariance = (eigvecs / eigvals) @ eigvecs.T * np.outer(scale, scale)
     if groups is not None:
-        return _grouped(linear, all_keys, keys, covariance, groups, variance)
-    if clusters is not None:
-        return _clustered(linear, values, all_keys, keys, covariance, variance, clusters,
-                          hessian)
-    blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance for i in range(len(keys))]
-    return {"variance_scale": variance, "blocks": blocks,
-            "basis": "information inverse x residual variance (one noise level)"}
+        doc = _grouped(linear, all_keys, keys, covariance, groups, variance)
+    elif clusters is not None:
+        doc = _clustered(linear, values, all_keys, keys, covariance, variance, clusters,
+                         hessian)
+    else:
+        blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] * variance
+                  for i in range(len(keys))]
+        doc = {"variance_scale": variance, "blocks": blocks, "full": covariance * variance,
+               "basis": "information inverse x residual variance (one noise level)"}
+    return doc | {"full_keys": all_keys, "full_dims": [_dim(values, k) for k in all_keys]}
 
 
 def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hessian) -> dict:
@@ -142,6 +146,7 @@ def _clustered(linear, values, all_keys, keys, h_inverse, variance, labels, hess
     blocks = [larger(h_inverse[o:o + 6, o:o + 6] * variance, covariance[o:o + 6, o:o + 6])
               for o in offsets]
     return {"variance_scale": variance, "blocks": blocks,
+            "full": larger(h_inverse * variance, covariance),
             "basis": "larger of the model-based and the cluster-robust sandwich"
                      " (one cluster a stop, CR3)"}
 
@@ -209,6 +214,7 @@ def _grouped(linear, all_keys, keys, h_inverse, groups, variance) -> dict:
     covariance = h_inverse @ meat @ h_inverse
     blocks = [covariance[6 * i:6 * i + 6, 6 * i:6 * i + 6] for i in range(len(keys))]
     return {"variance_scale": variance, "variance_components": components, "blocks": blocks,
+            "full": covariance,
             "basis": "sandwich, rotation and translation residual variances estimated apart"}
 
 

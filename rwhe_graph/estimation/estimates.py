@@ -79,12 +79,19 @@ class Covariance:
     intrinsics : how the cameras' intrinsics enter them ("refined with the rest",
         "calibrateCamera's uncertainty carried in", "taken as exact (given by the
         dataset)", "held exact")
+    full : the joint covariance of ``full_names`` (X, the Z_d and, where solved, the
+        intrinsics "K0", ... as Cal3DS2 9-vectors), or None: what a prediction through
+        the chain Z_d B X^-1 needs, since X and the Z_d are strongly correlated
+    full_names, full_dims : its variables and their tangent dimensions, in its order
     """
 
     blocks: dict[str, np.ndarray]
     variance_scale: float = 1.0
     basis: str = ""
     intrinsics: str = ""
+    full: np.ndarray | None = field(default=None, repr=False)
+    full_names: tuple[str, ...] = ()
+    full_dims: tuple[int, ...] = ()
 
     @classmethod
     def of(cls, blocks, variance_scale: float = 1.0, basis: str = "",
@@ -94,9 +101,26 @@ class Covariance:
         return cls(dict(zip(names, blocks)), variance_scale, basis, intrinsics)
 
     @classmethod
-    def from_document(cls, doc: dict) -> Covariance:
-        """From :func:`~rwhe_graph.estimation.covariance.pose_covariances`' dict."""
-        return cls.of(doc["blocks"], doc["variance_scale"], doc.get("basis", ""))
+    def from_document(cls, doc: dict, names: dict | None = None) -> Covariance:
+        """From :func:`~rwhe_graph.estimation.covariance.pose_covariances`' dict;
+        ``names``: {gtsam key: "X", "Z0", "K0", ...} of the variables its ``full`` holds
+        (without it, or where a variable has no name, there is no joint covariance)."""
+        cov = cls.of(doc["blocks"], doc["variance_scale"], doc.get("basis", ""))
+        keys = doc.get("full_keys")
+        if doc.get("full") is None or names is None or keys is None \
+                or any(k not in names for k in keys):
+            return cov
+        return cov.replace(full=doc["full"], full_names=tuple(names[k] for k in keys),
+                           full_dims=tuple(doc["full_dims"]))
+
+    def joint(self, names) -> np.ndarray | None:
+        """The joint covariance of ``names`` (from ``full``), or None without it."""
+        if self.full is None or any(n not in self.full_names for n in names):
+            return None
+        starts = np.cumsum((0,) + self.full_dims)
+        index = np.concatenate([np.arange(starts[k], starts[k] + self.full_dims[k])
+                                for k in (self.full_names.index(n) for n in names)])
+        return self.full[np.ix_(index, index)]
 
     def replace(self, **changes) -> Covariance:
         return dataclasses.replace(self, **changes)

@@ -29,5 +29,10 @@ class Keys:
     k: Callable[[int], int] = K
     b: Callable[[int], int] = H
 
+    def names(self, n_cameras: int) -> dict[int, str]:
+        """{key: "X", "Z0", ..., "K0", ...}: the names covariances use."""
+        return {self.x: "X"} | {self.z(d): f"Z{d}" for d in range(n_cameras)} \
+            | {self.k(d): f"K{d}" for d in range(n_cameras)}
+
 
 KEYS = Keys()

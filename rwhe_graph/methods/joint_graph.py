@@ -160,8 +160,10 @@ class JointGraph:
         return starts
 
 
-def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, flags: Flags):
-    """[(6, 6) of X, of each Z_d] with calibrateCamera's own intrinsics uncertainty.
+def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values,
+                                flags: Flags) -> np.ndarray:
+    """The joint covariance of X and every Z_d, (6 (1 + D), 6 (1 + D)), with
+    calibrateCamera's own intrinsics uncertainty.
 
     With K held, the solution moves with K as G dK, G = -N_tt^-1 N_tK.  The system with
     K free gives both from its covariance blocks C: N_tt^-1 = C_tt - G C_Kt and
@@ -181,10 +183,8 @@ def with_intrinsics_uncertainty(joint: JointGraph, noise: NoiseLevels, values, f
             block = slice(8 * d, 8 * d + 8)
             sigma_k[block, block] = sk[np.ix_(FREE_INTRINSICS, FREE_INTRINSICS)]
     C_KK = cov.global_[np.ix_(k_index, k_index)]
-    out = []
-    for key in joint.pose_keys:
-        c, _ = cov.column[key]
-        C_tK = cov.global_[c:c + 6][:, k_index]
-        G = np.linalg.solve(C_KK, C_tK.T).T
-        out.append(cov.global_[c:c + 6, c:c + 6] - G @ C_tK.T + G @ sigma_k @ G.T)
-    return out
+    t_index = np.concatenate([np.arange(cov.column[k][0], cov.column[k][0] + 6)
+                              for k in joint.pose_keys])
+    C_tK = cov.global_[np.ix_(t_index, k_index)]
+    G = np.linalg.solve(C_KK, C_tK.T).T
+    return cov.global_[np.ix_(t_index, t_index)] - G @ C_tK.T + G @ sigma_k @ G.T

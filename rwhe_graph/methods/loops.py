@@ -47,8 +47,8 @@ def solve_loops(kind: str, inp: MethodInput, start=None, covariance: bool | None
     want_cov = inp.covariance if covariance is None else covariance
     per_factor = 6 if kind == "geodesic" else 12
     cov = Covariance.from_document(pose_covariances(
-        graph, values, keys, per_factor * len(inp.loops), groups=LOOP_ROWS[kind])) \
-        if want_cov else None
+        graph, values, keys, per_factor * len(inp.loops), groups=LOOP_ROWS[kind]),
+        KEYS.names(n)) if want_cov else None
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={kind: elapsed}, iterations=report.iterations,

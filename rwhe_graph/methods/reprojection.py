@@ -65,7 +65,7 @@ def solve_reprojection(inp: MethodInput, start, refine_intrinsics: bool, record_
         cov = Covariance.from_document(pose_covariances(
             rows, values, [KEYS.x] + [KEYS.z(d) for d in range(n)],
             sum(2 * len(im.corners) for im in inp.images), len(extra),
-            clusters=reprojection_row_stops(inp.images, per_camera=True)))
+            clusters=reprojection_row_stops(inp.images, per_camera=True)), KEYS.names(n))
     return Solution(values.atPose3(KEYS.x).matrix(),
                     [values.atPose3(KEYS.z(d)).matrix() for d in range(n)],
                     stages={"rp2" if refine_intrinsics else "rp1": elapsed},

@@ -40,7 +40,8 @@ def solve_separable(kind: str, inp: MethodInput) -> Solution:
     X, Zs = solve_translations(kind, inp.loops, n, world_R_base, camera_R_hands, weights)
     elapsed = time.perf_counter() - t0
     cov = Covariance.from_document(separable_covariance(kind, inp, graph, report.values,
-                                                        weights)) if inp.covariance else None
+                                                        weights), KEYS.names(n)) \
+        if inp.covariance else None
     return Solution(X, Zs, stages={f"{kind}-separable": elapsed}, iterations=report.iterations,
                     initial_error=report.initial_error, final_error=report.final_error,
                     covariance=cov, history=history)
@@ -106,7 +107,8 @@ def separable_covariance(kind: str, inp: MethodInput, graph, rotations, weights)
     blocks = [larger(full[k:k + 6, k:k + 6], stops[k:k + 6, k:k + 6])
               for k in range(0, 6 * len(keys), 6)]
     return {"variance_scale": s_t, "variance_components": {"rotation": s_r, "translation": s_t},
-            "blocks": blocks,
+            "blocks": blocks, "full": larger(full, stops), "full_keys": keys,
+            "full_dims": [6] * len(keys),
             "basis": "two stages, the rotation's error carried into the translation; the larger"
                      " of the model-based and the per-stop sandwich (CR3)"}
 

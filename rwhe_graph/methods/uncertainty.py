@@ -22,6 +22,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..estimation.covariance import FREE_INTRINSICS, intrinsics_covariance, view_blocks
+from ..estimation.estimates import Covariance
 from ..graph.builders import calibration_of
 from ..graph.measurements import loops_of
 from ..model.problem import Camera
@@ -113,8 +114,8 @@ def _tangent(solution, base) -> np.ndarray:
                            for b, p in zip(base, poses)])
 
 
-def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], list[str]]:
-    """The covariance blocks of X and each Z_d with calibrateCamera's intrinsics
+def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[Covariance, list[str]]:
+    """The solution's covariance of X and each Z_d with calibrateCamera's intrinsics
     uncertainty added (cameras whose intrinsics came from the dataset are exact), and
     warnings for directions that could not be carried."""
     problem = inp.problem
@@ -173,5 +174,11 @@ def add_intrinsics_uncertainty(entry, inp, solution) -> tuple[list[np.ndarray], 
                     " their uncertainty into X and Z (moving them by 1% of a sigma already"
                     " leaves no valid solution); the sigmas hold them exact - add views with"
                     " the board tilted and in the image corners, or use the joint method")
-    blocks = solution.covariance.ordered()
-    return [b + extra[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k, b in enumerate(blocks)], warnings
+    cov = solution.covariance
+    names = ["X"] + [f"Z{d}" for d in range(len(solution.Zs))]
+    poses = cov.joint(names)
+    return cov.replace(blocks={name: b + extra[6 * k:6 * k + 6, 6 * k:6 * k + 6]
+                               for k, (name, b) in enumerate(cov.blocks.items())},
+                       full=None if poses is None else poses + extra,
+                       full_names=tuple(names) if poses is not None else (),
+                       full_dims=(6,) * len(names) if poses is not None else ()), warnings
