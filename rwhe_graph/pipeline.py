@@ -12,11 +12,15 @@ import time
 
 import numpy as np
 
+from .diagnostics import systematic
 from .diagnostics.conventions import preflight
+from .diagnostics.heldout import FOLDS, fold_spread, folds_of
 from .diagnostics.metrics import evaluate
 from .diagnostics.observability import check_motions, weak_directions
 from .diagnostics.outliers import screen
+from .diagnostics.systematic import Structure
 from .errors import CalibrationError
+from .estimation.covariance import larger
 from .estimation.estimates import Covariance, NoiseLevels, Outliers
 from .estimation.starts import STARTS, ClosedForm, starting_point
 from .graph.measurements import loops_of, require_stops
@@ -25,6 +29,7 @@ from .methods import COMMON_OPTIONS, METHODS, MethodInput, method_options
 from .methods.uncertainty import add_intrinsics_uncertainty
 from .model.problem import Camera, Problem
 from .result import OptimizerReport, Result, Timing
+from .selection import Selection, select
 from .vision.detect import DISTORTION_MODELS, DetectionReport, detect, needs_detection
 
 #: The default on datasets with images (or corners) and on pose-only ones: joint is the
@@ -45,14 +50,17 @@ def default_method(problem: Problem) -> str:
 def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *,
               start: str = "closed-form", weights: bool = True, distortion: str = "k1k2p1p2",
               record_history: bool = False, covariance: bool = True, checks: bool = True,
-              jobs: int | None = None, progress=None, **options) -> Result:
+              jobs: int | None = None, progress=None, select: bool = True,
+              folds: int = FOLDS, **options) -> Result:
     """Calibrate: detect the target where there are images, then solve with ``method``.
 
     Parameters
     ----------
     dataset : a Problem, or the folder of a dataset (any layout :func:`load_dataset` reads)
     method : a name from :data:`rwhe_graph.METHODS` (``rwhe calibrate --help`` lists them);
-        None: ``joint`` on data with images or corners, ``c2-separable`` on poses alone
+        None (``auto``): on data with images or corners, the candidate that predicts
+        held-out stops best (:mod:`rwhe_graph.selection`: joint unless another predicts
+        clearly better), ``c2-separable`` on poses alone
     start : "closed-form" (Shah's, as OpenCV's, default) or "identity" (the paper's)
     weights : per-camera weights w_d = min_s / |S_d| (paper Eq. 23)
     distortion : lens model for calibrateCamera, "k1k2p1p2" (= Cal3DS2) or "k1k2p1p2k3"
@@ -61,6 +69,8 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     checks : run the convention checks first (:func:`.conventions.preflight`): refuse
         inverted poses, unit mix-ups, a mirrored board...; warn on likely ones
     jobs : processes for detection (None: every core); progress : callable(done, total)
+    select, folds : with ``method=None``, choose by held-out stops in ``folds`` folds
+        (``select=False``: the joint method without the choice)
     **options : the method's own options (e.g. ``geodesic_sigmas=(rot_deg, trans)``)
 
     Returns
@@ -79,10 +89,10 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     clock = StageClock()
     problem = dataset if isinstance(dataset, Problem) else load_dataset(dataset)
     clock.lap("load")
-    if method is None:
+    auto = method is None
+    if auto:
         method = default_method(problem)
         own = method_options(method, options)
-    entry = METHODS[method]
     report = None
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
@@ -95,6 +105,14 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
         warnings += preflight(problem, closed)
     require_stops(problem)
     clock.lap("checks")
+    selection = None
+    if auto and select and method == DEFAULT_WITH_IMAGES and not options:
+        selection = _select(problem, report, weights, distortion, folds)
+        if selection is not None:
+            method = selection.method
+            own = method_options(method, {})
+    clock.lap("selection")
+    entry = METHODS[method]
     if entry.uses_start:
         start_values = starting_point(loops, len(problem.cameras), start, closed)
     else:
@@ -106,6 +124,14 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     cov, lost = (None, []) if solution.covariance is None else \
         _intrinsics_in_covariance(entry, inp, solution)
     clock.lap("intrinsics_uncertainty")
+    structure = systematic.test(problem, solution.X, solution.Zs)
+    found = structure.systematic or (selection is not None and selection.switched)
+    widen = found and cov is not None and selection is not None
+    if widen:
+        cov = _widened(cov, selection.scores[method].fits, solution)
+    warning = systematic.warning(structure, selection.reason if selection is not None
+                                 and selection.switched else None, problem.units, widen)
+    clock.lap("systematic")
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[
             Camera(c.name, c.image_size, cal.K(),
@@ -113,7 +139,10 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
             for c, cal in zip(problem.cameras, solution.calibrations)])
     return assemble(method, problem, solution.X, solution.Zs, solution.robot_poses,
                     covariance=cov, outliers=solution.outliers, noise=solution.noise,
-                    warnings=warnings + solution.warnings + lost, start=start, detection=report,
+                    selection=selection,
+                    warnings=warnings + solution.warnings + lost + ([warning] if warning
+                                                                    else []),
+                    structure=structure, start=start, detection=report,
                     optimizer=OptimizerReport(solution.iterations, solution.initial_error,
                                               solution.final_error, solution.history),
                     clock=clock, timing=lambda total, stages: Timing(
@@ -122,6 +151,38 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
                         solve=solution.solve_s, total=total,
                         solve_stages=dict(solution.stages), stages=stages),
                     t_start=t_start)
+
+
+def _select(problem: Problem, report: DetectionReport | None, weights: bool,
+            distortion: str, folds: int) -> Selection | None:
+    """The default's choice by held-out stops; None where the stops are too few to hold
+    any out (the joint method then stands)."""
+    extra = {c.name: c.internal_views for c in report.cameras} if report else None
+    try:
+        folds_of(len(problem.stops), folds)
+    except CalibrationError:
+        return None
+    return select(problem, DEFAULT_WITH_IMAGES, weights=weights, extra_views=extra,
+                  distortion=distortion, folds=folds)
+
+
+def _widened(cov: Covariance, fits, solution) -> Covariance:
+    """The covariance of X and the Z_d, direction by direction no smaller than the spread
+    of the held-out folds' answers (delete-a-fold jackknife): what cross-validation shows
+    of an error that varies with the stops, which a random-per-stop model misses."""
+    if len(fits) < 2:
+        return cov
+    spread = fold_spread(fits, solution.X, solution.Zs)
+    names = list(cov.blocks)
+    blocks = {n: larger(b, spread[6 * k:6 * k + 6, 6 * k:6 * k + 6])
+              for k, (n, b) in enumerate(cov.blocks.items())}
+    poses = cov.joint(names)
+    return cov.replace(blocks=blocks, full=None if poses is None else larger(poses, spread),
+                       full_names=tuple(names) if poses is not None else (),
+                       full_dims=(6,) * len(names) if poses is not None else (),
+                       basis=cov.basis + "; widened to the held-out folds' spread"
+                                         " (delete-a-fold jackknife): the robot's error is"
+                                         " systematic")
 
 
 def _intrinsics_in_covariance(entry, inp: MethodInput, solution) -> tuple[Covariance, list]:
@@ -146,7 +207,8 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
              covariance: Covariance | None, outliers: Outliers | None,
              noise: NoiseLevels | None, warnings: list[str], start: str | None,
              detection: DetectionReport | None, optimizer: OptimizerReport, clock,
-             timing, t_start: float) -> Result:
+             timing, t_start: float, selection: Selection | None = None,
+             structure: Structure | None = None) -> Result:
     """The one place a Result is made: the answer's metrics, its outliers (screened where
     the method tested none), the warnings its covariance gives, and the timing
     (``timing(total seconds, stages) -> Timing``, called last)."""
@@ -166,7 +228,7 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
                                                        clock.stages),
                   optimizer=optimizer, detection=detection, start=start,
                   triangulated=triangulated, warnings=warnings, noise=noise,
-                  outliers=outliers)
+                  outliers=outliers, selection=selection, systematic=structure)
 
 
 class StageClock:

@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from .diagnostics.metrics import UNITS, Metrics
+from .diagnostics.systematic import Structure
 from .estimation.estimates import Covariance, NoiseLevels, Outliers
 from .model.frames import Mount
 from .model.frames import mount as mount_named
 from .model.problem import Problem
+from .selection import Selection
 from .vision.detect import DetectionReport
 
 
@@ -78,6 +80,8 @@ class Result:
     warnings : what makes this calibration less trustworthy, each with what to do
     noise : NoiseLevels the solution was weighted with (joint), or None
     outliers : Outliers - what did not fit
+    selection : how ``auto`` chose the method (held-out stops), or None
+    systematic : the test of the robot's error against its configuration, or None
     """
 
     method: str
@@ -94,6 +98,8 @@ class Result:
     warnings: list[str] = field(default_factory=list)
     noise: NoiseLevels | None = None
     outliers: Outliers = field(default_factory=Outliers)
+    selection: Selection | None = None
+    systematic: Structure | None = None
 
     # -- named frames ----------------------------------------------------------------
 
@@ -160,6 +166,10 @@ class Result:
         doc["outliers"] = self.outliers.to_dict()
         if self.noise is not None:
             doc["noise"] = self.noise.to_dict()
+        if self.selection is not None:
+            doc["selection"] = self.selection.to_dict()
+        if self.systematic is not None and self.systematic.stops:
+            doc["systematic"] = self.systematic.to_dict()
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:
@@ -194,6 +204,12 @@ def summary(doc: dict) -> str:
     start = f", start: {doc['start']}" if doc["start"] else ""
     units = doc["units"]
     lines = [f"method {doc['method']} ({doc['mount']}{start}), units {units}"]
+    chosen = doc.get("selection")
+    if chosen:
+        scores = ", ".join(f"{m} {c['total_rms_px']:.3g}" for m, c in chosen["candidates"].items()
+                           if c.get("total_rms_px") is not None)
+        lines.append(f"auto chose {chosen['method']}: {chosen['reason']}; held-out RMS px:"
+                     f" {scores}")
     m = mount_named(doc["mount"])
     lines.append(_matrix_text(f"{m.x_name} ({m.symbol(m.x_name)})", doc[m.x_name]))
     for name, z in zip(doc["cameras"], doc[m.z_name]):

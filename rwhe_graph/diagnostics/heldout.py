@@ -79,6 +79,7 @@ class Score:
     held_out : every held-out image
     seconds : wall time of its folds
     failed : why a fold could not be calibrated (the score is then not usable)
+    fits : each fold's calibration
     """
 
     method: str
@@ -87,6 +88,8 @@ class Score:
     held_out: tuple[HeldOut, ...] = field(default=(), repr=False)
     seconds: float = 0.0
     failed: str | None = None
+    #: each fold's calibration, in fold order
+    fits: tuple[Fit, ...] = field(default=(), repr=False)
 
     @property
     def total_rms_px(self) -> float | None:
@@ -252,6 +255,39 @@ def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
     return out
 
 
+def in_sample_rms(problem: Problem, X, Zs, intrinsics) -> list[float | None]:
+    """Per camera, the RMS per corner of its images through the robot's reported poses
+    (None for a camera without corners or intrinsics)."""
+    out = []
+    mount = problem.mount
+    for d, name in enumerate(problem.camera_names):
+        K, dist = intrinsics[d]
+        errors = []
+        for i in problem.corner_stops(name):
+            obs = problem.stops[i].observations[name]
+            if K is None or obs.camera_T_world is None:
+                continue
+            B = mount.robot_pose(problem.stops[i].hand_T_base)
+            px = project(K, dist, chain_camera_T_world(X, Zs[d], B),
+                         problem.board.points[obs.point_ids])
+            errors.append(np.linalg.norm(px - obs.corners, axis=1))
+        out.append(rms(np.concatenate(errors)) if errors else None)
+    return out
+
+
+def fold_spread(fits, X: np.ndarray, Zs: list[np.ndarray]) -> np.ndarray:
+    """(6 (1 + D), 6 (1 + D)) delete-a-fold jackknife covariance of X and the Z_d: the
+    spread of the folds' answers about the whole data's (right tangents), times (K - 1)
+    / K: each fold's answer is a leave-a-group-out estimate."""
+    k = len(fits)
+    tangents = np.array([np.concatenate(
+        [gtsam.Pose3.Logmap(gtsam.Pose3(X).between(gtsam.Pose3(f.X)))]
+        + [gtsam.Pose3.Logmap(gtsam.Pose3(Z).between(gtsam.Pose3(fz)))
+           for Z, fz in zip(Zs, f.Zs)]) for f in fits])
+    centred = tangents - tangents.mean(axis=0)
+    return (k - 1) / k * centred.T @ centred
+
+
 def cross_validate(problem: Problem, methods: list[str],
                    solve: Callable[[Problem, str], Fit], k: int = FOLDS, seed: int = 0,
                    extra_views: dict[str, list] | None = None,
@@ -274,13 +310,14 @@ def cross_validate(problem: Problem, methods: list[str],
     names = problem.camera_names
     scores = {}
     for method in methods:
-        t0, held, failed = time.perf_counter(), [], None
+        t0, held, failed, fits = time.perf_counter(), [], None, []
         for test, fold in trainings:
             try:
                 fit = solve(fold, method)
             except CalibrationError as exc:
                 failed = str(exc)
                 break
+            fits.append(fit)
             held += predict(problem, fit, test)
         per_camera, predicted = [], []
         for name in names:
@@ -295,9 +332,9 @@ def cross_validate(problem: Problem, methods: list[str],
                                                for h in with_prediction) / n))
                              if n and not failed else None)
         scores[method] = Score(method, per_camera, predicted, tuple(held),
-                               time.perf_counter() - t0, failed)
+                               time.perf_counter() - t0, failed, tuple(fits))
     return scores
 
 
-__all__ = ["FOLDS", "Fit", "HeldOut", "Score", "cross_validate", "folds_of", "predict",
-           "training_problem"]
+__all__ = ["FOLDS", "Fit", "HeldOut", "Score", "cross_validate", "fold_spread", "folds_of",
+           "in_sample_rms", "predict", "training_problem"]

@@ -46,6 +46,8 @@ class CameraReport:
     rejected: list[dict] = field(default_factory=list)
     #: PnP reprojection RMSE of each kept view, by stop
     pnp_rms_px: dict[int, float] = field(default_factory=dict)
+    #: the views of its images for intrinsics only: [((k, 3) points, (k, 2) pixels)]
+    internal_views: list = field(default_factory=list, repr=False)
 
 
 @dataclass
@@ -155,6 +157,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
             else:
                 internal.append((points[found.detection.ids], found.detection.pixels))
         report.internal_found = len(internal)
+        report.internal_views = internal
         with_corners = [i for i, seen in enumerate(observations)
                         if cam.name in seen and seen[cam.name].corners is not None]
         with_pose = [i for i, seen in enumerate(observations)

@@ -1,0 +1,145 @@
+"""Does the robot's error follow its configuration?  A test without joint readings.
+
+Given a calibration, each stop's images imply where the hand was (``Z_d^-1 A_i X``, the
+camera's board pose through the calibrated chain); against the robot's reported pose
+that is a correction per stop, in the hand frame.  A robot whose error is random per
+stop gives corrections that nothing predicts; an arm whose kinematics are off (zero
+offsets, link lengths) gives corrections that are smooth functions of where the hand
+is.  Each of the six axes is regressed on the hand's position and orientation (seven
+columns with a constant); the leave-one-out R^2 (from the hat matrix: no refit) says how
+much of it a new stop's configuration predicts.  Random corrections give R^2 near or
+below zero; the real KUKA set's 0.86-0.98 (benchmarks/README.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from ..model.geometry import average_poses, invert
+from ..model.problem import Problem
+
+#: Leave-one-out R^2 on some axis above this says the corrections depend on the pose.
+MIN_R2 = 0.5
+#: Fewer stops than this leave the seven-column regression nothing to test.
+MIN_STOPS_TESTED = 14
+AXES = ("rotation x", "rotation y", "rotation z", "translation x", "translation y",
+        "translation z")
+
+
+@dataclass(frozen=True)
+class Structure:
+    """What the test found.
+
+    Attributes
+    ----------
+    r2 : per axis (hand frame; rotation then translation) the leave-one-out R^2
+    structured : per axis the RMS of the part the configuration predicts (rad, then
+        dataset units)
+    stops : how many stops were tested
+    """
+
+    r2: tuple[float, ...]
+    structured: tuple[float, ...]
+    stops: int
+
+    @property
+    def systematic(self) -> bool:
+        return self.stops >= MIN_STOPS_TESTED and max(self.r2) > MIN_R2
+
+    def text(self, units: str) -> str:
+        """The axes that depend on the configuration, with their size."""
+        parts = []
+        for k in np.argsort(self.r2)[::-1]:
+            if self.r2[k] <= MIN_R2:
+                break
+            size = f"{np.degrees(self.structured[k]):.3g} deg" if k < 3 else \
+                f"{self.structured[k]:.3g} {units}"
+            parts.append(f"{AXES[k]} R^2 {self.r2[k]:.2f} ({size} RMS)")
+        return ", ".join(parts)
+
+    def to_dict(self) -> dict:
+        return {"leave_one_out_r2": dict(zip(AXES, self.r2)),
+                "structured_rms": dict(zip(AXES, self.structured)),
+                "meaning": "how much of the robot's pose error the images imply (hand frame)"
+                           " the hand's position and orientation predict at a stop left out;"
+                           " rotation in rad, translation in dataset units",
+                "stops": self.stops, "systematic": self.systematic}
+
+
+def corrections(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]):
+    """Per stop with a board pose: (base_T_hand reported (4, 4), the correction xi (6,) in
+    the hand frame that takes the reported hand to where the images put it)."""
+    mount = problem.mount
+    out = []
+    for stop in problem.stops:
+        implied = [mount.hand_T_base(invert(Zs[d]) @ stop.observations[name].camera_T_world
+                                     @ X)
+                   for d, name in enumerate(problem.camera_names)
+                   if name in stop.observations
+                   and stop.observations[name].camera_T_world is not None]
+        if not implied:
+            continue
+        hand_T_base = average_poses(implied) if len(implied) > 1 else implied[0]
+        base_T_hand = invert(stop.hand_T_base)
+        # base_T_hand_reported @ Exp(xi) = base_T_hand_implied: xi in the hand frame.
+        xi = gtsam.Pose3.Logmap(gtsam.Pose3(stop.hand_T_base @ invert(hand_T_base)))
+        out.append((base_T_hand, np.asarray(xi)))
+    return out
+
+
+def test(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]) -> Structure:
+    """The leave-one-out regression of the module docstring on a calibration."""
+    found = corrections(problem, X, Zs)
+    n = len(found)
+    if n < MIN_STOPS_TESTED:
+        return Structure((0.0,) * 6, (0.0,) * 6, n)
+    poses = np.array([p for p, _ in found])
+    xi = np.array([x for _, x in found])
+    mean_R = average_poses(list(poses))[:3, :3]
+    rotations = np.array([gtsam.Rot3.Logmap(gtsam.Rot3(mean_R.T @ p[:3, :3]))
+                          for p in poses])
+    positions = poses[:, :3, 3]
+    spread = positions.std(axis=0)
+    features = np.column_stack([np.ones(n), (positions - positions.mean(axis=0))
+                                / np.where(spread > 0, spread, 1.0), rotations])
+    # Leave-one-out residuals e_i / (1 - h_ii) from the hat matrix, all axes at once.
+    pinv = np.linalg.pinv(features)
+    hat = features @ pinv
+    fitted = hat @ xi
+    leverage = np.clip(np.diag(hat), 0.0, 1.0 - 1e-9)
+    loo = (xi - fitted) / (1.0 - leverage)[:, None]
+    total = np.sum((xi - xi.mean(axis=0)) ** 2, axis=0)
+    r2 = 1.0 - np.sum(loo ** 2, axis=0) / np.where(total > 0, total, np.inf)
+    structured = np.sqrt(np.mean((fitted - xi.mean(axis=0)) ** 2, axis=0))
+    return Structure(tuple(float(v) for v in r2), tuple(float(v) for v in structured), n)
+
+
+
+
+def warning(structure: Structure | None, switched: str | None, units: str,
+            widened: bool = False) -> str | None:
+    """The warning a systematic robot error earns (None without evidence): what showed
+    it (``switched``: the default's choice of another method by held-out stops), what
+    it means for the sigmas, and what to do."""
+    evidence = []
+    if structure is not None and structure.systematic:
+        evidence.append("the pose errors the images imply follow the arm's configuration"
+                        f" ({structure.text(units)}, leave-one-out)")
+    if switched:
+        evidence.append(switched)
+    if not evidence:
+        return None
+    sigmas = ("the sigmas were widened to the held-out folds' spread, which still leaves"
+              " out any error all stops share" if widened else
+              "the sigmas describe repeatability in this workspace, not accuracy")
+    return ("the robot's error looks systematic (it depends on where the arm is, not on"
+            " chance): " + "; ".join(evidence) + f"; {sigmas}: give the robot's joint"
+            " readings and its kinematic model (dataset.json \"robot\" and per stop"
+            " \"joints\") to calibrate the arm with the rest, or spread the stops over the"
+            " workspace")
+
+
+__all__ = ["MIN_R2", "MIN_STOPS_TESTED", "Structure", "corrections", "test", "warning"]
