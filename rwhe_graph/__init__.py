@@ -8,6 +8,7 @@ eye-in-hand ``X = world_T_base``, ``Z_d = camera_T_hand``; eye-to-hand
 Data flows one way::
 
     load_dataset(folder) -> Problem -> calibrate(problem, method) -> Result
+                                      -> validate(problem, methods) -> Validation
 
 The pipeline's names are here; the rest lives in subpackages by role:
 ``rwhe_graph.graph`` (factor builders and keys for your own gtsam graph),
@@ -26,7 +27,8 @@ __version__ = "0.2.0"
 
 #: public name -> the module that defines it
 _WHERE = {
-    "calibrate": ".pipeline", "Result": ".result", "CalibrationError": ".errors",
+    "calibrate": ".pipeline", "validate": ".validation", "Result": ".result",
+    "CalibrationError": ".errors",
     "load_dataset": ".io.readers", "READERS": ".io.readers",
     "Problem": ".model.problem", "Stop": ".model.problem", "Observation": ".model.problem",
     "Camera": ".model.problem",
@@ -37,10 +39,10 @@ _WHERE = {
     "OnlineCalibrator": ".online",
 }
 
-__all__ = ["calibrate", "Result", "CalibrationError", "load_dataset", "READERS", "Problem",
-           "Stop", "Observation", "Camera", "Target", "Chessboard", "Detection", "TARGETS",
-           "METHODS", "Method", "Mount", "EYE_IN_HAND", "EYE_TO_HAND", "OnlineCalibrator",
-           "__version__"]
+__all__ = ["calibrate", "validate", "Result", "CalibrationError", "load_dataset", "READERS",
+           "Problem", "Stop", "Observation", "Camera", "Target", "Chessboard", "Detection",
+           "TARGETS", "METHODS", "Method", "Mount", "EYE_IN_HAND", "EYE_TO_HAND",
+           "OnlineCalibrator", "__version__"]
 
 if TYPE_CHECKING:
     from .errors import CalibrationError
@@ -52,6 +54,7 @@ if TYPE_CHECKING:
     from .online import OnlineCalibrator
     from .pipeline import calibrate
     from .result import Result
+    from .validation import validate
 
 
 def __getattr__(name: str):

@@ -25,6 +25,7 @@ board under ``base/hand``):
     <root>/robot_stops                  Points3D per stop, the hand; red where flagged
     outliers                            TextLog per flagged stop or image (stop timeline)
     plots/optimizer/<method>/error      Scalars per LM iteration
+    validation/<cam>/<method>/{observed,predicted}   Scalars per held-out stop (rwhe validate)
 """
 
 from __future__ import annotations
@@ -534,4 +535,27 @@ def log_experiment(rows, target):
 
     views = [rrb.TimeSeriesView(origin=f"dataset_{d}/{k}", name=f"{d} {k}")
              for d in sorted({d for d, _ in stats}) for k in ("e_RX", "e_RZ", "e_tX", "e_tZ")]
+    _emit(rec, target, rrb.Blueprint(rrb.Grid(*views)), log_all)
+
+
+def log_validation(validation, target):
+    """``rwhe validate --rerun``: per camera, every method's held-out RMS per stop against
+    the one predicted, on the stop timeline (one plot per camera)."""
+    rr = _rr()
+    rec = rr.RecordingStream(APP_ID + "-validate")
+    import rerun.blueprint as rrb
+
+    names = validation.problem.camera_names
+
+    def log_all():
+        for method, score in validation.selection.scores.items():
+            for h in sorted(score.held_out, key=lambda h: h.stop):
+                rec.set_time(STOP_TIMELINE, sequence=h.stop)
+                rec.log(f"validation/{h.camera}/{method}/observed", rr.Scalars(h.observed_px))
+                if h.predicted_px is not None:
+                    rec.log(f"validation/{h.camera}/{method}/predicted",
+                            rr.Scalars(h.predicted_px))
+
+    views = [rrb.TimeSeriesView(origin=f"validation/{n}", name=f"{n}: held-out RMS px")
+             for n in names]
     _emit(rec, target, rrb.Blueprint(rrb.Grid(*views)), log_all)

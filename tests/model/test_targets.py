@@ -89,6 +89,24 @@ def test_detector_finds_rendered_points(rays, name):
     assert errors.mean() < 0.15 and errors.max() < 0.8, (name, errors.mean(), errors.max())
 
 
+@pytest.mark.parametrize("name", ["circles + origin dot", "asymmetric circles"])
+def test_circle_grids_are_found_in_either_polarity(rays, name):
+    """White dots on black (a print's negative, as a real eye-to-hand set has) are found
+    as dark dots on white are, with the same point order and origin."""
+    target = TARGETS_UNDER_TEST[name]
+    rng = np.random.default_rng(5)
+    centre = np.r_[target.points[:, :2].mean(axis=0), 0.0]
+    span = np.ptp(target.points[:, :2], axis=0).max() + 2 * target.scale
+    for _ in range(2):
+        camera_T_board = _look_at(rng, centre, 2.0 * span * K[0, 0] / SIZE[0],
+                                  rng.uniform(-40, 40))
+        image = render(rays, camera_T_board, target.texture(), SIZE, 2, rng, 0.6, 1.5)
+        dark, light = target.detect(image), target.detect(255 - image)
+        assert dark is not None and light is not None, name
+        np.testing.assert_array_equal(light.ids, dark.ids)
+        assert np.abs(light.pixels - dark.pixels).max() < 0.5
+
+
 @pytest.mark.parametrize("name", list(TARGETS_UNDER_TEST))
 def test_entry_round_trip_and_pickle(name):
     """to_dict -> from_dict gives the same target; targets pickle (a process pool sends

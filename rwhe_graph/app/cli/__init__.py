@@ -1,6 +1,6 @@
 """The ``rwhe`` command.  Known errors become one line on stderr and exit status 2.
 
-One module per command (``calibrate``, ``calibrate_many``, ``suggest``, ``view``,
+One module per command (``calibrate``, ``validate``, ``calibrate_many``, ``suggest``, ``view``,
 ``compare``, ``experiment``, ``simulate``, ``check``, ``convert``), each with
 ``add_parser(sub, recording_flags)`` and ``run(args)``, glue over a library call; what
 several share is in :mod:`.common`.  Start-up: these modules import only the standard
@@ -31,12 +31,13 @@ from . import (
     experiment,
     simulate,
     suggest,
+    validate,
     view,
 )
 
 #: The subcommands, in the order ``rwhe --help`` lists them.
-COMMANDS = (calibrate, calibrate_many, suggest, view, compare, experiment, simulate, check,
-            convert)
+COMMANDS = (calibrate, validate, calibrate_many, suggest, view, compare, experiment, simulate,
+            check, convert)
 #: Subcommands that can write a rerun recording.
 RECORDING_COMMANDS = tuple(c.NAME for c in COMMANDS if c.RECORDING)
 

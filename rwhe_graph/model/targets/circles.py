@@ -32,7 +32,7 @@ ORIGIN_RATIO = 1.3
 
 @dataclass(frozen=True)
 class CircleGrid(Target):
-    """A grid of ``rows`` x ``cols`` dark dots on white paper.
+    """A grid of ``rows`` x ``cols`` dots: dark on white paper, or white on black.
 
     Parameters
     ----------
@@ -121,14 +121,18 @@ class CircleGrid(Target):
     def detect(self, gray: np.ndarray) -> Detection | None:
         flags = cv2.CALIB_CB_SYMMETRIC_GRID if self.grid == "symmetric" \
             else cv2.CALIB_CB_ASYMMETRIC_GRID
-        found, centres = cv2.findCirclesGrid(gray, (self.cols, self.rows), flags=flags)
-        if not found:
-            return None
-        grid = centres.reshape(self.rows, self.cols, 2).astype(float)
-        grid = self._board_order(grid, gray)
-        if grid is None:
-            return None
-        return Detection(np.arange(self.rows * self.cols), grid.reshape(-1, 2))
+        # Dark dots on white paper, or white dots on black (the blob detector looks for
+        # dark blobs): the print's polarity is rarely stated.
+        for image in (gray, 255 - gray):
+            found, centres = cv2.findCirclesGrid(image, (self.cols, self.rows), flags=flags)
+            if not found:
+                continue
+            grid = centres.reshape(self.rows, self.cols, 2).astype(float)
+            grid = self._board_order(grid, image)
+            if grid is None:
+                return None
+            return Detection(np.arange(self.rows * self.cols), grid.reshape(-1, 2))
+        return None
 
     def _board_order(self, grid: np.ndarray, gray: np.ndarray) -> np.ndarray | None:
         """The (rows, cols, 2) centres turned into board order, or None when the view
