@@ -6,9 +6,13 @@ that is a correction per stop, in the hand frame.  A robot whose error is random
 stop gives corrections that nothing predicts; an arm whose kinematics are off (zero
 offsets, link lengths) gives corrections that are smooth functions of where the hand
 is.  Each of the six axes is regressed on the hand's position and orientation (seven
-columns with a constant); the leave-one-out R^2 (from the hat matrix: no refit) says how
-much of it a new stop's configuration predicts.  Random corrections give R^2 near or
-below zero; the real KUKA set's 0.86-0.98 (benchmarks/README.md).
+columns with a constant).  An axis is structured when the regression's F test rejects
+"no dependence" at :data:`ALPHA` (over the six axes, Bonferroni) and its leave-one-out
+R^2 (from the hat matrix: no refit) is positive: a new stop's configuration predicts
+part of it.  Random corrections give R^2 near or below zero; the real KUKA set's
+0.86-0.98 (benchmarks/README.md).  Each stop's correction carries its images' own pose
+error (a single view's depth errs by millimetres), so a small systematic error under a
+noisy board pose needs many stops to show.
 """
 
 from __future__ import annotations
@@ -18,11 +22,12 @@ from dataclasses import dataclass
 import gtsam
 import numpy as np
 
+from ..estimation.stats import f_sf
 from ..model.geometry import average_poses, invert
 from ..model.problem import Problem
 
-#: Leave-one-out R^2 on some axis above this says the corrections depend on the pose.
-MIN_R2 = 0.5
+#: The false-alarm rate of the whole test (six axes).
+ALPHA = 1e-3
 #: Fewer stops than this leave the seven-column regression nothing to test.
 MIN_STOPS_TESTED = 14
 AXES = ("rotation x", "rotation y", "rotation z", "translation x", "translation y",
@@ -36,6 +41,7 @@ class Structure:
     Attributes
     ----------
     r2 : per axis (hand frame; rotation then translation) the leave-one-out R^2
+    p : per axis the F test's p-value of "the configuration predicts nothing"
     structured : per axis the RMS of the part the configuration predicts (rad, then
         dataset units)
     stops : how many stops were tested
@@ -44,24 +50,26 @@ class Structure:
     r2: tuple[float, ...]
     structured: tuple[float, ...]
     stops: int
+    p: tuple[float, ...] = (1.0,) * 6
+
+    def _axes(self) -> list[int]:
+        return [k for k in range(6) if self.p[k] < ALPHA / 6 and self.r2[k] > 0]
 
     @property
     def systematic(self) -> bool:
-        return self.stops >= MIN_STOPS_TESTED and max(self.r2) > MIN_R2
+        return self.stops >= MIN_STOPS_TESTED and bool(self._axes())
 
     def text(self, units: str) -> str:
         """The axes that depend on the configuration, with their size."""
         parts = []
-        for k in np.argsort(self.r2)[::-1]:
-            if self.r2[k] <= MIN_R2:
-                break
+        for k in sorted(self._axes(), key=lambda k: -self.r2[k]):
             size = f"{np.degrees(self.structured[k]):.3g} deg" if k < 3 else \
                 f"{self.structured[k]:.3g} {units}"
-            parts.append(f"{AXES[k]} R^2 {self.r2[k]:.2f} ({size} RMS)")
+            parts.append(f"{AXES[k]} R^2 {self.r2[k]:.2f} ({size} RMS, p {self.p[k]:.1g})")
         return ", ".join(parts)
 
     def to_dict(self) -> dict:
-        return {"leave_one_out_r2": dict(zip(AXES, self.r2)),
+        return {"leave_one_out_r2": dict(zip(AXES, self.r2)), "p": dict(zip(AXES, self.p)),
                 "structured_rms": dict(zip(AXES, self.structured)),
                 "meaning": "how much of the robot's pose error the images imply (hand frame)"
                            " the hand's position and orientation predict at a stop left out;"
@@ -114,7 +122,13 @@ def test(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]) -> Structure:
     total = np.sum((xi - xi.mean(axis=0)) ** 2, axis=0)
     r2 = 1.0 - np.sum(loo ** 2, axis=0) / np.where(total > 0, total, np.inf)
     structured = np.sqrt(np.mean((fitted - xi.mean(axis=0)) ** 2, axis=0))
-    return Structure(tuple(float(v) for v in r2), tuple(float(v) for v in structured), n)
+    explained = np.sum((fitted - xi.mean(axis=0)) ** 2, axis=0)
+    residual = np.sum((xi - fitted) ** 2, axis=0)
+    columns = np.linalg.matrix_rank(features)
+    p = [f_sf((e / (columns - 1)) / (r / (n - columns)), columns - 1, n - columns)
+         if r > 0 else 0.0 for e, r in zip(explained, residual)]
+    return Structure(tuple(float(v) for v in r2), tuple(float(v) for v in structured), n,
+                     tuple(float(v) for v in p))
 
 
 
@@ -142,4 +156,4 @@ def warning(structure: Structure | None, switched: str | None, units: str,
             " workspace")
 
 
-__all__ = ["MIN_R2", "MIN_STOPS_TESTED", "Structure", "corrections", "test", "warning"]
+__all__ = ["ALPHA", "MIN_STOPS_TESTED", "Structure", "corrections", "test", "warning"]

@@ -1,5 +1,6 @@
-"""Chi-square tail probabilities and quantiles (the outlier tests and the coverage
-checks need a few; scipy would be a large dependency for them)."""
+"""Chi-square and F tail probabilities and quantiles (the outlier tests, the coverage
+checks and the test of the robot's error need a few; scipy would be a large dependency
+for them)."""
 
 from __future__ import annotations
 
@@ -83,3 +84,42 @@ def chi2_isf(alpha: float, dof: int) -> float:
     if not 0 < alpha < 1:
         raise ValueError(f"tail probability must be in (0, 1), got {alpha}")
     return _invert(chi2_sf, alpha, dof, increasing=False)
+
+
+def _beta_fraction(a: float, b: float, x: float) -> float:
+    """The continued fraction of the incomplete beta function (Lentz)."""
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1)
+    d = 1 / (tiny if abs(d) < tiny else d)
+    h = d
+    for m in range(1, 1000):
+        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1 + numerator * d
+            d = 1 / (tiny if abs(d) < tiny else d)
+            c = 1 + numerator / c
+            c = tiny if abs(c) < tiny else c
+            h *= d * c
+        if abs(d * c - 1) < 1e-16:
+            break
+    return h
+
+
+def beta_regularized(a: float, b: float, x: float) -> float:
+    """I_x(a, b), the regularized incomplete beta function."""
+    if x <= 0:
+        return 0.0
+    if x >= 1:
+        return 1.0
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b)
+                     + a * math.log(x) + b * math.log1p(-x))
+    if x < (a + 1) / (a + b + 2):
+        return front * _beta_fraction(a, b, x) / a
+    return 1.0 - front * _beta_fraction(b, a, 1 - x) / b
+
+
+def f_sf(x: float, dof1: int, dof2: int) -> float:
+    """P(F(dof1, dof2) > x)."""
+    if x <= 0:
+        return 1.0
+    return beta_regularized(dof2 / 2.0, dof1 / 2.0, dof2 / (dof2 + dof1 * x))

@@ -61,3 +61,24 @@ def false_detections(problem: Problem, count: int, rng: np.random.Generator,
         stops[i].observations[name] = dataclasses.replace(obs, corners=corners, point_ids=ids,
                                                           camera_T_world=None)
     return problem.replace(stops=stops), sorted(picks)
+
+
+def configuration_error(problem: Problem, rotation_deg: float, translation: float,
+                        rng: np.random.Generator) -> Problem:
+    """Every stop's reported ``hand_T_base`` off by an error that follows the hand's
+    position, as an arm's kinematic error does (a stand-in for a DH model's): in the
+    hand frame ``base_T_hand_reported = base_T_hand @ Exp(xi)``, ``xi`` a fixed random
+    linear function of the hand's position (about ``rotation_deg`` / ``translation`` RMS
+    over the stops)."""
+    positions = np.array([np.linalg.inv(s.hand_T_base)[:3, 3] for s in problem.stops])
+    centred = positions - positions.mean(axis=0)
+    unit = centred / max(float(np.sqrt(np.mean(np.sum(centred ** 2, axis=1)))), 1e-12)
+    A = rng.normal(size=(6, 3)) / np.sqrt(3)
+    scale = np.r_[[np.radians(rotation_deg)] * 3, [translation] * 3] / np.sqrt(3)
+    stops = []
+    for stop, u in zip(problem.stops, unit):
+        xi = scale * (A @ u)
+        base_T_hand = np.linalg.inv(stop.hand_T_base) @ make_pose(
+            cv2.Rodrigues(xi[:3].reshape(3, 1))[0], xi[3:])
+        stops.append(Stop(np.linalg.inv(base_T_hand), dict(stop.observations)))
+    return problem.replace(stops=stops)
