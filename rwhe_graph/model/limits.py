@@ -67,6 +67,9 @@ MAX_TF_SAMPLES = 5_000_000
 MAX_TOLERANCE_S = 60.0
 #: A rotation vector's (ViSP's theta-u) components, radians.
 MAX_ROTATION_VECTOR = 1e3
+#: Joints of a robot model (model/kinematics.py), and the size of any DH angle, radians.
+MAX_JOINTS = 64
+MAX_DH_ANGLE = 1e3
 
 #: Geodesic sigmas: rotation degrees in [1e-6, 180], translation in [1e-9, 1e9].
 ROTATION_SIGMA_DEG = (1e-6, 180.0)
