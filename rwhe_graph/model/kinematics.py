@@ -12,6 +12,7 @@ model needs neither library.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -413,7 +414,8 @@ class KinematicModel:
 
 def _units(units, where) -> str:
     if not isinstance(units, str) or units not in MM_PER:
-        raise CalibrationError(f"{where}: unknown length unit {checks.kind(units)}; use one of"
+        given = repr(checks.shown(units)) if isinstance(units, str) else checks.kind(units)
+        raise CalibrationError(f"{where}: unknown length unit {given}; use one of"
                                f" {', '.join(MM_PER)}")
     return units
 
@@ -584,6 +586,10 @@ class URDFModel(KinematicModel):
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"{checks.shown(path)}: no such URDF file")
+        # yourdfpy logs a parse error before it retries; the CalibrationError says it once.
+        log = logging.getLogger("yourdfpy")
+        level = log.level
+        log.setLevel(logging.CRITICAL)
         try:
             urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                       build_collision_scene_graph=False,
@@ -591,6 +597,8 @@ class URDFModel(KinematicModel):
         except Exception as error:  # lxml's, yourdfpy's and float()'s: any is a bad file
             raise CalibrationError(f"{checks.shown(path)}: not a readable URDF file"
                                    f" ({type(error).__name__}: {error})") from None
+        finally:
+            log.setLevel(level)
         return cls.from_urdf(urdf, base, hand, units, file=str(path))
 
     @classmethod
