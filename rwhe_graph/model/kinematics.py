@@ -709,13 +709,20 @@ class Identifiability:
         The others, each with the reason it must be held (at nominal, or at a prior).
     singular_values : ndarray, (k,)
         Of the free parameters' columns with the base and tool frames projected out, each
-        column scaled to its whole effect: near 0 means nearly unidentifiable.
+        column scaled to its whole effect, largest first: near 0 means a combination of
+        free parameters is nearly unidentifiable (nearly parallel joint axes in a DH
+        table, stops that barely move a joint).
+    weak : tuple of str
+        The free parameters that take part in such a combination (singular value below
+        ``weak``): identifiable in principle, poorly determined in practice; give them a
+        prior.
     """
 
     names: tuple[str, ...]
     free: tuple[str, ...]
     held: dict[str, str]
     singular_values: np.ndarray
+    weak: tuple[str, ...] = ()
 
     @property
     def free_index(self) -> np.ndarray:
@@ -743,7 +750,7 @@ def _unexplained(columns: np.ndarray, basis: np.ndarray) -> np.ndarray:
 
 
 def identifiable(jacobians, base_T_hands, names: Sequence[str], *, length_scale=None,
-                 tolerance: float = 1e-6) -> Identifiability:
+                 tolerance: float = 1e-6, weak: float = 1e-2) -> Identifiability:
     """Which parameter deviations hand-eye data at these stops can identify.
 
     X and Z absorb any constant change of the base frame (``Exp(beta) base_T_hand``) and
@@ -767,6 +774,9 @@ def identifiable(jacobians, base_T_hands, names: Sequence[str], *, length_scale=
         from the base, at least 1).
     tolerance : float
         Relative part of a parameter's effect below which it counts as explained.
+    weak : float
+        Singular value (of the scaled columns) below which the free parameters that make
+        up its direction are reported as weak.
 
     Returns
     -------
@@ -812,9 +822,17 @@ def identifiable(jacobians, base_T_hands, names: Sequence[str], *, length_scale=
                  if abs(c) * size[k] > 1e-3 * size[j]]
         held[name] = (f"redundant with {', '.join(parts)}: the data see only their combined"
                       " effect (up to constant base and hand frame changes)")
-    scaled = outside[:, kept] / size[kept] if kept else np.zeros((6 * n, 0))
-    singular_values = np.linalg.svd(scaled, compute_uv=False) if kept else np.zeros(0)
-    return Identifiability(names, tuple(names[j] for j in kept), held, singular_values)
+    singular_values, weak_names = np.zeros(0), ()
+    if kept:
+        _, singular_values, directions = np.linalg.svd(outside[:, kept] / size[kept],
+                                                       full_matrices=False)
+        small = directions[singular_values < weak]
+        # A parameter is weak when it carries a tenth of a poorly determined direction.
+        weak_names = tuple(names[k] for k, share in zip(kept, np.abs(small).max(axis=0,
+                                                                              initial=0.0))
+                           if share >= 0.1)
+    return Identifiability(names, tuple(names[j] for j in kept), held, singular_values,
+                           weak_names)
 
 
 def _frame_reason(column, size, tolerance, base_only, tool_only) -> str:

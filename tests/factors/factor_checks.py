@@ -40,7 +40,10 @@ def _dim_of(values, key):
             return read(key).dim() if hasattr(read(key), "dim") else 6
         except RuntimeError:
             continue
-    raise TypeError(key)
+    try:
+        return values.atVector(key).size
+    except RuntimeError:
+        raise TypeError(key) from None
 
 
 def check_factor_jacobians(factor, values, delta=1e-6, rtol=1e-6):
