@@ -26,10 +26,6 @@ ROBOT_POSES = ("hand_T_base", "base_T_hand")
 Forward = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def _adjoint(a_T_b: np.ndarray) -> np.ndarray:
-    return gtsam.Pose3(a_T_b).AdjointMap()
-
-
 def kinematic_residual(robot_pose: np.ndarray, delta: np.ndarray, joints: np.ndarray,
                        forward: Forward, robot_frames: str = "hand_T_base", jacobians=False):
     """``Log(B_fk^-1 B)`` (6,), ``[rot (rad), trans (units)]``.
@@ -53,7 +49,7 @@ def kinematic_residual(robot_pose: np.ndarray, delta: np.ndarray, joints: np.nda
     if robot_frames == "hand_T_base":
         robot_fk = invert(base_T_hand)
         # (T Exp(J e))^-1 = Exp(-J e) T^-1 = T^-1 Exp(-Ad(T) J e).
-        d_robot_fk = -_adjoint(base_T_hand) @ d_base_T_hand
+        d_robot_fk = -gtsam.Pose3(base_T_hand).AdjointMap() @ d_base_T_hand
     else:
         robot_fk, d_robot_fk = base_T_hand, d_base_T_hand
     error = gtsam.Pose3(invert(robot_fk) @ robot_pose)

@@ -35,12 +35,12 @@ URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 #: The six components of an se(3) perturbation, in gtsam's order (rotation first).
 TANGENT = ("rx", "ry", "rz", "tx", "ty", "tz")
 
-_X, _Y, _Z = np.eye(3)
+_X, _, _Z = np.eye(3)
 
 
-def adjoint(a_T_b: np.ndarray) -> np.ndarray:
+def _adjoint(a_T_b: np.ndarray) -> np.ndarray:
     """(6, 6) adjoint of a (4, 4) rigid transform in gtsam's [rotation, translation] order:
-    ``a_T_b Exp(xi) = Exp(adjoint(a_T_b) xi) a_T_b``."""
+    ``a_T_b Exp(xi) = Exp(Ad xi) a_T_b``."""
     rotation, translation = a_T_b[:3, :3], a_T_b[:3, 3]
     result = np.zeros((6, 6))
     result[:3, :3] = result[3:, 3:] = rotation
@@ -143,9 +143,9 @@ class Chain:
     def compile(self, delta: np.ndarray) -> _Compiled:
         """The chain at ``delta`` ((P,)); the last one is cached (LM asks for every stop at
         the same delta)."""
-        key = delta.tobytes()
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
+        key, cache = delta.tobytes(), self._cache
+        if cache is not None and cache[0] == key:
+            return cache[1]
         blocks, rotation, axes = [], [], []
         block_of = np.zeros(self.n_parameters, dtype=int)
         twist_at_end = np.zeros((self.n_parameters, 6))
@@ -156,7 +156,7 @@ class Chain:
             for parameter, twist, start_T_point in pending:
                 end_T_point = invert(start_T_here) @ start_T_point
                 block_of[parameter] = len(blocks)
-                twist_at_end[parameter] = adjoint(end_T_point) @ twist
+                twist_at_end[parameter] = _adjoint(end_T_point) @ twist
             blocks.append(start_T_here)
             pending.clear()
 
@@ -542,8 +542,9 @@ class URDFModel(KinematicModel):
     motion about or along its axis.  Parameters per movable joint, in this order:
     ``{joint}.offset`` (rad, or units for prismatic) and ``{joint}.origin.rx`` ...
     ``{joint}.origin.tz``.  Fixed joints are constant (a fixed joint's error is the next
-    movable joint's origin error, or a tool error Z absorbs).  Mimic, floating and planar
-    joints are refused.  URDF lengths are metres; the model works in ``units``.
+    movable joint's origin error, or a tool error Z absorbs).  Axes are normalised.
+    Mimic, floating and planar joints are refused.  URDF lengths are metres; the model
+    works in ``units``.
     """
 
     def __init__(self, joints: Sequence, base: str, hand: str, units: str = "mm",
@@ -560,8 +561,11 @@ class URDFModel(KinematicModel):
                 continue
             p = len(names)
             rotation = joint.type != "prismatic"
-            motion = Screw(rotation, np.asarray(joint.axis, dtype=float), 0.0,
-                           joint=len(joint_names), parameter=p)
+            # Files written from CAD round their axes (0.70711 0 0.70711): as ROS does, a
+            # joint moves along the axis's direction, whatever its length.
+            axis = np.asarray(joint.axis, dtype=float)
+            motion = Screw(rotation, axis / np.linalg.norm(axis), 0.0, joint=len(joint_names),
+                           parameter=p)
             names += [f"{joint.name}.offset"] + [f"{joint.name}.origin.{c}" for c in TANGENT]
             angular += [rotation, True, True, True, False, False, False]
             joint_names.append(joint.name)
@@ -674,9 +678,6 @@ def _check_urdf_joint(joint, where) -> None:
         norm = np.linalg.norm(axis) if np.all(np.isfinite(axis)) else math.nan
         if not norm > 1e-9:
             raise CalibrationError(f"{here}: axis {axis.tolist()} is not a direction")
-        if abs(norm - 1.0) > 1e-6:
-            # The URDF spec asks for a unit axis; a longer one would scale the joint reading.
-            raise CalibrationError(f"{here}: axis {axis.tolist()} is not a unit vector")
 
 
 def robot_model(doc, units: str = "mm", folder=None, where="robot") -> KinematicModel:
@@ -793,7 +794,7 @@ def identifiable(jacobians, base_T_hands, names: Sequence[str], *, length_scale=
     rows = np.r_[[length_scale] * 3, [1.0] * 3]
     effect = (jacobians * rows[None, :, None]).reshape(6 * n, count)
     # Exp(beta) base_T_hand = base_T_hand Exp(Ad(hand_T_base) beta).
-    base_span = np.stack([adjoint(invert(pose)) for pose in base_T_hands])
+    base_span = np.stack([_adjoint(invert(pose)) for pose in base_T_hands])
     base_span = (base_span * rows[None, :, None]).reshape(6 * n, 6)
     tool_span = np.tile(np.diag(rows), (n, 1))
     frames = _orthonormal(np.hstack([base_span, tool_span]))
@@ -845,6 +846,6 @@ def _frame_reason(column, size, tolerance, base_only, tool_only) -> str:
     return "acts as constant changes of the base and hand frames, which X and Z absorb"
 
 
-__all__ = ["MM_PER", "CONVENTIONS", "adjoint", "Fixed", "Screw", "Perturbation", "Chain",
+__all__ = ["MM_PER", "CONVENTIONS", "Fixed", "Screw", "Perturbation", "Chain",
            "KinematicModel", "DHModel", "URDFModel", "robot_model", "Identifiability",
            "identifiable"]

@@ -345,6 +345,17 @@ def test_urdf_identifiability(ur5e_urdf, rng):
     assert len(result.free) == 18
 
 
+def test_urdf_axes_are_directions(ur5e_urdf, rng):
+    """A CAD export's rounded axis moves the joint along the axis's direction."""
+    longer = ur5e_urdf.with_name("longer.urdf")
+    longer.write_text(ur5e_urdf.read_text().replace('<axis xyz="0 0 1"/>',
+                                                    '<axis xyz="0 0 1.00001"/>'))
+    Q = rng.uniform(-PI, PI, size=(3, 6))
+    np.testing.assert_allclose(URDFModel.from_file(longer, "base", "flange").base_T_hands(Q),
+                               URDFModel.from_file(ur5e_urdf, "base", "flange").base_T_hands(Q),
+                               atol=1e-12)
+
+
 def test_robot_model_dispatches(ur5e_urdf, rng):
     dh = robot_model(UR5E, units="mm")
     urdf = robot_model({"model": "urdf", "file": ur5e_urdf.name, "base": "base",
@@ -406,7 +417,6 @@ def test_bad_joint_readings():
      "joint 'j1' is 'floating'; a calibration chain holds only"),
     (('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), "base", "flange",
      "joint 'j1': axis [0.0, 0.0, 0.0] is not a direction"),
-    (('<axis xyz="0 0 1"/>', '<axis xyz="0 0 2"/>'), "base", "flange", "is not a unit vector"),
     (('xyz="0.0 0 0.1625"', 'xyz="nan 0 0.1625"'), "base", "flange",
      "joint 'j2': origin has NaN or infinite values"),
     (('<axis xyz="0 0 1"/>', '<axis xyz="0 0 1"/><mimic joint="j0"/>'), "base", "flange",
