@@ -124,7 +124,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     cov, lost = (None, []) if solution.covariance is None else \
         _intrinsics_in_covariance(entry, inp, solution)
     clock.lap("intrinsics_uncertainty")
-    structure = systematic.test(problem, solution.X, solution.Zs)
+    structure = systematic.structure_of(problem, solution.X, solution.Zs)
     found = structure.systematic or (selection is not None and selection.switched)
     widen = found and cov is not None and selection is not None
     if widen:

@@ -53,22 +53,36 @@ def test_rp1_beats_opencv_chain_rmse(results, name):
 
 @pytest.mark.parametrize("name", SETS)
 def test_default_method_beats_opencv_chain_rmse(results, name, request):
-    """The default (joint) reprojects through the robot's own poses no worse than OpenCV's
-    best - except on visp_eye_in_hand, whose 8 stops the joint method explains with robot
-    poses off by about 0.27 deg / 3 mm (and whose board the units check finds 6% larger
-    than stated): through the robot's poses as given its RMSE is then above OpenCV's
-    (6.4 vs 5.8 px), through the poses it estimated 0.25 px; rp1 gets 4.5 px."""
+    """The default (auto: joint unless another candidate predicts held-out stops clearly
+    better) reprojects through the robot's own poses no worse than OpenCV's best - except
+    on visp_eye_in_hand, whose 8 stops the joint method explains with robot poses off by
+    about 0.27 deg / 3 mm (and whose board the units check finds 6% larger than stated):
+    through the robot's poses as given its RMSE is then above OpenCV's (6.4 vs 5.8 px),
+    through the poses it estimated 0.25 px; rp1 gets 4.5 px."""
     result = results[name]["default"]
-    assert result.method == "joint"
-    if name == "visp_eye_in_hand":
+    assert result.selection is not None and result.method == result.selection.method
+    if name == "visp_eye_in_hand" and result.method == "joint":
         request.applymarker(pytest.mark.xfail(
             reason="joint puts 0.27 deg / 3 mm of the misfit on the robot's 8 poses",
             strict=True))
     ours = result.metrics.rrmse_px[0]
     assert ours <= _opencv_best_chain_rmse(name), (result.method, ours)
-    # Through the robot poses it estimated, the images fit better than through the
-    # robot's own: the joint method explains part of the misfit by the robot.
-    assert result.metrics.rrmse_estimated_robot_px[0] < ours
+    if result.method == "joint":
+        # Through the robot poses it estimated, the images fit better than through the
+        # robot's own: the joint method explains part of the misfit by the robot.
+        assert result.metrics.rrmse_estimated_robot_px[0] < ours
+
+
+@pytest.mark.parametrize("name", ["rwhe_kuka_2", "ic_test_set_10x10"])
+def test_default_takes_the_best_predictor_where_the_robot_errs_systematically(results, name):
+    """On the real KUKA and Kinect sets the joint method predicts held-out stops 1.4-1.9x
+    worse than rp2 (the robot's error follows its configuration): the default takes the
+    candidate that predicts best, and says the error looks systematic."""
+    result = results[name]["default"]
+    scores = result.selection.scores
+    best = min((s.total_rms_px, m) for m, s in scores.items() if s.total_rms_px)[1]
+    assert result.method == best != "joint", (result.method, best)
+    assert any("systematic" in w for w in result.warnings), result.warnings
 
 
 def test_cs_synthetic_ground_truth(results):

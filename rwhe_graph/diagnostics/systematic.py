@@ -98,7 +98,7 @@ def corrections(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]):
     return out
 
 
-def test(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]) -> Structure:
+def structure_of(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]) -> Structure:
     """The leave-one-out regression of the module docstring on a calibration."""
     found = corrections(problem, X, Zs)
     n = len(found)
@@ -156,4 +156,4 @@ def warning(structure: Structure | None, switched: str | None, units: str,
             " workspace")
 
 
-__all__ = ["ALPHA", "MIN_STOPS_TESTED", "Structure", "corrections", "test", "warning"]
+__all__ = ["ALPHA", "MIN_STOPS_TESTED", "Structure", "corrections", "structure_of", "warning"]
