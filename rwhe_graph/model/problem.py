@@ -26,6 +26,7 @@ from .checks import shown
 from .frames import EYE_IN_HAND, Mount
 from .frames import mount as mount_named
 from .geometry import ROTATION_TOLERANCE, orthonormalize, rotation_problem
+from .kinematics import KinematicModel
 from .targets import Chessboard, Target
 
 MIN_STOPS = 3
@@ -93,14 +94,23 @@ class Observation:
 
 @dataclass(frozen=True, eq=False)
 class Stop:
-    """One robot stop: ``hand_T_base`` (4, 4), and per-camera observations by camera name.
+    """One robot stop: ``hand_T_base`` (4, 4), per-camera observations by camera name and,
+    where the robot's model is known, the joint readings.
 
     A problem's stops are validated copies whose observations are read-only.
+
+    Attributes
+    ----------
+    hand_T_base : (4, 4) array - robot base -> hand, as the robot reported it (or its
+        model's nominal kinematics at ``joints``), dataset units
+    observations : {camera name: Observation}
+    joints : (J,) array, optional - the controller's joint readings (rad; prismatic
+        joints in dataset units), in the order of the problem's robot model
     """
 
     hand_T_base: np.ndarray
     observations: dict[str, Observation] = field(default_factory=dict)
-
+    joints: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -117,6 +127,8 @@ class Problem:
     source : str - where it came from, for messages
     internal_images : {camera name: [Path]} - extra images for intrinsics only
     ground_truth : dict, optional - ``ground_truth.json``
+    robot : KinematicModel, optional - the robot's kinematic model (nominal), when the
+        stops carry joint readings (:mod:`.kinematics`)
     """
 
     board: Target
@@ -127,6 +139,7 @@ class Problem:
     source: str = "<memory>"
     internal_images: dict[str, list[Path]] = field(default_factory=dict)
     ground_truth: dict | None = None
+    robot: KinematicModel | None = None
 
     def __post_init__(self):
         where = self.source
@@ -210,7 +223,25 @@ class Problem:
         observations = {cam: self._checked_observation(f"{where}, camera {cam}", obs)
                         for cam, obs in stop.observations.items()}
         return Stop(_checked_pose(stop.hand_T_base, f"{where}: hand_T_base"),
-                    MappingProxyType(observations))
+                    MappingProxyType(observations), self._checked_joints(where, stop.joints))
+
+    def _checked_joints(self, where: str, joints) -> np.ndarray | None:
+        if joints is None:
+            return None
+        if self.robot is None:
+            raise CalibrationError(f"{where}: joint readings but no robot model; give the"
+                                   " dataset's \"robot\" (a DH table or a URDF file)")
+        n = self.robot.n_joints
+        joints = np.array(checks.array(joints, f"{where}: joints", (n,),
+                                       f"{n} joint readings (rad), one per joint of the robot"
+                                       " model", bound=limits.MAX_TRANSLATION), dtype=float)
+        joints.setflags(write=False)  # a copy: the caller's array is left as it was
+        return joints
+
+    @property
+    def has_joints(self) -> bool:
+        """Whether every stop carries joint readings for the problem's robot model."""
+        return self.robot is not None and all(s.joints is not None for s in self.stops)
 
     def _checked_observation(self, where: str, obs: Observation) -> Observation:
         pose, corners, ids = obs.camera_T_world, obs.corners, obs.point_ids
