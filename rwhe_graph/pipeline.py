@@ -7,6 +7,7 @@ every method serves both mounts.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -29,7 +30,7 @@ from .methods import COMMON_OPTIONS, METHODS, MethodInput, method_options
 from .methods.uncertainty import add_intrinsics_uncertainty
 from .model.problem import Camera, Problem
 from .result import OptimizerReport, Result, Timing
-from .selection import Selection, select
+from .selection import CANDIDATES, Selection, select
 from .vision.detect import DISTORTION_MODELS, DetectionReport, detect, needs_detection
 
 #: The default on datasets with images (or corners) and on pose-only ones: joint is the
@@ -40,11 +41,18 @@ DEFAULT_WITH_IMAGES = "joint"
 DEFAULT_POSE_ONLY = "c2-separable"
 
 
+#: With the robot's model and its joint readings the graph calibrates the kinematics too.
+DEFAULT_WITH_JOINTS = "kinematic"
+
+
 def default_method(problem: Problem) -> str:
-    """``joint`` when some camera has images or corners, else ``c2-separable``."""
+    """``kinematic`` with images or corners and joint readings, ``joint`` with images or
+    corners alone, else ``c2-separable``."""
     seen = any(o.image is not None or o.corners is not None
                for s in problem.stops for o in s.observations.values())
-    return DEFAULT_WITH_IMAGES if seen else DEFAULT_POSE_ONLY
+    if not seen:
+        return DEFAULT_POSE_ONLY
+    return DEFAULT_WITH_JOINTS if problem.has_joints else DEFAULT_WITH_IMAGES
 
 
 def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *,
@@ -106,8 +114,9 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     require_stops(problem)
     clock.lap("checks")
     selection = None
-    if auto and select and method == DEFAULT_WITH_IMAGES and not options:
-        selection = _select(problem, report, weights, distortion, folds)
+    if auto and select and method in (DEFAULT_WITH_IMAGES, DEFAULT_WITH_JOINTS) \
+            and not options:
+        selection = _select(problem, report, method, weights, distortion, folds)
         if selection is not None:
             method = selection.method
             own = method_options(method, {})
@@ -124,7 +133,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     cov, lost = (None, []) if solution.covariance is None else \
         _intrinsics_in_covariance(entry, inp, solution)
     clock.lap("intrinsics_uncertainty")
-    structure = systematic.structure_of(problem, solution.X, solution.Zs)
+    structure = systematic.structure_of(problem, solution.X, solution.Zs, solution.robot)
     found = structure.systematic or (selection is not None and selection.switched)
     widen = found and cov is not None and selection is not None
     if widen:
@@ -142,7 +151,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
                     selection=selection,
                     warnings=warnings + solution.warnings + lost + ([warning] if warning
                                                                     else []),
-                    structure=structure, start=start, detection=report,
+                    structure=structure, robot=solution.robot, start=start, detection=report,
                     optimizer=OptimizerReport(solution.iterations, solution.initial_error,
                                               solution.final_error, solution.history),
                     clock=clock, timing=lambda total, stages: Timing(
@@ -153,7 +162,7 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
                     t_start=t_start)
 
 
-def _select(problem: Problem, report: DetectionReport | None, weights: bool,
+def _select(problem: Problem, report: DetectionReport | None, default: str, weights: bool,
             distortion: str, folds: int) -> Selection | None:
     """The default's choice by held-out stops; None where the stops are too few to hold
     any out (the joint method then stands)."""
@@ -162,7 +171,8 @@ def _select(problem: Problem, report: DetectionReport | None, weights: bool,
         folds_of(len(problem.stops), folds)
     except CalibrationError:
         return None
-    return select(problem, DEFAULT_WITH_IMAGES, weights=weights, extra_views=extra,
+    candidates = ((default,) if default not in CANDIDATES else ()) + CANDIDATES
+    return select(problem, default, candidates, weights=weights, extra_views=extra,
                   distortion=distortion, folds=folds)
 
 
@@ -208,11 +218,14 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
              noise: NoiseLevels | None, warnings: list[str], start: str | None,
              detection: DetectionReport | None, optimizer: OptimizerReport, clock,
              timing, t_start: float, selection: Selection | None = None,
-             structure: Structure | None = None) -> Result:
+             structure: Structure | None = None, robot=None) -> Result:
     """The one place a Result is made: the answer's metrics, its outliers (screened where
     the method tested none), the warnings its covariance gives, and the timing
     (``timing(total seconds, stages) -> Timing``, called last)."""
-    metrics, triangulated = evaluate(problem, X, Zs, robot_poses)
+    # With calibrated kinematics the robot's poses are its model's at the readings.
+    measured = problem if robot is None else problem.replace(stops=[
+        dataclasses.replace(s, hand_T_base=robot.hand_T_base(s.joints)) for s in problem.stops])
+    metrics, triangulated = evaluate(measured, X, Zs, robot_poses)
     clock.lap("metrics")
     outliers = outliers if outliers is not None else screen(problem, metrics)
     clock.lap("outliers")
@@ -228,7 +241,7 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
                                                        clock.stages),
                   optimizer=optimizer, detection=detection, start=start,
                   triangulated=triangulated, warnings=warnings, noise=noise,
-                  outliers=outliers, selection=selection, systematic=structure)
+                  outliers=outliers, selection=selection, systematic=structure, robot=robot)
 
 
 class StageClock:

@@ -82,6 +82,7 @@ class Result:
     outliers : Outliers - what did not fit
     selection : how ``auto`` chose the method (held-out stops), or None
     systematic : the test of the robot's error against its configuration, or None
+    robot : the robot's kinematics as calibrated (the kinematic method), or None
     """
 
     method: str
@@ -100,6 +101,7 @@ class Result:
     outliers: Outliers = field(default_factory=Outliers)
     selection: Selection | None = None
     systematic: Structure | None = None
+    robot: object | None = None
 
     # -- named frames ----------------------------------------------------------------
 
@@ -145,7 +147,12 @@ class Result:
         return [(c.K, c.dist) for c in self.problem.cameras]
 
     def robot_poses(self) -> list[np.ndarray]:
-        """The paper's B_i the graph used (frames: ``mount.B``)."""
+        """The paper's B_i the calibration holds for each stop (frames: ``mount.B``): the
+        robot's reported poses, or with calibrated kinematics the corrected kinematics at
+        the joint readings."""
+        if self.robot is not None:
+            return [self.mount.robot_pose(self.robot.hand_T_base(s.joints))
+                    for s in self.problem.stops]
         return [self.mount.robot_pose(s.hand_T_base) for s in self.problem.stops]
 
     # -- output ----------------------------------------------------------------------
@@ -170,6 +177,8 @@ class Result:
             doc["selection"] = self.selection.to_dict()
         if self.systematic is not None and self.systematic.stops:
             doc["systematic"] = self.systematic.to_dict()
+        if self.robot is not None:
+            doc["robot"] = self.robot.to_dict()
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:

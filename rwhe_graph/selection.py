@@ -89,8 +89,8 @@ def fold_fit(train: Problem, method: str, weights: bool = True,
     else:
         intrinsics = [(c.K, c.dist) for c in train.cameras]
     return Fit(solution.X, list(solution.Zs), intrinsics,
-               in_sample_rms(train, solution.X, solution.Zs, intrinsics),
-               solution.covariance)
+               in_sample_rms(train, solution.X, solution.Zs, intrinsics, solution.robot),
+               solution.covariance, solution.robot)
 
 
 def paired_statistic(a: Score, b: Score) -> float | None:

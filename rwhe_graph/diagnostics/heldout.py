@@ -41,14 +41,24 @@ MIN_TRAINING = 5
 class Fit:
     """What a fold's calibration hands the prediction: the paper's X and Z_d, each
     camera's (K, dist) in use, the in-sample RMS per camera through the robot's poses
-    (px per corner, None without corners), and the covariance of X and the Z_d (or
-    None)."""
+    (px per corner, None without corners), the covariance of X and the Z_d (or None),
+    and where solved the robot's kinematics."""
 
     X: np.ndarray
     Zs: list[np.ndarray]
     intrinsics: list[tuple[np.ndarray, np.ndarray]]
     in_sample_px: list[float | None]
     covariance: Covariance | None = None
+    #: calibrated kinematics (``hand_T_base(joints)``): held-out stops are predicted
+    #: through them at their joint readings instead of through the reported poses
+    robot: object | None = None
+
+    def robot_pose(self, problem: Problem, i: int) -> np.ndarray:
+        """The paper's B_i this fit predicts stop ``i`` through."""
+        stop = problem.stops[i]
+        hand_T_base = stop.hand_T_base if self.robot is None or stop.joints is None \
+            else self.robot.hand_T_base(stop.joints)
+        return problem.mount.robot_pose(hand_T_base)
 
 
 @dataclass(frozen=True)
@@ -234,7 +244,6 @@ def _parameter_term(fit: Fit, d: int, K, dist, B, points) -> float:
 def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
     """Every held-out image of ``test`` (stop indices of ``problem``) against ``fit``."""
     out = []
-    mount = problem.mount
     for d, name in enumerate(problem.camera_names):
         K, dist = fit.intrinsics[d]
         for i in test:
@@ -242,7 +251,7 @@ def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
             if obs is None or obs.corners is None or K is None:
                 continue
             points = problem.board.points[obs.point_ids]
-            B = mount.robot_pose(problem.stops[i].hand_T_base)
+            B = fit.robot_pose(problem, i)
             px = project(K, dist, chain_camera_T_world(fit.X, fit.Zs[d], B), points)
             observed = rms(np.linalg.norm(px - obs.corners, axis=1))
             predicted = None
@@ -255,9 +264,10 @@ def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
     return out
 
 
-def in_sample_rms(problem: Problem, X, Zs, intrinsics) -> list[float | None]:
+def in_sample_rms(problem: Problem, X, Zs, intrinsics, robot=None) -> list[float | None]:
     """Per camera, the RMS per corner of its images through the robot's reported poses
-    (None for a camera without corners or intrinsics)."""
+    (``robot``: its calibrated kinematics' at the readings; None for a camera without
+    corners or intrinsics)."""
     out = []
     mount = problem.mount
     for d, name in enumerate(problem.camera_names):
@@ -267,7 +277,9 @@ def in_sample_rms(problem: Problem, X, Zs, intrinsics) -> list[float | None]:
             obs = problem.stops[i].observations[name]
             if K is None or obs.camera_T_world is None:
                 continue
-            B = mount.robot_pose(problem.stops[i].hand_T_base)
+            stop = problem.stops[i]
+            B = mount.robot_pose(stop.hand_T_base if robot is None
+                                 else robot.hand_T_base(stop.joints))
             px = project(K, dist, chain_camera_T_world(X, Zs[d], B),
                          problem.board.points[obs.point_ids])
             errors.append(np.linalg.norm(px - obs.corners, axis=1))

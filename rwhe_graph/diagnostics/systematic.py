@@ -77,12 +77,15 @@ class Structure:
                 "stops": self.stops, "systematic": self.systematic}
 
 
-def corrections(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]):
+def corrections(problem: Problem, X: np.ndarray, Zs: list[np.ndarray], robot=None):
     """Per stop with a board pose: (base_T_hand reported (4, 4), the correction xi (6,) in
-    the hand frame that takes the reported hand to where the images put it)."""
+    the hand frame that takes the reported hand to where the images put it); ``robot``
+    (a calibrated kinematics, ``hand_T_base(joints)``): its hand poses instead of the
+    reported ones."""
     mount = problem.mount
     out = []
     for stop in problem.stops:
+        reported = stop.hand_T_base if robot is None else robot.hand_T_base(stop.joints)
         implied = [mount.hand_T_base(invert(Zs[d]) @ stop.observations[name].camera_T_world
                                      @ X)
                    for d, name in enumerate(problem.camera_names)
@@ -91,16 +94,18 @@ def corrections(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]):
         if not implied:
             continue
         hand_T_base = average_poses(implied) if len(implied) > 1 else implied[0]
-        base_T_hand = invert(stop.hand_T_base)
+        base_T_hand = invert(reported)
         # base_T_hand_reported @ Exp(xi) = base_T_hand_implied: xi in the hand frame.
-        xi = gtsam.Pose3.Logmap(gtsam.Pose3(stop.hand_T_base @ invert(hand_T_base)))
+        xi = gtsam.Pose3.Logmap(gtsam.Pose3(reported @ invert(hand_T_base)))
         out.append((base_T_hand, np.asarray(xi)))
     return out
 
 
-def structure_of(problem: Problem, X: np.ndarray, Zs: list[np.ndarray]) -> Structure:
-    """The leave-one-out regression of the module docstring on a calibration."""
-    found = corrections(problem, X, Zs)
+def structure_of(problem: Problem, X: np.ndarray, Zs: list[np.ndarray],
+                 robot=None) -> Structure:
+    """The leave-one-out regression of the module docstring on a calibration (``robot``:
+    against the calibrated kinematics' poses, as :func:`corrections`)."""
+    found = corrections(problem, X, Zs, robot)
     n = len(found)
     if n < MIN_STOPS_TESTED:
         return Structure((0.0,) * 6, (0.0,) * 6, n)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from gtsam.symbol_shorthand import H, K, X, Z
+from gtsam.symbol_shorthand import H, K, P, X, Z
 
 
 @dataclass(frozen=True)
@@ -22,12 +22,14 @@ class Keys:
     z : camera index -> key of its Z_d (``camera_T_hand``), a Pose3; default ``Z(d)``
     k : camera index -> key of its intrinsics (Cal3DS2 / Cal3_S2); default ``K(d)``
     b : stop index -> key of its robot pose B_i (``hand_T_base``), a Pose3; default ``H(i)``
+    p : int - the robot's kinematic parameter deviations, a Vector; default ``P(0)``
     """
 
     x: int = X(0)
     z: Callable[[int], int] = Z
     k: Callable[[int], int] = K
     b: Callable[[int], int] = H
+    p: int = P(0)
 
     def names(self, n_cameras: int) -> dict[int, str]:
         """{key: "X", "Z0", ..., "K0", ...}: the names covariances use."""

@@ -7,10 +7,10 @@ the benchmarks read this registry.  To add a method: write a module here with a
 
 from __future__ import annotations
 
-from . import comparison, joint, loops, reprojection, separable
+from . import comparison, joint, kinematic, loops, reprojection, separable
 from .base import COMMON_OPTIONS, Method, MethodInput, Option, Solution
 
-_MODULES = (loops, separable, reprojection, joint, comparison)
+_MODULES = (loops, separable, reprojection, joint, kinematic, comparison)
 
 #: name -> Method, in the order the CLI and tables list them.
 METHODS: dict[str, Method] = {m.name: m for module in _MODULES for m in module.METHODS}

@@ -188,6 +188,8 @@ class Solution:
     robot_poses: dict | None = None
     #: what the method itself found worth telling the user
     warnings: list = field(default_factory=list)
+    #: the robot's kinematics as calibrated (the kinematic method's RobotFit), or None
+    robot: object | None = None
 
     @property
     def solve_s(self) -> float:

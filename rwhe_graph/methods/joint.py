@@ -94,10 +94,10 @@ def solve_batch(problem: Problem, **options) -> Solution:
 class _JointSolve:
     """One joint solve: the values, noise levels and iterations its stages carry on."""
 
-    def __init__(self, inp: MethodInput, c2: Solution, refine: bool):
+    def __init__(self, inp: MethodInput, c2: Solution, refine: bool, graph=JointGraph):
         opts = inp.options
         self.inp, self.c2, self.refine = inp, c2, refine
-        self.joint = joint = JointGraph(inp, refine)
+        self.joint = joint = graph(inp, refine)
         scale = inp.problem.board.scale
         if opts["robot_noise"] is not None:
             rot_deg, trans = opts["robot_noise"]
@@ -179,6 +179,7 @@ class _JointSolve:
         # flags it found differ from those it tested without.
         cov = tested.covariance if settled_flags else joint.system(final.linearise,
                                                                    self.values)[1]
+        self.final_covariance = cov
         elapsed = time.perf_counter() - t0
         values = self.values
         return Solution(values.atPose3(KEYS.x).matrix(),

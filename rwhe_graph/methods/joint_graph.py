@@ -93,10 +93,7 @@ class JointGraph:
         groups += [[(("pixel", im.camera), slice(None))] for im in kept]
         rest = gtsam.NonlinearFactorGraph()  # gtsam's own factors: it evaluates them
         priors = {i: B for i, B in self.Bs.items() if i not in flags.stops}
-        add_robot_priors(rest, priors, noise.robot_rotation, noise.robot_translation,
-                         self.inp.problem.mount, kernel=kernel, threshold=threshold)
-        groups += [[(("rotation", i), slice(0, 3)), (("translation", i), slice(3, 6))]
-                   for i in priors]
+        groups += self.add_robot_factors(rest, priors, noise, kernel, threshold)
         if refine:
             add_skew_priors(rest, self.calibrations)
             groups += [[] for _ in range(self.n)]
@@ -106,9 +103,8 @@ class JointGraph:
                          lambda values: linearise(graph, values, self.dims))
         solver = {"error": lambda values: sum(im.error(values) for im in images)
                   + rest.error(values),
-                  "system": ArrowSystem(images, rest, self.pose_keys + (self.k_keys if refine
-                                                                          else []),
-                                        self.dims, [KEYS.b(i) for i in self.stops])}
+                  "system": ArrowSystem(images, rest, self.global_keys(refine), self.dims,
+                                        [KEYS.b(i) for i in self.stops])}
         # Each camera's images' places among the factors (the builder's camera order).
         places = [[p for p, im in enumerate(kept) if im.camera == d]
                   for d in sorted({im.camera for im in kept})]
@@ -130,6 +126,24 @@ class JointGraph:
                     -Je[j], float(blocks.ee[j]), int(shared.rows[j]))
         return out + linearise(rest, values, self.dims)
 
+    def global_keys(self, refine: bool | None = None) -> list[int]:
+        """The variables every stop shares: X, the Z_d, (refined) the intrinsics, and
+        what a subclass adds (:meth:`add_robot_factors`' own)."""
+        refine = self.refine if refine is None else refine
+        return self.pose_keys + (self.k_keys if refine else []) + list(self.extra_keys)
+
+    #: global variables of the robot's factors beyond X, Z_d and K_d (none here)
+    extra_keys: tuple = ()
+
+    def add_robot_factors(self, rest, priors: dict, noise: NoiseLevels, kernel,
+                          threshold) -> list:
+        """The factors that tie each stop's pose to the robot (here: a prior on its
+        reported B_i), added to ``rest``; returns their variance groups, in order."""
+        add_robot_priors(rest, priors, noise.robot_rotation, noise.robot_translation,
+                         self.inp.problem.mount, kernel=kernel, threshold=threshold)
+        return [[(("rotation", i), slice(0, 3)), (("translation", i), slice(3, 6))]
+                for i in priors]
+
     def values(self, X, Zs, Bs) -> gtsam.Values:
         values = pose_values(X, Zs)
         for i in self.stops:
@@ -137,15 +151,19 @@ class JointGraph:
         if self.refine:
             for key, (cal, _) in zip(self.k_keys, self.calibrations):
                 values.insert(key, cal)
+        self.insert_extra(values)
         return values
+
+    def insert_extra(self, values: gtsam.Values) -> None:
+        """Start values of :attr:`extra_keys` (none here)."""
 
     def system(self, linearised, values, refine: bool | None = None):
         """(linearised factors, covariances) with the stops' poses eliminated;
         ``linearised``: a :class:`Built`'s ``linearise``."""
         refine = self.refine if refine is None else refine
         rows = linearised(values)
-        return rows, covariances(rows, self.pose_keys + (self.k_keys if refine else []),
-                                 self.dims, {KEYS.b(i) for i in self.stops})
+        return rows, covariances(rows, self.global_keys(refine), self.dims,
+                                 {KEYS.b(i) for i in self.stops})
 
     def chain_starts(self, X, Zs) -> dict[int, np.ndarray]:
         """B_i from the images (Z_d^-1 A_i X, the first camera that saw stop i): a stop
