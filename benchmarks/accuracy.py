@@ -28,7 +28,7 @@ from rwhe_graph.sim.simulate import RenderConfig, rendered
 from rwhe_graph.vision.detect import detect
 
 #: Every method but the seven comparison methods (OpenCV's SHAH and LI stand in for them).
-METHODS = [name for name, m in REGISTRY.items() if m.family != "comparison"]
+METHODS = [name for name, m in REGISTRY.items() if m.family != "comparison" and not m.needs_joints]
 
 
 def opencv_method(problem, flag):

@@ -13,11 +13,13 @@ from ..vision.detect import detect, needs_detection
 
 
 def methods_for(problem: Problem, include_baselines: bool | None = None) -> list[str]:
-    """The paper runs its comparison methods on one-camera datasets only."""
+    """The paper runs its comparison methods on one-camera datasets only; the kinematic
+    method needs joint readings."""
     if include_baselines is None:
         include_baselines = len(problem.cameras) == 1
     return [name for name, m in METHODS.items()
-            if m.family != "comparison" or include_baselines]
+            if (m.family != "comparison" or include_baselines)
+            and (problem.has_joints or not m.needs_joints)]
 
 
 def compare(problem: Problem, methods: list[str] | None = None, start: str = "closed-form",

@@ -36,6 +36,7 @@ from ..model.problem import Problem
 from ..model.targets import Chessboard
 from ..vision.detect import detect, needs_detection
 from . import metrics
+from .consistency import corners_outside, diagnose, repeated_poses
 
 OK, WARNING, PROBLEM = "ok", "warning", "problem"
 
@@ -458,6 +459,80 @@ def stop_residuals(problem: Problem, inverted: bool = False) -> Finding | None:
                    "check those stops' images and robot poses")
 
 
+#: Inconsistent stops beyond this share (and 2 stops) are refused: too many to drop.
+MAX_INCONSISTENT_SHARE = 0.2
+_CAUSES = {
+    "transposed": "their rotations are transposed (a row- against column-major mix-up)",
+    "inverted": "their poses are inverted (base_T_hand given as hand_T_base)",
+    "off by one": "the robot poses are shifted by one stop against the images (a log joined"
+                  " off by one)",
+    "off by one (the other way)": "the robot poses are shifted by one stop against the"
+                                  " images (a log joined off by one)",
+    "shuffled": "their poses seem to belong to other images (a log joined to the images"
+                " by name or time in another order, or a stop skipped)"}
+
+
+def stop_consistency(problem: Problem) -> Finding | None:
+    """Stops whose relative motions disagree with the rest's (no solve needed:
+    :mod:`.consistency`); refused when too many to drop, with the likely cause."""
+    verdict = diagnose(problem)
+    found = verdict.consistency
+    if not found.agreeing:
+        return None
+    bad = verdict.inconsistent
+    tolerance = f"{found.angle_tolerance_deg:.2g} deg, pitch {found.pitch_tolerance:.2g}" \
+        f" {problem.units}"
+    if not bad:
+        return Finding("stop consistency", OK, f"every stop's motions agree with the others'"
+                       f" (camera and robot turn alike, within {tolerance})")
+    cause = _CAUSES[verdict.cause]
+    evidence = (f"{len(bad)} of {len(found.agreeing)} stops ({_listed(bad)}) move unlike the"
+                f" camera's images with most other stops (rotation angle or screw pitch of"
+                f" the motion between two stops off by more than {tolerance}): likely {cause}")
+    if len(bad) > max(2, MAX_INCONSISTENT_SHARE * len(found.agreeing)):
+        return Finding("stop consistency", PROBLEM, evidence,
+                       "pair each image with its own robot pose (check the log's order and"
+                       " its join to the images) and the pose convention")
+    return Finding("stop consistency", WARNING, evidence,
+                   "check those stops' robot poses and images (the joint method flags and"
+                   " drops stops that do not fit)")
+
+
+def _listed(stops: list[int], most: int = 12) -> str:
+    text = ", ".join(str(i) for i in stops[:most])
+    return text + (f", ... ({len(stops) - most} more)" if len(stops) > most else "")
+
+
+def repeated_stops(problem: Problem) -> Finding | None:
+    """Stops that repeat one robot pose: they add nothing but their images' noise, and
+    with fewer than 3 distinct poses the motions cannot make X and Z observable."""
+    groups = repeated_poses(problem)
+    if not groups:
+        return None
+    distinct = len(problem.stops) - sum(len(g) - 1 for g in groups)
+    evidence = (f"{sum(len(g) for g in groups)} stops repeat {len(groups)} robot pose(s): "
+                + "; ".join(f"stops {_listed(g, 6)}" for g in groups[:6])
+                + f" ({distinct} distinct poses of {len(problem.stops)} stops)")
+    fix = ("move the robot to a new pose for every stop (repeated poses add no information"
+           " about X and Z); or, if the poses were recorded once and copied, record each")
+    return Finding("repeated stops", PROBLEM if distinct < 3 else WARNING, evidence, fix)
+
+
+def corners_in_image(problem: Problem) -> Finding | None:
+    """Detected or given corners that fall outside their image."""
+    outside = corners_outside(problem)
+    if not outside:
+        return None
+    total = sum(n for *_, n in outside)
+    where = ", ".join(f"stop {i} {cam}" for i, cam, _ in outside[:6])
+    return Finding("corners", PROBLEM,
+                   f"{total} corners in {len(outside)} views ({where}"
+                   f"{', ...' if len(outside) > 6 else ''}) lie outside their image",
+                   "give the corners in pixels of that image (x right, y down, from its"
+                   " top-left corner): negated, swapped or scaled coordinates, or the wrong"
+                   " image_size")
+
+
 def board_ambiguity(problem: Problem) -> Finding | None:
     note = problem.board.ambiguity
     return None if note is None else Finding("board origin", OK, note)
@@ -471,11 +546,14 @@ def check_detected(problem: Problem, closed_form: ClosedForm | None = None) -> l
     when the caller made it."""
     token = _MEMO.set({"closed": closed_form})
     try:
-        findings = [pose_direction(problem), image_order(problem)]
+        findings = [corners_in_image(problem), repeated_stops(problem),
+                     pose_direction(problem), image_order(problem)]
         inverted = findings[0] is not None and findings[0].level == PROBLEM
         findings += [board_scale(problem, inverted), board_orientation(problem),
                      board_axes(problem), square_aspect(problem),
                      stop_residuals(problem, inverted), board_ambiguity(problem)]
+        if not inverted:
+            findings.append(stop_consistency(problem))
     finally:
         _MEMO.reset(token)
     return [f for f in findings if f is not None]

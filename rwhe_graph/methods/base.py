@@ -65,6 +65,7 @@ class Method:
         methods) or "ours"
     solve : MethodInput -> Solution
     needs_corners : True when it needs detected corners and intrinsics, not just poses
+    needs_joints : True when it needs the robot's model and joint readings
     uses_start : True when it iterates from the closed-form (or identity) start
     options : its own parameters
     reference : where it comes from (paper equations)
@@ -89,6 +90,7 @@ class Method:
     origin: str
     solve: Callable[[MethodInput], Solution]
     needs_corners: bool = False
+    needs_joints: bool = False
     uses_start: bool = True
     options: tuple[Option, ...] = ()
     reference: str = ""

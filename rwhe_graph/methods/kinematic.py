@@ -144,6 +144,6 @@ METHODS = [Method("kinematic", "the joint method with the robot's kinematics in 
                   " readings, the identifiable kinematic parameters solved with X, Z and the"
                   " intrinsics (needs dataset.json \"robot\" and per-stop \"joints\")",
                   "reprojection", "ours", solve_kinematic, needs_corners=True,
-                  options=JOINT.options)]
+                  needs_joints=True, options=JOINT.options)]
 
 __all__ = ["METHODS", "KinematicGraph", "RobotFit", "solve_kinematic"]

@@ -1,0 +1,300 @@
+"""Do the stops agree with each other?  Checks that need no solve, O(N).
+
+Between two stops i and j of one camera, the camera's motion ``C = A_j A_i^-1`` and the
+robot's ``H = B_j B_i^-1`` are conjugate, ``C = Z H Z^-1``, whatever X and Z are: they
+turn by the same angle, and they move by the same distance along their rotation axis
+(the screw pitch; conjugation keeps it).  A stop whose robot pose belongs to another
+image (a log joined with an off-by-one, a sort by name), whose rotation is transposed
+(row- against column-major) or inverted, breaks these with most other stops, and a stop
+is called inconsistent when most of its pairs disagree beyond the data's own noise.
+
+Also: stops that repeat one robot pose, and corners that lie outside their image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..model.geometry import invert
+from ..model.problem import Problem
+
+#: Partners each stop is compared with: its neighbour in order, and the nearest in robot
+#: pose of CANDIDATES random others (a smooth error of the arm's kinematics barely moves
+#: between near poses; a pose that belongs to another image does not fit near ones).
+PARTNERS = 6
+CANDIDATES = 48
+#: A pair agrees when its angle differs by less than this many of the data's own noise
+#: scale (the pairs' lowest decile: half the stops wrong leave a quarter of the pairs
+#: right), and by at least ANGLE_FLOOR_DEG ...
+AGREE_SCALE = 10.0
+SCALE_QUANTILE = 0.1
+ANGLE_FLOOR_DEG = 0.5
+#: ... and its pitch (pairs turning more than PITCH_MIN_ANGLE_DEG) likewise, at least
+#: PITCH_FLOOR board squares.
+PITCH_MIN_ANGLE_DEG = 10.0
+PITCH_FLOOR = 0.1
+#: A stop agreeing with fewer than this share of its partners, and whose pairs' median
+#: angle difference is STANDS_OUT times that of the better-agreeing half, is inconsistent.
+MIN_AGREEING = 0.25
+STANDS_OUT = 4.0
+#: A mending that explains the inconsistent stops leaves this share of all pairs agreeing.
+MENDED_AGREEMENT = 0.8
+#: Two robot poses closer than this (deg, board squares) are the same pose.
+SAME_POSE = (0.01, 0.001)
+
+
+def _angle_axis(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation angles (rad) and unit axes of (n, 3, 3) rotations."""
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    angle = np.arccos(cos)
+    axis = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0],
+                     R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    norm = np.linalg.norm(axis, axis=1, keepdims=True)
+    return angle, axis / np.where(norm > 0, norm, 1.0)
+
+
+def _motions(poses_i: np.ndarray, poses_j: np.ndarray):
+    """Angle (rad) and pitch (units) of the relative motions P_j P_i^-1, (n,) each."""
+    relative = poses_j @ np.array([invert(p) for p in poses_i])
+    angle, axis = _angle_axis(relative[:, :3, :3])
+    return angle, np.einsum("ij,ij->i", relative[:, :3, 3], axis)
+
+
+def _partners(poses: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a < b) of ``poses``: each with the next, and with the PARTNERS nearest
+    (rotation angle and translation, each over its median) of CANDIDATES random others."""
+    n = len(poses)
+    pairs = {(k, k + 1) for k in range(n - 1)}
+    R, t = poses[:, :3, :3], poses[:, :3, 3]
+    for k in range(n):
+        others = rng.choice(n, size=min(CANDIDATES, n), replace=False)
+        others = others[others != k]
+        if not len(others):
+            continue
+        turned, _ = _angle_axis(R[others] @ R[k].T)
+        moved = np.linalg.norm(t[others] - t[k], axis=1)
+        distance = turned / max(np.median(turned), 1e-9) + moved / max(np.median(moved), 1e-9)
+        for m in others[np.argsort(distance)[:PARTNERS]]:
+            pairs.add((min(k, int(m)), max(k, int(m))))
+    a, b = np.array(sorted(pairs)).T
+    return a, b
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """The pairs compared, per pair: camera, stops i and j, and the differences of the
+    camera's and the robot's motion angle (deg) and pitch (units; NaN where they turn
+    too little for an axis)."""
+
+    camera: np.ndarray
+    i: np.ndarray
+    j: np.ndarray
+    angle_deg: np.ndarray
+    pitch: np.ndarray
+
+
+def pairs_of(problem: Problem, robot=None, seed: int = 0) -> Pairs:
+    """Each stop against its neighbours and random partners, camera by camera, with the
+    robot poses ``robot`` (per stop, the paper's B_i; default the problem's)."""
+    rng = np.random.default_rng(seed)
+    mount = problem.mount
+    Bs = np.array(robot if robot is not None else
+                  [mount.robot_pose(s.hand_T_base) for s in problem.stops])
+    out = {k: [] for k in ("camera", "i", "j", "angle_deg", "pitch")}
+    for d, name in enumerate(problem.camera_names):
+        stops = np.array(problem.pose_stops(name))
+        if len(stops) < 3:
+            continue
+        As = np.array([problem.stops[i].observations[name].camera_T_world for i in stops])
+        a, b = _partners(Bs[stops], rng)
+        angle_c, pitch_c = _motions(As[a], As[b])
+        angle_h, pitch_h = _motions(Bs[stops[a]], Bs[stops[b]])
+        turned = np.minimum(angle_c, angle_h) > np.radians(PITCH_MIN_ANGLE_DEG)
+        out["camera"].append(np.full(len(a), d))
+        out["i"].append(stops[a])
+        out["j"].append(stops[b])
+        out["angle_deg"].append(np.degrees(np.abs(angle_c - angle_h)))
+        out["pitch"].append(np.where(turned, np.abs(pitch_c - pitch_h), np.nan))
+    if not out["i"]:
+        return Pairs(*(np.zeros(0) for _ in range(5)))
+    return Pairs(*(np.concatenate(v) for v in out.values()))
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """How many of each stop's pairs agree.
+
+    Attributes
+    ----------
+    agreeing : {stop: share of its pairs that agree}
+    angle_tolerance_deg, pitch_tolerance : what "agree" meant
+    median_deg : {stop: the median angle difference of its pairs}
+    overall : the share of all pairs that agree
+    """
+
+    agreeing: dict
+    angle_tolerance_deg: float
+    pitch_tolerance: float
+    median_deg: dict = field(default_factory=dict)
+    overall: float = 1.0
+
+    @property
+    def inconsistent(self) -> list[int]:
+        """The stops that disagree with most partners and by far more than the stops that
+        agree best do (heavy noise on every stop makes no stop stand out)."""
+        medians = sorted(self.median_deg.values())
+        reference = float(np.median(medians[:max(1, len(medians) // 2)])) if medians else 0.0
+        return sorted(i for i, share in self.agreeing.items() if share < MIN_AGREEING
+                      and self.median_deg.get(i, np.inf) > STANDS_OUT * reference)
+
+
+def consistency(problem: Problem, robot=None, tolerances=None) -> Consistency:
+    """Every stop's share of agreeing pairs (module docstring); ``tolerances`` (angle
+    deg, pitch units): what agrees, else from the data's own noise."""
+    pairs = pairs_of(problem, robot)
+    if len(pairs.i) == 0:
+        return Consistency({}, float("nan"), float("nan"))
+    if tolerances is None:
+        pitched = pairs.pitch[np.isfinite(pairs.pitch)]
+        tolerances = (
+            max(ANGLE_FLOOR_DEG,
+                AGREE_SCALE * float(np.quantile(pairs.angle_deg, SCALE_QUANTILE))),
+            max(PITCH_FLOOR * problem.board.scale,
+                AGREE_SCALE * float(np.quantile(pitched, SCALE_QUANTILE))
+                if len(pitched) else 0.0))
+    angle_tol, pitch_tol = tolerances
+    agree = (pairs.angle_deg < angle_tol) & ~(pairs.pitch > pitch_tol)
+    shares, medians = {}, {}
+    for stop in np.unique(np.r_[pairs.i, pairs.j]):
+        mine = (pairs.i == stop) | (pairs.j == stop)
+        shares[int(stop)] = float(np.mean(agree[mine]))
+        medians[int(stop)] = float(np.median(pairs.angle_deg[mine]))
+    return Consistency(shares, angle_tol, pitch_tol, medians, float(np.mean(agree)))
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Which stops do not agree with the rest, and what most likely happened to them."""
+
+    consistency: Consistency
+    cause: str | None = None
+
+    @property
+    def inconsistent(self) -> list[int]:
+        return self.consistency.inconsistent
+
+
+def _mended(problem: Problem, stops: list[int], mend) -> list[np.ndarray]:
+    """The paper's B_i of every stop, ``mend(hand_T_base)`` applied to ``stops``'."""
+    mount, bad = problem.mount, set(stops)
+    return [mount.robot_pose(mend(s.hand_T_base) if i in bad else s.hand_T_base)
+            for i, s in enumerate(problem.stops)]
+
+
+def _transposed(hand_T_base: np.ndarray) -> np.ndarray:
+    out = hand_T_base.copy()
+    out[:3, :3] = hand_T_base[:3, :3].T
+    return out
+
+
+#: Every stop wrong alike leaves no good pairs to scale the noise by: a mending of all
+#: stops (transposed, shifted) that shrinks the median angle difference this many times
+#: (from at least WHOLE_MIN_DEG) says what happened to them all.
+WHOLE_RATIO, WHOLE_MIN_DEG = 5.0, 0.5
+
+
+def _whole(problem: Problem, reported: list[np.ndarray]) -> str | None:
+    """The mistake every stop shares, if mending it for all makes the pairs agree."""
+    n = len(reported)
+    given = float(np.median(pairs_of(problem, reported).angle_deg))
+    if not given > WHOLE_MIN_DEG or n < 4:
+        return None
+    trials = {"transposed": _mended(problem, list(range(n)), _transposed),
+              "off by one": reported[1:] + reported[:1],
+              "off by one (the other way)": reported[-1:] + reported[:-1]}
+    for cause, robot in trials.items():
+        if float(np.median(pairs_of(problem, robot).angle_deg)) * WHOLE_RATIO < given:
+            return cause
+    return None
+
+
+def diagnose(problem: Problem) -> Verdict:
+    """The inconsistent stops, and the likeliest cause among the mistakes that make them:
+    their rotations transposed, their poses inverted, or the poses shifted by one stop
+    against the images (a join off by one); else "shuffled" (the poses belong to other
+    images).  A mistake every stop shares is tested first, on all of them."""
+    mount = problem.mount
+    reported = [mount.robot_pose(s.hand_T_base) for s in problem.stops]
+    whole = _whole(problem, reported)
+    found = consistency(problem)
+    if whole is not None:
+        every = dict.fromkeys(found.agreeing, 0.0)
+        return Verdict(Consistency(every, found.angle_tolerance_deg, found.pitch_tolerance),
+                       whole)
+    bad = found.inconsistent
+    if not bad:
+        return Verdict(found)
+    trials = {"transposed": _mended(problem, bad, _transposed),
+              "inverted": _mended(problem, bad, invert)}
+    n = len(reported)
+    if n > 3:
+        trials["off by one"] = reported[1:] + reported[:1]
+        trials["off by one (the other way)"] = reported[-1:] + reported[:-1]
+    tolerances = (found.angle_tolerance_deg, found.pitch_tolerance)
+    for cause, robot in trials.items():
+        mended = consistency(problem, robot, tolerances)
+        # Mended, nearly every pair must agree (a wrong mending of all stops leaves none
+        # standing out, but few pairs agreeing).
+        if mended.overall >= max(MENDED_AGREEMENT, found.overall) \
+                and len(mended.inconsistent) <= len(bad) // 4:
+            return Verdict(found, cause)
+    return Verdict(found, "shuffled")
+
+
+def repeated_poses(problem: Problem) -> list[list[int]]:
+    """Groups of stops (two or more) whose robot poses are the same (:data:`SAME_POSE`):
+    candidates share a cell of a grid on the hand's position (O(N))."""
+    cell = SAME_POSE[1] * problem.board.scale
+    poses = [s.hand_T_base for s in problem.stops]
+    cells: dict = {}
+    for k, pose in enumerate(poses):
+        cells.setdefault(tuple(np.floor(pose[:3, 3] / cell).astype(int)), []).append(k)
+    groups, seen = [], set()
+    for k, pose in enumerate(poses):
+        if k in seen:
+            continue
+        base = np.floor(pose[:3, 3] / cell).astype(int)
+        near = {m for offset in np.ndindex(3, 3, 3)
+                for m in cells.get(tuple(base + np.array(offset) - 1), []) if m > k}
+        group = [k] + sorted(
+            m for m in near if m not in seen
+            and np.linalg.norm(poses[m][:3, 3] - pose[:3, 3]) < cell
+            and np.degrees(_angle_axis((poses[m][:3, :3] @ pose[:3, :3].T)[None])[0][0])
+            < SAME_POSE[0])
+        if len(group) > 1:
+            seen.update(group)
+            groups.append(group)
+    return groups
+
+
+def corners_outside(problem: Problem) -> list[tuple[int, str, int]]:
+    """(stop, camera, corners outside the image) of every view with some, where the
+    camera's image size is known."""
+    out = []
+    for cam in problem.cameras:
+        if cam.image_size is None:
+            continue
+        w, h = cam.image_size
+        for i in problem.corner_stops(cam.name):
+            px = problem.stops[i].observations[cam.name].corners
+            outside = int(np.sum((px[:, 0] < -0.5) | (px[:, 1] < -0.5) | (px[:, 0] > w - 0.5)
+                                 | (px[:, 1] > h - 0.5)))
+            if outside:
+                out.append((i, cam.name, outside))
+    return out
+
+
+__all__ = ["Consistency", "Pairs", "Verdict", "consistency", "corners_outside", "diagnose",
+           "pairs_of", "repeated_poses"]

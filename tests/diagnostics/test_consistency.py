@@ -1,0 +1,102 @@
+"""Stops that disagree with each other, repeated poses and corners off the image: found
+before any solve, refused (or flagged with the stops named) through the CLI."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from rwhe_graph.diagnostics.consistency import consistency, diagnose, repeated_poses
+from rwhe_graph.io.readers import native
+from rwhe_graph.model.problem import Stop
+from rwhe_graph.sim.faults import configuration_error, wrong_robot_poses
+from rwhe_graph.sim.simulate import corner_problem, shah_protocol
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return corner_problem(1, seed=1, n_stops=20, robot_rotation_noise_deg=0.05,
+                          robot_translation_noise_mm=0.5, detected=False)
+
+
+def _written(problem, folder):
+    """The problem's corners with the true intrinsics (no board poses: a user's file)."""
+    truth = corner_problem(1, seed=1, n_stops=3, detected=False).ground_truth["intrinsics"][0]
+    stops = [Stop(s.hand_T_base, {n: dataclasses.replace(o, camera_T_world=None)
+                                  for n, o in s.observations.items()}) for s in problem.stops]
+    native.write(problem.replace(stops=stops, cameras=[
+        dataclasses.replace(c, K=np.asarray(truth["K"]), dist=np.asarray(truth["dist"]))
+        for c in problem.cameras], ground_truth=None), folder)
+    return folder
+
+
+def _transposed(problem, every=2):
+    stops = []
+    for i, s in enumerate(problem.stops):
+        h = s.hand_T_base.copy()
+        if i % every:
+            h[:3, :3] = h[:3, :3].T
+        stops.append(Stop(h, dict(s.observations)))
+    return problem.replace(stops=stops, ground_truth=None)
+
+
+def test_a_clean_set_is_consistent(clean, tmp_path):
+    code, out, err = run_cli("check", _written(clean, tmp_path / "d"))
+    assert code == 0, err
+    assert "stop consistency" in out and "every stop's motions agree" in out
+
+
+@pytest.mark.parametrize("share", [0.33, 0.5])
+def test_shuffled_poses_are_refused_naming_the_stops(clean, tmp_path, share):
+    faulty, bad = wrong_robot_poses(clean, share, "swap", np.random.default_rng(3))
+    folder = _written(faulty.replace(ground_truth=None), tmp_path / "d")
+    code, _, err = run_cli("calibrate", folder, "-o", tmp_path / "r.json")
+    assert code == 2 and "stop consistency" in err and "other images" in err, err
+    assert not (tmp_path / "r.json").exists()
+    named = {int(t) for t in err.split("stops (")[1].split(")")[0].replace(",", " ").split()
+             if t.isdigit()}
+    assert named <= set(bad) and len(named) >= len(bad) // 2, (named, bad)
+
+
+def test_transposed_rotations_are_refused_with_the_cause(clean, tmp_path):
+    folder = _written(_transposed(clean), tmp_path / "d")
+    code, _, err = run_cli("calibrate", folder)
+    assert code == 2 and "transposed" in err, err
+
+
+def test_poses_off_by_one_are_refused_with_the_cause(clean, tmp_path):
+    shifted = [Stop(clean.stops[i - 1].hand_T_base, dict(s.observations))
+               for i, s in enumerate(clean.stops)]
+    folder = _written(clean.replace(stops=shifted, ground_truth=None), tmp_path / "d")
+    code, _, err = run_cli("calibrate", folder)
+    assert code == 2 and "off by one" in err, err
+
+
+def test_repeated_poses_are_named(tmp_path):
+    few = corner_problem(1, seed=2, n_stops=3, detected=False)
+    stops = [Stop(few.stops[i % 3].hand_T_base, dict(few.stops[i % 3].observations))
+             for i in range(21)]
+    repeated = few.replace(stops=stops, ground_truth=None)
+    assert sorted(map(sorted, repeated_poses(repeated))) == [list(range(k, 21, 3))
+                                                             for k in range(3)]
+    code, out, err = run_cli("calibrate", _written(repeated, tmp_path / "d"))
+    assert code == 0 and "repeated stops" in out and "3 distinct poses" in out, (out, err)
+
+
+def test_corners_outside_the_image_are_refused(clean, tmp_path):
+    stops = [Stop(s.hand_T_base, {n: dataclasses.replace(o, corners=-o.corners)
+                                  for n, o in s.observations.items()}) for s in clean.stops]
+    folder = _written(clean.replace(stops=stops, ground_truth=None), tmp_path / "d")
+    code, _, err = run_cli("calibrate", folder)
+    assert code == 2 and "outside their image" in err, err
+    code, out, _ = run_cli("check", folder)
+    assert code == 1 and "outside their image" in out
+
+
+def test_heavy_random_noise_and_a_smooth_arm_error_are_not_called_inconsistent():
+    for seed in range(5):
+        assert not diagnose(shah_protocol(25, eta=0.1, seed=seed)).inconsistent
+    arm = configuration_error(corner_problem(1, seed=0, n_stops=24), 0.5, 5.0,
+                              np.random.default_rng(0))
+    assert not consistency(arm).inconsistent
