@@ -98,6 +98,39 @@ def make_kinematic_factor(noise: gtsam.noiseModel.Base, key_robot_pose: int, key
     return gtsam.CustomFactor(noise, [key_robot_pose, key_delta], error)
 
 
+class SharedKinematics:
+    """Every stop's forward kinematics at one ``delta``, computed once per ``delta``: the
+    factors of :func:`make_shared_kinematic_factors` read their stop's from it (one
+    vectorised pass over the stops instead of a chain evaluation per factor call).
+
+    ``forwards(joints (n, J), delta) -> (base_T_hand (n, 4, 4), jacobian (n, 6, P))``.
+    """
+
+    def __init__(self, joints, forwards):
+        self.joints = np.asarray(joints, dtype=float)
+        self.forwards = forwards
+        self._delta: bytes | None = None
+        self._poses = self._jacobians = None
+
+    def at(self, k: int, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stop ``k``'s (base_T_hand (4, 4), jacobian (6, P)) at ``delta``."""
+        key = np.asarray(delta, dtype=float).tobytes()
+        if key != self._delta:
+            self._poses, self._jacobians = self.forwards(self.joints, np.asarray(delta, float))
+            self._delta = key
+        return self._poses[k], self._jacobians[k]
+
+
+def make_shared_kinematic_factors(noises, keys_robot_pose, key_delta: int, joints, forwards,
+                                  robot_frames: str = "hand_T_base") -> list[gtsam.CustomFactor]:
+    """One :func:`make_kinematic_factor` per stop (``noises``, ``keys_robot_pose`` and the
+    rows of ``joints`` (n, J) in order), all reading one :class:`SharedKinematics`."""
+    shared = SharedKinematics(joints, forwards)
+    return [make_kinematic_factor(noise, key, key_delta, q,
+                                  lambda _q, delta, k=k: shared.at(k, delta), robot_frames)
+            for k, (noise, key, q) in enumerate(zip(noises, keys_robot_pose, shared.joints))]
+
+
 def make_kinematic_prior(key_delta: int, sigmas, mean=None) -> gtsam.PriorFactorVector:
     """A prior on the deviations: delta ~ N(``mean`` (default 0), diag(``sigmas``^2)), (P,)
     each; it keeps weakly identified parameters near nominal."""

@@ -6,10 +6,10 @@ model's forward kinematics at the readings, under deviations ``delta`` of its ki
 parameters (zero offsets, link lengths and twists: :mod:`rwhe_graph.model.kinematics`)
 that the graph estimates with X, the Z_d and the intrinsics.  The per-stop robot noise
 (estimated as in the joint method) is then what the kinematics leave: encoder noise,
-compliance.  Only the deviations the stops identify are variables
-(:func:`~rwhe_graph.model.kinematics.identifiable`: X and Z absorb any base- or tool-like
-change); the rest are held at nominal and named, and a weak prior keeps the poorly
-conditioned ones near nominal.
+compliance.  Every deviation is a variable: those the stops identify with a loose prior,
+the others (:func:`~rwhe_graph.model.kinematics.identifiable`: base- or tool-like ones,
+which X or Z takes up) with an uncalibrated arm's tolerance as prior, so that X's and Z's
+covariance carries what those leave undetermined.
 """
 
 from __future__ import annotations
@@ -20,21 +20,26 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from factors.kinematics import make_kinematic_factor, make_kinematic_prior
+from factors.kinematics import make_kinematic_prior, make_shared_kinematic_factors
 
 from ..errors import CalibrationError
 from ..graph.builders import robust
 from ..graph.keys import KEYS
-from ..model.kinematics import KinematicModel
+from ..model.kinematics import MM_PER, KinematicModel
 from .base import Method, MethodInput, Solution
 from .joint import JOINT, _JointSolve
 from .joint_graph import JointGraph
 from .loops import solve_loops
 
-#: The prior on each free deviation: loose against an arm's errors (0.02-0.1 deg, 0.2-1
-#: mm), firm against directions the stops barely see.
+#: The prior on each deviation the stops identify: loose against an arm's errors (0.02-0.1
+#: deg, 0.2-1 mm), firm against directions the stops barely see.
 PRIOR_ANGLE_DEG = 1.0
-PRIOR_LENGTH_SQUARES = 0.4
+PRIOR_LENGTH_MM = 10.0
+#: The prior on each deviation they do not (a base- or tool-like one, which X or Z takes
+#: up): an uncalibrated arm's tolerance.  These stay variables, so that X's and Z's
+#: covariance carries what the arm's unknown base and tool offsets leave undetermined.
+HELD_ANGLE_DEG = 0.1
+HELD_LENGTH_MM = 1.0
 
 
 @dataclass(frozen=True)
@@ -44,34 +49,37 @@ class RobotFit:
     Attributes
     ----------
     model : the nominal model
-    free : names of the deviations solved for; delta : (P,) every deviation (held ones 0)
-    covariance : (k, k) of the free deviations (rad; model units)
-    held : {name: why it was held at nominal}
+    delta : (P,) every deviation from it (rad; model units), in ``model.names`` order
+    covariance : (P, P) of ``delta``
+    unidentified : {name: why the stops cannot tell it} - those rest on their tolerance
+        prior (:data:`HELD_ANGLE_DEG`, :data:`HELD_LENGTH_MM`), and X or Z takes them up
     """
 
     model: KinematicModel
-    free: tuple[str, ...]
     delta: np.ndarray
     covariance: np.ndarray | None = field(default=None, repr=False)
-    held: dict = field(default_factory=dict)
+    unidentified: dict = field(default_factory=dict)
 
     def hand_T_base(self, joints: np.ndarray) -> np.ndarray:
         """(4, 4) the corrected kinematics' hand pose at ``joints``."""
         return self.model.hand_T_base(joints, self.delta)
 
     def to_dict(self) -> dict:
-        """result.json's ``robot``: the corrected model in the form it was given, each
-        free deviation with its sigma, and the held ones with the reason."""
+        """result.json's ``robot``: the corrected model in the form it was given, and
+        every deviation with its sigma, unit and whether the stops identify it."""
         sigma = np.sqrt(np.maximum(np.diag(self.covariance), 0.0)) \
-            if self.covariance is not None else [None] * len(self.free)
-        where = {name: i for i, name in enumerate(self.model.names)}
+            if self.covariance is not None else [None] * len(self.delta)
         return {"corrected": self.model.to_dict(self.delta),
-                "deviations": {n: {"value": float(self.delta[where[n]]),
-                                   "sigma": None if s is None else float(s),
-                                   "unit": "rad" if self.model.angular[where[n]]
-                                   else self.model.units}
-                               for n, s in zip(self.free, sigma)},
-                "held": dict(self.held)}
+                "deviations": {
+                    n: {"value": float(v), "sigma": None if s is None else float(s),
+                        "unit": "rad" if angular else self.model.units,
+                        "identified": n not in self.unidentified}
+                    for n, v, s, angular in zip(self.model.names, self.delta, sigma,
+                                                self.model.angular)},
+                "unidentified": dict(self.unidentified),
+                "prior": {"identified": [PRIOR_ANGLE_DEG, PRIOR_LENGTH_MM],
+                          "unidentified": [HELD_ANGLE_DEG, HELD_LENGTH_MM],
+                          "meaning": "1-sigma of each deviation's prior: deg, mm"}}
 
 
 class KinematicGraph(JointGraph):
@@ -89,38 +97,43 @@ class KinematicGraph(JointGraph):
         found = self.model.identifiability(np.array([self.joints[i] for i in self.stops]))
         self.free = tuple(found.free)
         self.held = dict(found.held)
-        if not self.free:
-            raise CalibrationError(f"{problem.source}: the stops identify none of the robot's"
-                                   " kinematic parameters; use the joint method")
-        self.forward = self.model.forward_function(self.free)
+        n_all = self.model.n_parameters
+
+        def forwards(Q, delta):
+            return self.model.forwards(Q, delta)
+
+        self.forwards = forwards
         self.extra_keys = [KEYS.p]
-        self.dims = self.dims | {KEYS.p: len(self.free)}
-        scale = problem.board.scale
-        self.prior_sigmas = self.model.sigmas(np.radians(PRIOR_ANGLE_DEG),
-                                              PRIOR_LENGTH_SQUARES * scale)[
-            self.model.index(self.free)]
+        self.dims = self.dims | {KEYS.p: n_all}
+        mm = MM_PER[self.model.units]  # model lengths are in the dataset's unit
+        identified = np.isin(np.arange(n_all), self.model.index(self.free))
+        self.prior_sigmas = np.where(
+            identified, self.model.sigmas(np.radians(PRIOR_ANGLE_DEG), PRIOR_LENGTH_MM / mm),
+            self.model.sigmas(np.radians(HELD_ANGLE_DEG), HELD_LENGTH_MM / mm))
         self.robot_frames = "hand_T_base" if problem.mount.B == ("hand", "base") \
             else "base_T_hand"
 
     def add_robot_factors(self, rest, priors: dict, noise, kernel, threshold) -> list:
         mount = self.inp.problem.mount
-        for i, B in priors.items():
-            model = gtsam.noiseModel.Gaussian.SqrtInformation(
-                mount.robot_noise_whitening(B, noise.robot_rotation, noise.robot_translation),
-                False)
-            rest.add(make_kinematic_factor(robust(model, kernel, threshold), KEYS.b(i),
-                                           KEYS.p, self.joints[i], self.forward,
-                                           self.robot_frames))
+        noises = [robust(gtsam.noiseModel.Gaussian.SqrtInformation(
+            mount.robot_noise_whitening(B, noise.robot_rotation, noise.robot_translation),
+            False), kernel, threshold) for B in priors.values()]
+        if priors:
+            # One vectorised pass over the stops' kinematics per delta, shared by them all.
+            for factor in make_shared_kinematic_factors(
+                    noises, [KEYS.b(i) for i in priors], KEYS.p,
+                    np.array([self.joints[i] for i in priors]), self.forwards,
+                    self.robot_frames):
+                rest.add(factor)
         rest.add(make_kinematic_prior(KEYS.p, self.prior_sigmas))
         return [[(("rotation", i), slice(0, 3)), (("translation", i), slice(3, 6))]
                 for i in priors] + [[]]
 
     def insert_extra(self, values: gtsam.Values) -> None:
-        values.insert(KEYS.p, np.zeros(len(self.free)))
+        values.insert(KEYS.p, np.zeros(self.model.n_parameters))
 
     def fit(self, values: gtsam.Values, cov) -> RobotFit:
-        free = values.atVector(KEYS.p)
-        return RobotFit(self.model, self.free, self.model.expand(free, self.free),
+        return RobotFit(self.model, np.asarray(values.atVector(KEYS.p)),
                         None if cov is None else cov.block(KEYS.p), self.held)
 
 

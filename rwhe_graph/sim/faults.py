@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from ..model.geometry import make_pose
-from ..model.problem import Problem, Stop
+from ..model.problem import Problem
 
 
 def wrong_robot_poses(problem: Problem, fraction: float, kind: str, rng: np.random.Generator,
@@ -34,7 +34,8 @@ def wrong_robot_poses(problem: Problem, fraction: float, kind: str, rng: np.rand
                 @ problem.stops[i].hand_T_base
         else:
             raise ValueError(f"kind must be 'swap' or 'offset', got {kind!r}")
-        stops[i] = Stop(np.array(pose), dict(problem.stops[i].observations))
+        stops[i] = dataclasses.replace(problem.stops[i], hand_T_base=np.array(pose),
+                                       observations=dict(problem.stops[i].observations))
     return problem.replace(stops=stops), bad
 
 
@@ -47,7 +48,7 @@ def false_detections(problem: Problem, count: int, rng: np.random.Generator,
     seen = [(i, name) for i, s in enumerate(problem.stops) for name, o in s.observations.items()
             if o.corners is not None]
     picks = [seen[k] for k in rng.choice(len(seen), size=count, replace=False)]
-    stops = [Stop(s.hand_T_base, dict(s.observations)) for s in problem.stops]
+    stops = [dataclasses.replace(s, observations=dict(s.observations)) for s in problem.stops]
     for i, name in picks:
         obs = stops[i].observations[name]
         if kind == "flipped":
@@ -80,5 +81,6 @@ def configuration_error(problem: Problem, rotation_deg: float, translation: floa
         xi = scale * (A @ u)
         base_T_hand = np.linalg.inv(stop.hand_T_base) @ make_pose(
             cv2.Rodrigues(xi[:3].reshape(3, 1))[0], xi[3:])
-        stops.append(Stop(np.linalg.inv(base_T_hand), dict(stop.observations)))
+        stops.append(dataclasses.replace(stop, hand_T_base=np.linalg.inv(base_T_hand),
+                                         observations=dict(stop.observations)))
     return problem.replace(stops=stops)
