@@ -191,53 +191,63 @@ def _intrinsics_of(vector: np.ndarray, k3: float) -> tuple[np.ndarray, np.ndarra
         np.array([k1, k2, p1, p2, k3])
 
 
-def _jacobian(K, dist, X, Z, B, points, with_intrinsics: bool) -> np.ndarray:
-    """(2k, 12 or 21) derivative of the k projected corners by the right tangents of X and
-    Z (and the Cal3DS2 vector), by central differences: a few dozen projections."""
+def _jacobian(fit: Fit, d: int, K, dist, B_of, points, blocks: list[str]) -> np.ndarray:
+    """(2k, sum of the blocks' dimensions) derivative of the k projected corners by the
+    blocks' tangents ("X", "Z<d>": right tangents; "K<d>": the Cal3DS2 vector; "robot":
+    the kinematic deviations, through ``B_of(delta)``), by central differences."""
     dist = np.zeros(5) if dist is None else np.r_[dist, np.zeros(5)][:5]
     k0 = np.array([K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2], *dist[:4]])
-
-    def corners(xi_x, xi_z, dk):
-        Kd, distd = _intrinsics_of(k0 + dk, dist[4])
-        chain = chain_camera_T_world(X @ gtsam.Pose3.Expmap(xi_x).matrix(),
-                                     Z @ gtsam.Pose3.Expmap(xi_z).matrix(), B)
-        return project(Kd, distd, chain, points).ravel()
-
+    X, Z = fit.X, fit.Zs[d]
+    delta0 = None if fit.robot is None else np.asarray(fit.robot.delta, float)
     scale = max(1.0, float(np.abs(X[:3, 3]).max()), float(np.abs(Z[:3, 3]).max()))
-    steps = [1e-6] * 3 + [1e-6 * scale] * 3
+
+    def corners(block: str, step: np.ndarray):
+        Xm, Zm, k, B = X, Z, k0, B_of(delta0)
+        if block == "X":
+            Xm = X @ gtsam.Pose3.Expmap(step).matrix()
+        elif block.startswith("Z"):
+            Zm = Z @ gtsam.Pose3.Expmap(step).matrix()
+        elif block.startswith("K"):
+            k = k0 + step
+        else:
+            B = B_of(delta0 + step)
+        Kd, distd = _intrinsics_of(k, dist[4])
+        return project(Kd, distd, chain_camera_T_world(Xm, Zm, B), points).ravel()
+
     columns = []
-    for which in (0, 1):
+    for block in blocks:
+        if block in ("X",) or block.startswith("Z"):
+            steps = [1e-6] * 3 + [1e-6 * scale] * 3
+        elif block.startswith("K"):
+            steps = [1e-6 * max(1.0, abs(v)) for v in k0]
+        else:
+            steps = [1e-7 if angular else 1e-6 * scale for angular in fit.robot.model.angular]
         for axis, h in enumerate(steps):
-            e = np.zeros(6)
+            e = np.zeros(len(steps))
             e[axis] = h
-            args = [np.zeros(6), np.zeros(6), np.zeros(9)]
-            plus, minus = list(args), list(args)
-            plus[which], minus[which] = e, -e
-            columns.append((corners(*plus) - corners(*minus)) / (2 * h))
-    if with_intrinsics:
-        for j in range(9):
-            h = 1e-6 * max(1.0, abs(k0[j]))
-            e = np.zeros(9)
-            e[j] = h
-            columns.append((corners(np.zeros(6), np.zeros(6), e)
-                            - corners(np.zeros(6), np.zeros(6), -e)) / (2 * h))
+            columns.append((corners(block, e) - corners(block, -e)) / (2 * h))
     return np.column_stack(columns)
 
 
-def _parameter_term(fit: Fit, d: int, K, dist, B, points) -> float:
-    """What the fold's covariance of X, Z_d (and K_d) puts on a view, per corner:
-    tr(J Sigma J^T) / corners, with the joint covariance where the fit has it (X and Z_d
-    are strongly correlated through the chain), else their blocks alone."""
+def _parameter_term(fit: Fit, problem: Problem, i: int, d: int, K, dist, points) -> float:
+    """What the fold's covariance of X, Z_d (and K_d, and the kinematics) puts on a view,
+    per corner: tr(J Sigma J^T) / corners, with the joint covariance where the fit has it
+    (X and Z_d are strongly correlated through the chain), else their blocks alone."""
     cov = fit.covariance
-    names = ["X", f"Z{d}"]
-    S = cov.joint(names + [f"K{d}"])
-    with_intrinsics = S is not None
+    blocks = [b for b in ("X", f"Z{d}", f"K{d}", "robot") if b in cov.full_names]
+    S = cov.joint(blocks) if {"X", f"Z{d}"} <= set(blocks) else None
     if S is None:
-        S = cov.joint(names)
-    if S is None:
+        blocks = ["X", f"Z{d}"]
         S = np.zeros((12, 12))
         S[:6, :6], S[6:, 6:] = cov.blocks["X"], cov.blocks[f"Z{d}"]
-    J = _jacobian(K, dist, fit.X, fit.Zs[d], B, points, with_intrinsics)
+    stop = problem.stops[i]
+
+    def B_of(delta):
+        if delta is None or stop.joints is None:
+            return problem.mount.robot_pose(stop.hand_T_base)
+        return problem.mount.robot_pose(fit.robot.model.hand_T_base(stop.joints, delta))
+
+    J = _jacobian(fit, d, K, dist, B_of, points, blocks)
     return float(np.einsum("ij,jk,ik->", J, S, J)) / len(points)
 
 
@@ -258,7 +268,7 @@ def predict(problem: Problem, fit: Fit, test: list[int]) -> list[HeldOut]:
             if fit.in_sample_px[d] is not None:
                 expected = fit.in_sample_px[d] ** 2
                 if fit.covariance is not None:
-                    expected += _parameter_term(fit, d, K, dist, B, points)
+                    expected += _parameter_term(fit, problem, i, d, K, dist, points)
                 predicted = float(np.sqrt(expected))
             out.append(HeldOut(i, name, float(observed), predicted, len(points)))
     return out

@@ -32,9 +32,9 @@ class Keys:
     p: int = P(0)
 
     def names(self, n_cameras: int) -> dict[int, str]:
-        """{key: "X", "Z0", ..., "K0", ...}: the names covariances use."""
+        """{key: "X", "Z0", ..., "K0", ..., "robot"}: the names covariances use."""
         return {self.x: "X"} | {self.z(d): f"Z{d}" for d in range(n_cameras)} \
-            | {self.k(d): f"K{d}" for d in range(n_cameras)}
+            | {self.k(d): f"K{d}" for d in range(n_cameras)} | {self.p: "robot"}
 
 
 KEYS = Keys()

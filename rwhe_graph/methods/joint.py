@@ -197,21 +197,22 @@ class _JointSolve:
     def covariance(self, cov, used: Flags) -> Covariance:
         joint = self.joint
         blocks = [cov.block(k) for k in joint.pose_keys]
-        keys = joint.pose_keys + (joint.k_keys if self.refine else [])
+        keys = joint.global_keys()
         full = cov.global_[np.ix_(*[np.concatenate([np.arange(cov.column[k][0],
                                                               sum(cov.column[k]))
                                                     for k in keys])] * 2)]
         carried = not self.refine and any(c.intrinsics_from == "calibrateCamera"
                                           for c in self.inp.problem.cameras)
         if carried:
-            full = with_intrinsics_uncertainty(joint, self.noise, self.values, used)
+            full, keys = with_intrinsics_uncertainty(joint, self.noise, self.values, used), \
+                joint.pose_keys
             blocks = [full[6 * k:6 * k + 6, 6 * k:6 * k + 6] for k in range(len(blocks))]
         names = KEYS.names(joint.n)
         return Covariance.of(blocks, 1.0,
                              "information inverse, pixel and robot noise estimated (VCE)",
                              "calibrateCamera's uncertainty carried in" if carried else "") \
             .replace(full=full, full_names=tuple(names[k] for k in keys),
-                     full_dims=tuple(cov.column[k][1] for k in keys))
+                     full_dims=tuple(joint.dims[k] for k in keys))
 
     def outliers(self, flags: Flags, drop: bool) -> Outliers:
         names = self.inp.problem.camera_names
