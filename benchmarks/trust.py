@@ -9,6 +9,7 @@ random axis; translation: std per axis), intrinsics from calibrateCamera, A_i by
     python benchmarks/trust.py coverage  [--trials 200]
     python benchmarks/trust.py outliers  [--seeds 20]
     python benchmarks/trust.py degenerate [--seeds 10]
+    python benchmarks/trust.py arm [--seeds 20] [--stops 20 40]   (a 6-axis arm, DH errors)
 
 Every subcommand takes --workers (processes, default 2) and --out FILE.jsonl (raw rows).
 """
@@ -16,6 +17,7 @@ Every subcommand takes --workers (processes, default 2) and --out FILE.jsonl (ra
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -31,6 +33,7 @@ import numpy as np
 from rwhe_graph import calibrate
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.estimation.stats import chi2_quantile
+from rwhe_graph.sim.arm import ArmConfig
 from rwhe_graph.sim.faults import false_detections, wrong_robot_poses
 from rwhe_graph.sim.simulate import corner_problem
 
@@ -137,7 +140,35 @@ def degenerate_job(seed, case):
     return _each_method(problem, METHODS)
 
 
-JOBS = {"accuracy": accuracy_job, "outliers": outlier_job, "degenerate": degenerate_job}
+def arm_job(seed, stops):
+    """A simulated UR5e whose DH table is off (sim.arm): the default with the joint
+    readings and the nominal model, and without them (pose-only); the other methods."""
+    problem = corner_problem(1, seed=seed, n_stops=stops, arm=ArmConfig())
+    pose_only = problem.replace(robot=None, stops=[dataclasses.replace(s, joints=None)
+                                                   for s in problem.stops])
+    out = {}
+    for name, data, method in (("default", problem, None), ("pose-only default", pose_only,
+                                                              None),
+                               ("kinematic", problem, "kinematic"), ("joint", pose_only,
+                                                                      "joint"),
+                               ("rp2", pose_only, "rp2"), ("c2-separable", pose_only,
+                                                           "c2-separable")):
+        try:
+            result = calibrate(data, method)
+        except CalibrationError as exc:
+            out[name] = {"error": str(exc)}
+            continue
+        row = evaluate(result, problem)
+        row["method"] = result.method
+        row["systematic_warning"] = any("systematic" in w for w in result.warnings)
+        if result.selection is not None:
+            row["held_out_px"] = result.selection.scores[result.method].total_rms_px
+        out[name] = row
+    return {"results": out}
+
+
+JOBS = {"accuracy": accuracy_job, "outliers": outlier_job, "degenerate": degenerate_job,
+        "arm": arm_job}
 
 
 def run(jobs, workers, out_path):
@@ -262,9 +293,41 @@ def print_degenerate(rows):
             print(f"  {m:14s} " + " / ".join(f"{v:3d}" for v in counts.values()))
 
 
+def print_arm(rows):
+    q95 = chi2_quantile(0.95, 6)
+    for stops in sorted({r["stops"] for r in rows}):
+        sel = [r for r in rows if r["stops"] == stops and "results" in r]
+        print(f"\nsimulated UR5e with DH errors, {stops} stops, {len(sel)} seeds: median X deg,"
+              " X mm, Z deg, Z mm; share of X and Z inside their 95% ellipsoid; share warned"
+              " 'systematic'; median held-out RMS px")
+        for m in sel[0]["results"] if sel else []:
+            ok = [r["results"][m] for r in sel if "error" not in r["results"].get(m, {})]
+            v = [_median(sel, m, p, i) for p in ("X", "Z") for i in (0, 1)]
+            inside = np.mean([max(res["nees"]) <= q95 for res in ok]) if ok else float("nan")
+            warned = np.mean([res["systematic_warning"] for res in ok]) if ok else float("nan")
+            held = [res["held_out_px"] for res in ok if "held_out_px" in res]
+            print(f"  {m:18s} " + " ".join(f"{x:8.4f}" for x in v)
+                  + f"   inside {inside:.2f}  warned {warned:.2f}"
+                  + (f"  held-out {np.median(held):.3f} px" if held else ""))
+        ratio = [r["results"]["default"]["held_out_px"] / r["results"]["pose-only default"]
+                 ["held_out_px"] for r in sel
+                 if "held_out_px" in r["results"].get("default", {})
+                 and "held_out_px" in r["results"].get("pose-only default", {})]
+        if ratio:
+            print(f"  default / pose-only default, held-out RMS: median {np.median(ratio):.2f},"
+                  f" range {min(ratio):.2f}-{max(ratio):.2f}")
+        covered = [max(r["results"]["pose-only default"]["nees"]) <= q95
+                   or r["results"]["pose-only default"]["systematic_warning"] for r in sel
+                   if "nees" in r["results"].get("pose-only default", {})]
+        if covered:
+            print(f"  pose-only default: truth inside or warned 'systematic' in"
+                  f" {np.mean(covered):.2f} of trials")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("accuracy", "coverage", "outliers", "degenerate"))
+    ap.add_argument("what", choices=("accuracy", "coverage", "outliers", "degenerate", "arm"))
+    ap.add_argument("--stops", type=int, nargs="+", default=[20, 40])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--trials", type=int, default=200)
     ap.add_argument("--cameras", type=int, nargs="+", default=[1, 2])
@@ -287,6 +350,10 @@ def main():
                 for fr in ((0.1, 0.2) if f != "false-detection" else (0.05,))
                 for s in range(args.seeds)]
         print_outliers(run(jobs, args.workers, args.out))
+    elif args.what == "arm":
+        jobs = [("arm", {"seed": 100 + s, "stops": n}) for n in args.stops
+                for s in range(args.seeds)]
+        print_arm(run(jobs, args.workers, args.out))
     else:
         jobs = [("degenerate", {"seed": s, "case": case})
                 for case in ("spread", "one-axis", "few-stops") for s in range(args.seeds)]

@@ -248,14 +248,16 @@ class OutputPlan:
         temporary = temporary_path(final)
         if os.path.lexists(temporary) and temporary not in LIVE:  # a dead process's
             _remove(temporary)
-        try:
-            fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL |
-                         getattr(os, "O_CLOEXEC", 0), 0o666)
-            os.close(fd)
-        except OSError as exc:
-            raise CalibrationError(f"{flag} {shown(path)}: cannot write in {shown(parent)}"
-                                   f" ({exc.strerror})") from None
-        return self._planned(flag, final, temporary)
+        # A signal between making the temporary and planning it would leave it behind.
+        with deferred_signals():
+            try:
+                fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL |
+                             getattr(os, "O_CLOEXEC", 0), 0o666)
+                os.close(fd)
+            except OSError as exc:
+                raise CalibrationError(f"{flag} {shown(path)}: cannot write in"
+                                       f" {shown(parent)} ({exc.strerror})") from None
+            return self._planned(flag, final, temporary)
 
     def new_folder(self, flag: str, path) -> Output:
         """Plan a folder the run creates whole (``rwhe simulate OUT``): it must not exist or

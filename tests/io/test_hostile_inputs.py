@@ -52,9 +52,11 @@ def _edit_json(path: Path, change):
 # -- crash and hang ------------------------------------------------------------------
 
 def test_non_utf8_image_and_camera_folder_names_calibrate(paper, tmp_path):
-    """cv2.imread on a str with a lone surrogate segfaulted (exit 139)."""
+    """cv2.imread on a str with a lone surrogate segfaulted (exit 139).  The last image is
+    renamed, so that the images keep their order (renaming the first one made it the
+    last: each image then met another stop's robot pose, which is now refused)."""
     images = os.fsencode(paper / "images")
-    os.rename(images + b"/camera0/000.png", images + b"/camera0/\xff000.png")
+    os.rename(images + b"/camera0/003.png", images + b"/camera0/\xff003.png")
     os.rename(images + b"/camera0", images + b"/camera\xff")
     proc = run("calibrate", paper, "--method", "c2", "-o", tmp_path / "r.json")
     assert proc.returncode == 0, proc.stderr
