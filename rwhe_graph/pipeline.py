@@ -140,6 +140,8 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
         cov = _widened(cov, selection.scores[method].fits, solution)
     warning = systematic.warning(structure, selection.reason if selection is not None
                                  and selection.switched else None, problem.units, widen)
+    if warning is None and not problem.has_joints:
+        warning = systematic.caveat(solution.noise, problem.board.scale, problem.units)
     clock.lap("systematic")
     if solution.calibrations is not None:
         problem = problem.replace(cameras=[

@@ -43,7 +43,9 @@ def test_random_robot_noise_keeps_the_joint_method(seed):
                              robot_translation_noise_mm=1.0)
     result = calibrate(problem)
     assert result.method == "joint" and not result.selection.switched
-    assert not any("systematic" in w for w in result.warnings)
+    # No evidence of a systematic error; only the caveat that poses alone cannot exclude it.
+    assert not any("looks systematic" in w for w in result.warnings)
+    assert any("taken as random" in w for w in result.warnings)
     doc = result.to_json()
     assert doc["selection"]["method"] == "joint" and set(doc["selection"]["candidates"]) == {
         "joint", "rp2", "rp1", "c2-separable", "shah"}

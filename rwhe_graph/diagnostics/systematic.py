@@ -161,4 +161,26 @@ def warning(structure: Structure | None, switched: str | None, units: str,
             " workspace")
 
 
-__all__ = ["ALPHA", "MIN_STOPS_TESTED", "Structure", "corrections", "structure_of", "warning"]
+#: A robot error estimated below this share of a board square is no error to speak of.
+NEGLIGIBLE_SQUARES = 1e-3
+
+
+def caveat(noise, scale: float, units: str) -> str | None:
+    """Where the robot's error was estimated (the joint method) without joint readings:
+    what a systematic error of that size would do, which the images cannot show apart
+    from a random one.  None where it was given, or is negligible."""
+    if noise is None or not noise.robot_estimated \
+            or noise.robot_translation < NEGLIGIBLE_SQUARES * scale:
+        return None
+    rot_deg, trans = noise.robot_option()
+    return (f"the robot's pose error (estimated {rot_deg:.2g} deg / {trans:.2g} {units} a"
+            " stop) is taken as random; on an arm whose kinematics are not calibrated such"
+            " error is systematic (it repeats with the configuration), and a systematic"
+            " error of that size biases X and Z by about as much, beyond their sigmas; the"
+            " images cannot tell the two apart: give the robot's joint readings and its"
+            " kinematic model (dataset.json \"robot\" and per stop \"joints\") to calibrate"
+            " the arm with the rest")
+
+
+__all__ = ["ALPHA", "MIN_STOPS_TESTED", "NEGLIGIBLE_SQUARES", "Structure", "caveat",
+           "corrections", "structure_of", "warning"]
