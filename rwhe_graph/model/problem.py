@@ -316,7 +316,7 @@ class Problem:
             obs = stop.observations[camera]
             seen = dict(stop.observations)
             seen[camera] = dataclasses.replace(obs, camera_T_world=pose)
-            stops[i] = Stop(stop.hand_T_base, MappingProxyType(seen))
+            stops[i] = Stop(stop.hand_T_base, MappingProxyType(seen), stop.joints)
         new = copy.copy(self)
         object.__setattr__(new, "cameras", list(cameras))
         new._checked_cameras()

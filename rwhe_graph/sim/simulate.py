@@ -28,6 +28,7 @@ from ..model.geometry import (
 from ..model.problem import Camera, Observation, Problem, Stop
 from ..model.targets import Chessboard, Target
 from ..vision.detect import detect
+from .arm import ArmConfig, SimulatedArm, stand_T_base
 from .render import render as render_texture
 
 
@@ -97,6 +98,10 @@ class RenderConfig:
     #: Share of stops whose views may cut the board (targets that allow partial views).
     partial_views: float = 0.0
     seed: int = 0
+    #: A simulated arm (rwhe_graph.sim.arm): the stops carry its joint readings and the
+    #: poses its controller reports (nominal kinematics at the readings) instead of the
+    #: true poses with robot_*_noise; the base stands where the arm reaches the views.
+    arm: ArmConfig | None = None
 
 
 def _intrinsics(rng, width, height) -> Camera:
@@ -233,7 +238,14 @@ def rendered(cfg: RenderConfig):
     stop i.  Every camera has an image at every stop (the paper's layout needs
     one); where a camera does not see the whole board the image shows it partly
     or not at all, and detection reports it missing.
+
+    With ``cfg.arm`` the hand poses are held by a simulated arm (:mod:`.arm`): poses it
+    cannot reach are drawn again, the problem's ``robot`` is the nominal model, each
+    stop's ``joints`` the controller's readings and ``hand_T_base`` the nominal
+    kinematics at them; the ground truth adds the true model, its deviations and the
+    true joint angles (``hand_T_base`` there is the true kinematics at the true angles).
     """
+    arm = _arm(cfg)
     rng = np.random.default_rng(cfg.seed)
     board = cfg.board
     w, h = cfg.image_size
@@ -243,8 +255,14 @@ def rendered(cfg: RenderConfig):
         cams.append(Camera(name=f"camera{d}", image_size=(w, h), K=K, dist=dist))
     mount = mount_named(cfg.mount)
     # Cameras rigid with mount.camera_on, the board with mount.board_on (frames.py).
-    camera_T_carriers = [z @ _RIG_ON[mount.camera_on] for z in _rig(rng, cfg.n_cameras)]
+    rig_T_carrier = _RIG_ON[mount.camera_on] if arm is None or mount.camera_on == "hand" \
+        else stand_T_base(cfg.arm.camera_stand_mm)  # where the arm reaches into the views
+    camera_T_carriers = [z @ rig_T_carrier for z in _rig(rng, cfg.n_cameras)]
     carrier_T_board = _BOARD_ON[mount.board_on](rng)
+    if arm is not None and mount.board_on == "base":
+        # The board where the arm reaches above it; its tilt as drawn.
+        carrier_T_board[:3, 3] = np.asarray(cfg.arm.board_centre_mm, float) - \
+            carrier_T_board[:3, :3] @ np.r_[cfg.board.points[:, :2].mean(axis=0), 0.0]
     board_frames = (mount.board_on, mount.board)
     X = reframe(carrier_T_board, board_frames, mount.X)
     X_inv = reframe(carrier_T_board, board_frames, mount.X[::-1])
@@ -259,7 +277,7 @@ def rendered(cfg: RenderConfig):
     rays = [_rays(c.K, c.dist, c.image_size, cfg.supersample) if cfg.render_images else None
             for c in cams]
     stops, images = [], [[] for _ in cams]
-    true_hand_T_bases = []
+    true_hand_T_bases, arm_stops = [], []
     attempts = 0
     miss_plan = rng.uniform(size=cfg.n_stops) < cfg.miss_fraction
     while len(stops) < cfg.n_stops:
@@ -281,20 +299,25 @@ def rendered(cfg: RenderConfig):
         down = np.array([np.sin(roll), -np.cos(roll), 0.0])  # image down ~ world -y
         lead_A = _look_at(target + distance * view, target, down)  # lead camera_T_board
         B = invert(Zs[lead]) @ lead_A @ X
-        As = [z @ B @ X_inv for z in Zs]
-        seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12, partial)
-                for a, c in zip(As, cams)]
-        seen = [v if v is not None and _ordering_is_unambiguous(board, v[1]) else None
-                for v in seen]
-        if seen[lead] is None:
-            continue
-        if not miss and any(px is None for px in seen):
-            continue
-        if miss and seen[-1] is not None:
+        As, seen = _views(B, X_inv, Zs, cams, board, partial, lead, miss)
+        if seen is None:
             continue
         hand_T_base = mount.hand_T_base(B)
+        joints = None
+        if arm is not None:
+            held = arm.stop(invert(hand_T_base))
+            if held is None:
+                continue  # out of the arm's reach: draw another view
+            # The true pose, and the views from it (they move by the IK's 1e-9 mm).
+            hand_T_base = invert(held.base_T_hand)
+            As, seen = _views(mount.robot_pose(hand_T_base), X_inv, Zs, cams, board, partial,
+                              lead, miss)
+            if seen is None:
+                continue
+            arm_stops.append(held)
+            joints = held.readings
         true_hand_T_bases.append(hand_T_base)
-        observed = hand_T_base
+        observed = hand_T_base if arm is None else invert(held.reported_base_T_hand)
         if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
             # The robot's error in the hand frame, whatever the mount: base_T_hand measured
             # = base_T_hand true @ noise^-1 (see frames.Mount.robot_noise_whitening).
@@ -304,7 +327,7 @@ def rendered(cfg: RenderConfig):
             noise_R, _ = cv2.Rodrigues(axis)
             observed = make_pose(noise_R, rng.normal(scale=cfg.robot_translation_noise_mm,
                                                      size=3)) @ hand_T_base
-        stops.append(Stop(hand_T_base=observed, observations={}))
+        stops.append(Stop(hand_T_base=observed, observations={}, joints=joints))
         for d, cam in enumerate(cams):
             if cfg.render_images:
                 images[d].append(_draw(rays[d], As[d], board, rng, cfg))
@@ -315,12 +338,45 @@ def rendered(cfg: RenderConfig):
                     point_ids=ids)
     gt = ground_truth_doc(mount, X, Zs, cams)
     gt["hand_T_base"] = [b.tolist() for b in true_hand_T_bases]
-    gt["render"] = {k: (v if not isinstance(v, Target) else v.to_dict())
-                    for k, v in vars(cfg).items()}
+    gt["render"] = {k: (v.to_dict() if isinstance(v, (Target, ArmConfig)) else v)
+                    for k, v in vars(cfg).items() if k != "arm" or v is not None}
+    if arm is not None:
+        gt.update(arm.ground_truth(arm_stops))
     problem = Problem(board=board, cameras=[Camera(c.name, c.image_size) for c in cams],
                       stops=stops, mount=mount, source=f"rendered(seed={cfg.seed})",
-                      ground_truth=gt)
+                      ground_truth=gt, robot=None if arm is None else arm.nominal)
     return problem, images
+
+
+def _arm(cfg: RenderConfig) -> SimulatedArm | None:
+    """The simulated arm of ``cfg`` (None without one)."""
+    if cfg.arm is None:
+        return None
+    if cfg.robot_rotation_noise_deg > 0 or cfg.robot_translation_noise_mm > 0:
+        raise CalibrationError("a simulated arm's pose errors are its kinematics, sag and"
+                               " encoder noise (ArmConfig); leave robot_rotation_noise_deg and"
+                               " robot_translation_noise_mm at 0")
+    if not isinstance(cfg.arm, ArmConfig):
+        raise CalibrationError(f"arm must be an ArmConfig, got {type(cfg.arm).__name__}")
+    return SimulatedArm(cfg.arm, cfg.seed)
+
+
+def _views(B, X_inv, Zs, cams, board, partial, lead, miss):
+    """(camera_T_board per camera, what each sees) from the paper's B, or (As, None)
+    when the stop does not show what it should: the lead camera always sees the board,
+    the last one misses it at a "miss" stop, all others see it."""
+    As = [z @ B @ X_inv for z in Zs]
+    seen = [_sees_board(a, c.K, c.dist, board, c.image_size, 12, partial)
+            for a, c in zip(As, cams)]
+    seen = [v if v is not None and _ordering_is_unambiguous(board, v[1]) else None
+            for v in seen]
+    if seen[lead] is None:
+        return As, None
+    if not miss and any(px is None for px in seen):
+        return As, None
+    if miss and seen[-1] is not None:
+        return As, None
+    return As, seen
 
 
 def corner_problem(n_cameras: int = 1, seed: int = 0, n_stops: int = 20,
@@ -412,8 +468,9 @@ def workspace_poses(rng: np.random.Generator, board: Target, X, Zs,
 
 
 def write_rendered(cfg: RenderConfig, folder) -> Problem:
-    """Render and write in the paper's layout plus ``ground_truth.json`` (a target or a
-    mount the paper's layout cannot hold adds ``dataset.json``, the native layout)."""
+    """Render and write in the paper's layout plus ``ground_truth.json`` (a target, a
+    mount or an arm the paper's layout cannot hold adds ``dataset.json``, the native
+    layout, which the readers take first)."""
     problem, images = rendered(cfg)
     folder = Path(folder)
     seen = [{} for _ in problem.stops]
@@ -426,10 +483,13 @@ def write_rendered(cfg: RenderConfig, folder) -> Problem:
             _, data = cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
             path.write_bytes(data.tobytes())
             seen[i][cam.name] = Observation(image=path)
-    problem = problem.replace(stops=[Stop(s.hand_T_base, o) for s, o in zip(problem.stops, seen)])
+    problem = problem.replace(stops=[Stop(s.hand_T_base, o, s.joints)
+                                     for s, o in zip(problem.stops, seen)])
     if isinstance(problem.board, Chessboard):
         paper.write(problem, folder)
-    if not problem.mount.paper_layout or not isinstance(problem.board, Chessboard):
-        # The paper's layout says neither the mount nor another target; dataset.json does.
+    if not problem.mount.paper_layout or not isinstance(problem.board, Chessboard) \
+            or problem.robot is not None:
+        # The paper's layout says neither the mount, nor another target, nor a robot
+        # model with joint readings; dataset.json does.
         native.write(problem, folder)
     return load_dataset(folder)

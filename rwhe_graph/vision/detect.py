@@ -220,7 +220,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
                               "calibrateCamera" if report.intrinsics_from == "calibrateCamera"
                               else cam.intrinsics_from))
         reports.append(report)
-    stops = [Stop(s.hand_T_base, seen) for s, seen in zip(problem.stops, observations)]
+    stops = [Stop(s.hand_T_base, seen, s.joints) for s, seen in zip(problem.stops, observations)]
     return problem.replace(cameras=cameras, stops=stops), DetectionReport(reports, t_detect,
                                                                           t_intr)
 
