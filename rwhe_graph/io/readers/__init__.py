@@ -21,6 +21,7 @@ from ...model.problem import Problem
 from ..inputs import reading_policy
 from . import csv_poses, easy_handeye, ground_truth, native, paper, rosbag, rwhe_calib, visp
 from .common import matching
+from .robot import robot_files
 
 READERS = (native, rosbag, visp, rwhe_calib, easy_handeye, csv_poses, paper)
 
@@ -74,8 +75,9 @@ def input_paths(folder: str | os.PathLike, problem: Problem | None = None):
     the dataset folder (``FILES``, present or not, so that no output turns the folder
     into another layout; and the files there that match a layout's ``PATTERNS``, such
     as ViSP's pose files or a bag), ``ground_truth.json``, the layouts' image folders
-    (``DIRS``) and every file ``problem`` reads.  ``folder`` may be a bag file: then its
-    folder holds the layouts' files, and the bag is an input."""
+    (``DIRS``) and every file ``problem`` reads (its images, its robot's URDF file).
+    ``folder`` may be a bag file: then its folder holds the layouts' files, and the bag
+    is an input."""
     given = Path(folder)
     folder = given.parent if given.suffix == ".bag" and not given.is_dir() else given
     files = {folder / ground_truth.FILE}
@@ -92,6 +94,7 @@ def input_paths(folder: str | os.PathLike, problem: Problem | None = None):
         files.update(o.image for s in problem.stops for o in s.observations.values()
                      if o.image is not None)
         files.update(p for paths in problem.internal_images.values() for p in paths)
+        files.update(robot_files(problem.robot))
     return files, dirs
 
 

@@ -389,6 +389,8 @@ SETTING_CHECKS = {
     "tolerance": lambda v, w: checks.real(v, w, 0.0, limits.MAX_TOLERANCE_S, open_lo=True,
                                           what="a tolerance in seconds"),
     "stops": lambda v, w: checks.choice(v, w, ("still", "all")),
+    # dataset.json's "robot" entry; the layout that reads it builds the model.
+    "robot": checks.obj,
 }
 
 
@@ -404,12 +406,13 @@ class Settings(dict):
         return self.origins.get(key, key)
 
 
-def settings(folder: Path, given: dict | None = None) -> Settings:
+def settings(folder: Path, given: dict | None = None, robot: bool = False) -> Settings:
     """``rwhe.json`` beside a foreign layout (a regular UTF-8 JSON file of at most
     MAX_SETTINGS_BYTES, inside the folder), overridden by ``given`` (the CLI's flags or
     ``load_dataset``'s keywords), each value checked (:data:`SETTING_CHECKS`): ``board``
     (dataset.json's board entry), ``mount``, ``units`` (mm), ``source_units``, and the
-    bags' ``base_frame``, ``hand_frame``, ``image_topic``, ``tolerance``, ``stops``."""
+    bags' ``base_frame``, ``hand_frame``, ``image_topic``, ``tolerance``, ``stops``, and
+    ``robot`` where the layout reads joint readings (``robot``: the CSV's)."""
     folder = Path(folder)
     path = folder / SETTINGS_FILE
     values: dict = {}
@@ -429,6 +432,9 @@ def settings(folder: Path, given: dict | None = None) -> Settings:
         if key.startswith("_"):
             continue
         check = SETTING_CHECKS.get(key)
+        if key == "robot" and not robot:
+            checks.fail(origins[key], "this layout has no joint readings, so it takes no robot"
+                        " model; the native (dataset.json) and CSV layouts do")
         if check is None:
             checks.fail(origins[key], f"unknown setting {shown(key)!r}; the settings are"
                         f" {', '.join(SETTING_CHECKS)} (keys that start with _ are comments)")

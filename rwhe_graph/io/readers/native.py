@@ -3,6 +3,8 @@
 Poses: a stop gives ``hand_T_base`` (the paper's B, kept as is) or ``base_T_hand``
 (what robot controllers report, inverted here, once).  ``corners`` per camera are
 the full list of board points in order, or any subset with ``point_ids`` beside them.
+With a ``robot`` model a stop may give its ``joints`` (rad) instead of, or beside, its
+pose (:mod:`.robot`: the pose is then the nominal kinematics, or checked against them).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from ...model.problem import Camera, Observation, Problem, Stop
 from ...model.targets import target_from_dict
 from ..writers import write_json_atomic
 from . import ground_truth, validate
+from . import robot as robot_io
 
 NAME = "native"
 FILE = "dataset.json"
@@ -32,12 +35,16 @@ def recognises(folder: Path) -> bool:
     return os.path.lexists(folder / FILE)
 
 
-def _hand_T_base(stop: dict, where) -> np.ndarray:
+def _hand_T_base(stop: dict, where, joints: bool = False) -> np.ndarray | None:
+    """The stop's pose as hand_T_base; None where it gives ``joints`` instead."""
     if "hand_T_base" in stop:
         return checks.rigid(stop["hand_T_base"], where / "hand_T_base")
     if "base_T_hand" in stop:
         return invert(checks.rigid(stop["base_T_hand"], where / "base_T_hand"))
-    checks.fail(where, "has neither hand_T_base nor base_T_hand; give the robot pose")
+    if joints:
+        return None
+    checks.fail(where, "has neither hand_T_base nor base_T_hand; give the robot pose (or, with"
+                " the dataset's \"robot\" model, its joints)")
 
 
 def _observations(stop: dict, folder: Path, where, cameras: set[str],
@@ -73,12 +80,23 @@ def read(folder: Path) -> Problem:
     names = {c["name"] for c in cameras}
     raw_stops = checks.items(checks.require(doc, "stops", where), where / "stops",
                              limits.MAX_STOPS, 0, "stops")
-    stops = []
+    units = checks.text(doc.get("units", "mm"), where / "units", max_len=32)
+    robot = None
+    if doc.get("robot") is not None:
+        robot = robot_io.read_robot(doc["robot"], folder, units, where / "robot",
+                                    where / "units")
+    poses, joints, observations = [], [], []
     for i, s in enumerate(raw_stops):
-        checks.obj(s, where / "stops" / i)
-        stops.append(Stop(_hand_T_base(s, where / "stops" / i),
-                          _observations(s, folder, where / "stops" / i, names,
-                                        lambda: board.n_points)))
+        here = where / "stops" / i
+        checks.obj(s, here)
+        given = s.get("joints") is not None
+        joints.append(robot_io.joint_readings(s["joints"], robot, here / "joints") if given
+                      else None)
+        poses.append(_hand_T_base(s, here, given))
+        observations.append(_observations(s, folder, here, names, lambda: board.n_points))
+    poses = robot_io.stop_poses(poses, joints, robot, lambda i: where / "stops" / i,
+                                "the pose")
+    stops = [Stop(b, o, q) for b, o, q in zip(poses, observations, joints)]
     internal = {}
     if doc.get("internal_images") is not None:
         here = where / "internal_images"
@@ -87,10 +105,9 @@ def read(folder: Path) -> Problem:
                              enumerate(checks.items(paths, here / cam, limits.MAX_IMAGES, 0,
                                                     "image files"))]
     mount = checks.text(doc.get("mount", "eye-in-hand"), where / "mount")
-    units = checks.text(doc.get("units", "mm"), where / "units", max_len=32)
     return Problem(board=board, cameras=[Camera(**c) for c in cameras], stops=stops,
                    mount=mount, units=units, source=str(where), internal_images=internal,
-                   ground_truth=ground_truth.read(folder))
+                   ground_truth=ground_truth.read(folder), robot=robot)
 
 
 def to_document(problem: Problem, folder: Path) -> dict:
@@ -115,6 +132,8 @@ def to_document(problem: Problem, folder: Path) -> dict:
     stops = []
     for s in problem.stops:
         entry = {"hand_T_base": s.hand_T_base.tolist()}
+        if s.joints is not None:
+            entry["joints"] = s.joints.tolist()
         obs = s.observations
         images = {k: rel(o.image) for k, o in obs.items() if o.image is not None}
         poses = {k: o.camera_T_world.tolist() for k, o in obs.items()
@@ -129,7 +148,10 @@ def to_document(problem: Problem, folder: Path) -> dict:
                 entry[key] = value
         stops.append(entry)
     doc = {"units": problem.units, "mount": problem.mount.name,
-           "board": problem.board.to_dict(), "cameras": cameras, "stops": stops}
+           "board": problem.board.to_dict(), "cameras": cameras}
+    if problem.robot is not None:
+        doc["robot"] = robot_io.robot_document(problem.robot, folder)
+    doc["stops"] = stops
     if problem.internal_images:
         doc["internal_images"] = {k: [rel(p) for p in v]
                                   for k, v in problem.internal_images.items()}
@@ -145,8 +167,9 @@ def write(problem: Problem, folder: str | os.PathLike) -> None:
 
 def copy_images(problem: Problem, folder: str | os.PathLike) -> Problem:
     """The problem with every image copied to ``folder/images/<camera>/NNN.ext`` (and the
-    internal images to ``folder/internal_images/<camera>/``), the layout's own names, so that
-    :func:`write` can name them inside ``folder``."""
+    internal images to ``folder/internal_images/<camera>/``, a URDF robot file to
+    ``folder/robot.urdf``), the layout's own names, so that :func:`write` can name them
+    inside ``folder``."""
     folder = Path(folder)
 
     def place(src: Path, into: Path, k: int) -> Path:
@@ -159,7 +182,8 @@ def copy_images(problem: Problem, folder: str | os.PathLike) -> Problem:
     for i, stop in enumerate(problem.stops):
         seen = {cam: dataclasses.replace(obs, image=place(obs.image, folder / "images" / cam, i))
                 if obs.image is not None else obs for cam, obs in stop.observations.items()}
-        stops.append(Stop(stop.hand_T_base, seen))
+        stops.append(Stop(stop.hand_T_base, seen, stop.joints))
     internal = {cam: [place(p, folder / "internal_images" / cam, k) for k, p in enumerate(paths)]
                 for cam, paths in problem.internal_images.items()}
-    return problem.replace(stops=stops, internal_images=internal)
+    return problem.replace(stops=stops, internal_images=internal,
+                           robot=robot_io.copy_robot(problem.robot, folder))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import math
 from collections.abc import Sequence
@@ -77,24 +78,20 @@ class URDFModel(KinematicModel):
             yourdfpy missing, the file unreadable, a link missing, hand not below base, a
             joint the chain cannot hold, a non-finite number.
         """
-        yourdfpy = _yourdfpy()
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"{checks.shown(path)}: no such URDF file")
-        # yourdfpy logs a parse error before it retries; the CalibrationError says it once.
-        log = logging.getLogger("yourdfpy")
-        level = log.level
-        log.setLevel(logging.CRITICAL)
-        try:
-            urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
-                                      build_collision_scene_graph=False,
-                                      load_collision_meshes=False)
-        except Exception as error:  # lxml's, yourdfpy's and float()'s: any is a bad file
-            raise CalibrationError(f"{checks.shown(path)}: not a readable URDF file"
-                                   f" ({type(error).__name__}: {error})") from None
-        finally:
-            log.setLevel(level)
-        return cls.from_urdf(urdf, base, hand, units, file=str(path))
+        return cls.from_urdf(_load(str(path), checks.shown(path)), base, hand, units,
+                             file=str(path))
+
+    @classmethod
+    def from_bytes(cls, data: bytes, base: str, hand: str, units: str = "mm",
+                   file: str | None = None) -> URDFModel:
+        """:meth:`from_file` of a URDF document already read (by the dataset readers'
+        bounded, checked file access); ``file`` names it in messages and in
+        :meth:`to_dict`."""
+        where = checks.shown(file) if file else "URDF"
+        return cls.from_urdf(_load(io.BytesIO(data), where), base, hand, units, file=file)
 
     @classmethod
     def from_urdf(cls, urdf, base: str, hand: str, units: str = "mm",
@@ -143,6 +140,24 @@ class URDFModel(KinematicModel):
                              "rpy": gtsam.Rot3(corrected[:3, :3]).rpy().tolist()}
         return {"model": "urdf", "file": self.file, "base": self.base, "hand": self.hand,
                 "joint_origins": origins}
+
+
+def _load(source, where: str):
+    """The yourdfpy.URDF of a file name or a binary stream, without meshes."""
+    yourdfpy = _yourdfpy()
+    # yourdfpy logs a parse error before it retries; the CalibrationError says it once.
+    log = logging.getLogger("yourdfpy")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        return yourdfpy.URDF.load(source, build_scene_graph=False, load_meshes=False,
+                                  build_collision_scene_graph=False,
+                                  load_collision_meshes=False)
+    except Exception as error:  # lxml's, yourdfpy's and float()'s: any is a bad file
+        raise CalibrationError(f"{where}: not a readable URDF file"
+                               f" ({type(error).__name__}: {error})") from None
+    finally:
+        log.setLevel(level)
 
 
 def _yourdfpy():
