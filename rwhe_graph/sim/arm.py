@@ -39,10 +39,12 @@ class ArmConfig:
         The nominal DH table, per link: d and a in mm, alpha and the zero offset in rad.
     convention : str
         ``"standard"`` or ``"modified"`` DH.
-    offset_error_deg, length_error_mm, twist_error_deg : (float, float)
+    offset_error_deg, length_error_mm, twist_error_deg, d_error_mm : (float, float)
         Ranges of the magnitudes of the true table's deviations from the nominal one, per
-        joint zero offset (deg), per length d and a (mm) and per twist alpha (deg); each
-        drawn uniformly in its range with a random sign, per seed.
+        joint zero offset (deg), link length a (mm), link twist alpha (deg) and link
+        offset d (mm); each drawn uniformly in its range with a random sign, per seed.
+        d is exact by default: on a UR its deviations are mostly absorbed by X and Z (d1,
+        d6) or redundant along the parallel axes (d2 + d3 + d4).
     error_scale : float
         Multiplies every deviation and the sag (0: the nominal model is exact).
     encoder_noise_deg : float
@@ -71,6 +73,7 @@ class ArmConfig:
     offset_error_deg: tuple[float, float] = (0.02, 0.1)
     length_error_mm: tuple[float, float] = (0.2, 1.0)
     twist_error_deg: tuple[float, float] = (0.02, 0.1)
+    d_error_mm: tuple[float, float] = (0.0, 0.0)
     error_scale: float = 1.0
     encoder_noise_deg: float = 0.005
     sag_deg: float = 0.03
@@ -158,7 +161,7 @@ class SimulatedArm:
     def _deviations(self, rng: np.random.Generator) -> np.ndarray:
         """(P,) true deviations: each magnitude uniform in its range, each sign random."""
         c = self.config
-        ranges = {"offset": np.radians(c.offset_error_deg), "d": c.length_error_mm,
+        ranges = {"offset": np.radians(c.offset_error_deg), "d": c.d_error_mm,
                   "a": c.length_error_mm, "theta": np.radians(c.offset_error_deg),
                   "alpha": np.radians(c.twist_error_deg)}
         lo, hi = np.array([ranges[name.rpartition(".")[2]] for name in self.nominal.names]).T
