@@ -133,8 +133,8 @@ def stop_poses(hand_T_bases: Sequence[np.ndarray | None], joints: Sequence[np.nd
     if checked:
         _check_agreement(checked, hand_T_bases, base_T_hands, robot, where_of, given_by)
     else:
-        _check_radians(np.array([joints[i] for i in with_joints]), robot, where_of(
-            with_joints[0]))
+        _check_radians(np.array([joints[i] for i in with_joints]), robot,
+                       lambda k: where_of(with_joints[k]))
     for k, i in enumerate(with_joints):
         if out[i] is None:
             out[i] = invert(base_T_hands[k])
@@ -162,14 +162,15 @@ def _check_agreement(checked, hand_T_bases, base_T_hands, robot, where_of, given
             " joint order, and that the robot's units are right")
 
 
-def _check_radians(joints: np.ndarray, robot: KinematicModel, where) -> None:
+def _check_radians(joints: np.ndarray, robot: KinematicModel, where_of) -> None:
     """Readings that nothing checks must at least look like radians: a revolute joint
     turned past 2 pi at a stop is far likelier a reading in degrees."""
     revolute = robot.chain.compile(np.zeros(robot.n_parameters)).joint_rotation
-    largest = float(np.abs(joints[:, revolute]).max(initial=0.0))
-    if largest > 2 * math.pi + 1e-9:
-        checks.fail(where, f"a revolute joint reads {largest:.4g}, more than 2 pi: joint"
-                    " readings are radians (give hand_T_base or base_T_hand beside them to"
+    size = np.where(revolute, np.abs(joints), 0.0)
+    k, j = np.unravel_index(np.argmax(size), size.shape)
+    if size[k, j] > 2 * math.pi + 1e-9:
+        checks.fail(where_of(k), f"joint {robot.joint_names[j]} reads {joints[k, j]:.4g}, more"
+                    " than 2 pi: joint readings are radians (give the pose beside them to"
                     " have them checked)")
 
 
