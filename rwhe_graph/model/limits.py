@@ -57,6 +57,8 @@ MAX_YAML_DEPTH = 32
 #: 4,800 samples).  Counting them costs ~5 us each, before anything is built.
 MAX_YAML_NODES = 200_000
 MAX_XML_BYTES = 4 * 2**20
+#: A robot's URDF file (tens of kB for an arm; its meshes are separate files, never read).
+MAX_URDF_BYTES = 16 * 2**20
 MAX_SETTINGS_BYTES = 2**20
 #: One line of a text layout of poses (RWHE-Calib's, the CSV): 16 numbers at most.
 MAX_POSE_LINE_CHARS = 4096

@@ -3,11 +3,14 @@ kinematics at noisy readings, the hand is where the true kinematics put it, the
 kinematic error is of a real arm's size, and the simulator without an arm is unchanged."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from rwhe_graph.errors import CalibrationError
+from rwhe_graph.io.readers import load_dataset
 from rwhe_graph.model.geometry import invert, rotation_angle_deg
 from rwhe_graph.model.kinematics import DHModel
 from rwhe_graph.sim.arm import ArmConfig, SimulatedArm
@@ -168,3 +171,27 @@ def test_without_an_arm_the_simulator_is_unchanged():
                problem.stops[4].hand_T_base[:3, 3].tolist(),
                problem.stops[2].observations["camera0"].corners[[0, 47]].tolist()]
     assert numbers == _BEFORE_ARM
+
+
+def test_rwhe_simulate_writes_an_arm_dataset(tmp_path):
+    code, out, err = run_cli("simulate", "--help")
+    assert code == 0 and "--arm" in out and "--kinematic-error" in out and "joint" in out
+    code, _, err = run_cli("simulate", "rendered", tmp_path / "arm", "--arm", "ur5e",
+                           "--stops", "4", "--image-size", "320", "240", "--seed", "3")
+    assert code == 0, err
+    problem = load_dataset(tmp_path / "arm")
+    assert problem.has_joints and problem.robot.n_joints == 6
+    gt = json.loads((tmp_path / "arm" / "ground_truth.json").read_text())
+    assert gt["render"]["arm"]["name"] == "ur5e" and len(gt["joints"]) == 4
+    assert np.abs(np.array(gt["robot_delta"])).max() > 0
+    code, _, err = run_cli("simulate", "rendered", tmp_path / "exact", "--arm", "ur5e",
+                           "--kinematic-error", "none", "--stops", "3", "--image-size", "160",
+                           "120")
+    assert code == 0, err
+    gt = json.loads((tmp_path / "exact" / "ground_truth.json").read_text())
+    assert not np.any(gt["robot_delta"]) and not np.any(gt["joint_sag"])
+    code, _, err = run_cli("simulate", "shah", tmp_path / "shah", "--arm", "ur5e")
+    assert code != 0 and "--arm is for the rendered simulator" in err
+    code, _, err = run_cli("simulate", "rendered", tmp_path / "noisy", "--arm", "ur5e",
+                           "--robot-rotation-noise", "0.1")
+    assert code != 0 and "kinematics, sag and encoder noise" in err

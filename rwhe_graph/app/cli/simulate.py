@@ -19,12 +19,20 @@ def add_parser(sub, recording_flags: bool) -> None:
     from ...model.frames import MOUNTS
     from ...model.limits import MAX_CAMERAS
     from ...model.problem import MIN_STOPS
+    from ...sim.arm import ARMS
 
     whole, number, bounded = "a whole number", "a number", common.bounded
     sim = sub.add_parser(NAME, help="write a simulated dataset",
                          description="shah: pose-only data (paper Sect. 4), native layout."
                          " rendered: images of any target (--board) + ground_truth.json, in"
-                         " the paper's layout for a chessboard, else the native one.")
+                         " the paper's layout for a chessboard, else the native one.  With"
+                         " --arm the hand is held by a simulated 6-axis arm: dataset.json"
+                         " then holds the robot's nominal DH table and each stop's joint"
+                         " readings (rad, encoder noise 0.005 deg) with the pose the"
+                         " controller reports (the nominal kinematics at the readings), while"
+                         " the images are taken where the arm's true kinematics (per-seed DH"
+                         " errors, gravity sag) put the hand; ground_truth.json adds the true"
+                         " table, its deviations and the true joint angles.")
     sim.add_argument("kind", choices=("shah", "rendered"), help="which simulator")
     sim.add_argument("out_dir", help="the dataset folder to write (new or empty)")
     sim.add_argument("--stops", type=bounded(int, MIN_STOPS, 10_000, whole),
@@ -64,6 +72,15 @@ def add_parser(sub, recording_flags: bool) -> None:
                      " \"squares_y\": 5, \"square\": 30, \"marker\": 22}'")
     sim.add_argument("--partial-views", type=float, default=0.0, metavar="SHARE",
                      help="rendered: share of stops whose views cut the board (ChArUco, tags)")
+    sim.add_argument("--arm", choices=tuple(ARMS), default=None,
+                     help="rendered: the hand held by a simulated arm (ur5e: the UR5e's"
+                     " standard DH table), its joint readings in dataset.json; not with"
+                     " --robot-rotation-noise / --robot-translation-noise")
+    sim.add_argument("--kinematic-error", choices=("small", "none"), default="small",
+                     help="rendered --arm: small (default: the true table off the nominal"
+                     " one by 0.02-0.1 deg per zero offset and twist and 0.2-1 mm per link"
+                     " length, gravity sag of a few hundredths of a degree) or none (the"
+                     " nominal model exact; only the encoder noise is left)")
     sim.set_defaults(func=run)
 
 
@@ -72,6 +89,9 @@ def run(args) -> int:
     non-empty one file by file."""
     if args.stops is None:
         args.stops = DEFAULT_STOPS[args.kind]
+    if args.kind != "rendered" and args.arm is not None:
+        raise CalibrationError("--arm is for the rendered simulator: rwhe simulate rendered"
+                               " OUT --arm ur5e")
     out = Path(args.out_dir)
     if os.path.lexists(out) and not out.is_dir():
         raise CalibrationError(f"{out}: exists and is not a folder; choose a new folder")
@@ -99,9 +119,15 @@ def _simulate(args, out: Path) -> None:
                                 translation_scale=args.translation_scale, seed=args.seed)
         native.write(problem, out)
     else:
+        import dataclasses
+
+        from ...sim.arm import ARMS
         from ...sim.simulate import RenderConfig, write_rendered
-        board = {"board": common.board_argument(args.board)} if args.board else {}
-        cfg = RenderConfig(n_stops=args.stops, n_cameras=args.cameras, **board,
+        extra = {"board": common.board_argument(args.board)} if args.board else {}
+        if args.arm is not None:
+            scale = {"small": 1.0, "none": 0.0}[args.kinematic_error]
+            extra["arm"] = dataclasses.replace(ARMS[args.arm], error_scale=scale)
+        cfg = RenderConfig(n_stops=args.stops, n_cameras=args.cameras, **extra,
                            partial_views=args.partial_views,
                            image_size=tuple(args.image_size), pixel_noise=args.pixel_noise,
                            blur_px=args.blur, robot_rotation_noise_deg=args.robot_rotation_noise,

@@ -30,8 +30,6 @@ from . import validate
 #: degrees, and a share of the robot's reach (the sum of its link lengths).
 AGREE_DEG = 1.0
 AGREE_REACH = 0.01
-#: A URDF file's size (a robot's is tens of kB; meshes are separate files).
-MAX_URDF_BYTES = 16 * 2**20
 URDF_KEYS = ("model", "file", "base", "hand")
 #: The name a URDF file gets when a dataset is copied (rwhe convert).
 URDF_COPY = "robot.urdf"
@@ -70,7 +68,7 @@ def read_robot(value, folder: Path, units: str, where, units_where) -> Kinematic
     path = validate.relative_file(checks.require(entry, "file", where), folder, where / "file")
     base, hand = (checks.text(checks.require(entry, key, where), where / key, max_len=4096)
                   for key in ("base", "hand"))
-    data = inputs.read_bytes(path, MAX_URDF_BYTES, "URDF file")
+    data = inputs.read_bytes(path, limits.MAX_URDF_BYTES, "URDF file")
     if b"<!DOCTYPE" in data or b"<!ENTITY" in data:
         checks.fail(where / "file", f"{shown(path)} has a DTD or an entity declaration; a URDF"
                     " file needs neither (they are refused): remove it")
