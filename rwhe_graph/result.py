@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import gtsam
 import numpy as np
 
 from .diagnostics.metrics import UNITS, Metrics
@@ -154,6 +155,36 @@ class Result:
             return [self.mount.robot_pose(self.robot.hand_T_base(s.joints))
                     for s in self.problem.stops]
         return [self.mount.robot_pose(s.hand_T_base) for s in self.problem.stops]
+
+    def sigma(self, name: str, camera: str | int | None = None) -> dict:
+        """1-sigma of an unknown by its frame name (``"world_T_base"``, ``"camera_T_hand"``
+        with ``camera``; eye-to-hand ``"hand_T_board"``, ``"camera_T_base"``; either
+        direction, ``"base_T_world"`` too) or its symbol (``"X"``, ``"Z0"``): per axis of
+        the named pose's right tangent, ``{"rotation_deg": (3,), "translation": (3,),
+        "units": ..., "frame": name}``."""
+        if self.covariance is None:
+            raise ValueError("this result has no covariance (calibrate(..., covariance=True))")
+        if name in self.covariance.blocks:
+            block, pose, inverse = self.covariance.blocks[name], None, False
+        else:
+            symbol = self.mount.symbol(name)  # "X", "X^-1", "Z", "Z^-1"
+            if symbol.startswith("Z"):
+                names = self.problem.camera_names
+                if camera is None and len(names) > 1:
+                    raise ValueError(f"{name}: name the camera (one of {names})")
+                d = 0 if camera is None else (camera if isinstance(camera, int)
+                                              else names.index(camera))
+                block, pose = self.covariance.blocks[f"Z{d}"], self.Z[d]
+            else:
+                block, pose = self.covariance.blocks["X"], self.X
+            inverse = symbol.endswith("^-1")
+        if inverse:
+            # (T Exp(xi))^-1 = T^-1 Exp(-Ad(T) xi): the inverse's tangent is -Ad(T) xi.
+            adjoint = gtsam.Pose3(pose).AdjointMap()
+            block = adjoint @ block @ adjoint.T
+        s = np.sqrt(np.maximum(np.diag(block), 0.0))
+        return {"rotation_deg": np.degrees(s[:3]), "translation": s[3:],
+                "units": self.problem.units, "frame": name}
 
     # -- output ----------------------------------------------------------------------
 

@@ -185,7 +185,8 @@ def add_reprojection_factors(graph: gtsam.NonlinearFactorGraph, images: list[Ima
 
     ``calibrations``: per camera (Cal3DS2, fixed k3), e.g. from :func:`calibration_of`;
     ``pixel_sigmas``: per camera, the corner noise in pixels (divide by sqrt(w_d) to
-    weight cameras).  ``per_camera``: one factor per camera over all its images instead
+    weight cameras), or a gtsam noise model of one corner (:func:`corner_noise`).
+    ``per_camera``: one factor per camera over all its images instead
     (:func:`factors.reprojection_batch.make_camera_reprojection_factor`): the same cost,
     one vectorised evaluation per camera instead of one Python call per image;
     ``reduced`` (with ``per_camera``): each in its square-root information form, for
@@ -212,7 +213,7 @@ def _add_camera_reprojection_factors(graph, images, calibrations, pixel_sigmas,
         kwargs, k3 = _calibration(calibrations, d, refine_intrinsics, keys)
         rows = 2 * sum(len(im.corners) for im in mine)
         graph.add(make_camera_reprojection_factor(
-            gtsam.noiseModel.Isotropic.Sigma(rows, pixel_sigmas[d]), keys.x, keys.z(d),
+            corner_noise(pixel_sigmas[d], rows // 2), keys.x, keys.z(d),
             [im.B for im in mine], [im.points for im in mine], [im.corners for im in mine],
             k3=k3, reduced=reduced, **kwargs))
 
@@ -243,14 +244,33 @@ def _calibration(calibrations, d: int, refine_intrinsics: bool, keys: Keys):
     return {"calibration": cal}, k3
 
 
+def corner_noise(pixel_sigma, corners: int, kernel: str | None = None,
+                 threshold: float = 3.0) -> gtsam.noiseModel.Base:
+    """The noise model of ``corners`` corners (2 rows each) from a camera's pixel noise:
+    a number of pixels per coordinate, or a gtsam noise model of one corner (2-dim:
+    Isotropic / Diagonal, optionally Robust) tiled over them."""
+    if not isinstance(pixel_sigma, gtsam.noiseModel.Base):
+        return robust(gtsam.noiseModel.Isotropic.Sigma(2 * corners, float(pixel_sigma)),
+                      kernel, threshold)
+    base, estimator = pixel_sigma, None
+    if isinstance(pixel_sigma, gtsam.noiseModel.Robust):
+        base, estimator = pixel_sigma.noise(), pixel_sigma.robust()
+    if base.dim() != 2 or not isinstance(base, gtsam.noiseModel.Diagonal):
+        raise CalibrationError("a camera's pixel noise model is one corner's: 2-dimensional,"
+                               f" Isotropic or Diagonal (optionally Robust); got a {base.dim()}"
+                               f"-dimensional {type(base).__name__}")
+    tiled = gtsam.noiseModel.Diagonal.Sigmas(np.tile(base.sigmas(), corners))
+    if estimator is not None:
+        return gtsam.noiseModel.Robust.Create(estimator, tiled)
+    return robust(tiled, kernel, threshold)
+
+
 def _image_noise(noises: dict, im: ImageCorners, pixel_sigmas, kernel: str | None = None,
                  threshold: float = 3.0):
-    """One isotropic pixel noise model per (camera, corners in view), made once."""
+    """One pixel noise model per (camera, corners in view), made once."""
     size = (im.camera, len(im.corners))
     if size not in noises:
-        noises[size] = robust(gtsam.noiseModel.Isotropic.Sigma(2 * size[1],
-                                                               pixel_sigmas[im.camera]),
-                              kernel, threshold)
+        noises[size] = corner_noise(pixel_sigmas[im.camera], size[1], kernel, threshold)
     return noises[size]
 
 
@@ -326,11 +346,16 @@ def add_robot_priors(graph: gtsam.NonlinearFactorGraph, Bs: dict[int, np.ndarray
     """A prior per stop tying the variable ``keys.b(i)`` to the robot's measured B_i.
 
     ``rotation_sigma`` (rad per axis) and ``translation_sigma`` (dataset units per axis)
-    describe the robot's error in the hand frame (``mount.robot_noise_whitening``).
+    describe the robot's error in the hand frame (``mount.robot_noise_whitening``); or
+    ``rotation_sigma`` is a 6-dim gtsam noise model of B's right tangent, used as it is
+    (``translation_sigma`` is then ignored).
     """
     for i, B in Bs.items():
-        noise = gtsam.noiseModel.Gaussian.SqrtInformation(
-            mount.robot_noise_whitening(B, rotation_sigma, translation_sigma), False)
+        if isinstance(rotation_sigma, gtsam.noiseModel.Base):
+            noise = rotation_sigma  # the caller's, in B's right tangent
+        else:
+            noise = gtsam.noiseModel.Gaussian.SqrtInformation(
+                mount.robot_noise_whitening(B, rotation_sigma, translation_sigma), False)
         graph.add(gtsam.PriorFactorPose3(keys.b(i), gtsam.Pose3(B),
                                          robust(noise, kernel, threshold)))
 
@@ -361,6 +386,34 @@ def add_skew_priors(graph: gtsam.NonlinearFactorGraph,
     for d, (cal, _) in enumerate(calibrations):
         graph.add(gtsam.PriorFactorCal3DS2(keys.k(d), cal, gtsam.noiseModel.Diagonal.Precisions(
             np.r_[0.0, 0.0, 1e12, [0.0] * 6])))
+
+
+def add_start_priors(graph: gtsam.NonlinearFactorGraph, X: np.ndarray, Zs: list[np.ndarray],
+                     rotation_sigma: float, translation_sigma: float,
+                     keys: Keys = KEYS) -> None:
+    """Weak priors on X and every Z_d at a start, for a graph grown from its first stop.
+
+    One stop constrains neither X nor Z (their product only), so ISAM2 fed stop by stop
+    from stop 0 throws ``IndeterminateSystem``; priors as wide as the start's own
+    uncertainty (``rotation_sigma`` rad, ``translation_sigma`` dataset units per axis)
+    make every update solvable and fade as stops arrive.  The alternative is a batch
+    start: hold the first stops until a closed form
+    (:func:`rwhe_graph.estimation.closed_form_start`, three stops or more with varied
+    rotations) gives X and Z, then add them all (what OnlineCalibrator does).
+
+    Examples
+    --------
+    >>> isam = gtsam.ISAM2()                                   # doctest: +SKIP
+    >>> graph = gtsam.NonlinearFactorGraph()
+    >>> add_start_priors(graph, X0, Zs0, np.radians(10), 100.0)
+    >>> add_reprojection_factors(graph, first_stop_images, calibrations, [0.5])
+    >>> isam.update(graph, pose_values(X0, Zs0))               # solvable from stop 0
+    """
+    noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[rotation_sigma] * 3,
+                                                   [translation_sigma] * 3])
+    graph.add(gtsam.PriorFactorPose3(keys.x, gtsam.Pose3(X), noise))
+    for d, Z in enumerate(Zs):
+        graph.add(gtsam.PriorFactorPose3(keys.z(d), gtsam.Pose3(Z), noise))
 
 
 def pose_values(X: np.ndarray, Zs: list[np.ndarray], keys: Keys = KEYS) -> gtsam.Values:

@@ -104,9 +104,13 @@ class Method:
         known = {o.name: o for o in self.options}
         unknown = sorted(set(options) - set(known))
         if unknown:
-            allowed = sorted(known) + list(COMMON_OPTIONS)
-            raise CalibrationError(f"method {self.name} has no option {', '.join(unknown)}; it"
-                                   f" takes {', '.join(allowed)}")
+            def named(name: str) -> str:  # the keyword, and the command line's flag
+                return f"{name} (--{name.replace('_', '-')})"
+
+            own = ", ".join(named(n) for n in sorted(known)) or "none of its own"
+            raise CalibrationError(
+                f"method {self.name} has no option {', '.join(named(n) for n in unknown)};"
+                f" its own are {own}, beside calibrate()'s {', '.join(COMMON_OPTIONS)}")
         return {name: o.checked(options.get(name, o.default)) for name, o in known.items()}
 
 

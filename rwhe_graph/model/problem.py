@@ -25,7 +25,7 @@ from . import checks, limits
 from .checks import shown
 from .frames import EYE_IN_HAND, Mount
 from .frames import mount as mount_named
-from .geometry import ROTATION_TOLERANCE, orthonormalize, rotation_problem
+from .geometry import ROTATION_TOLERANCE, invert, orthonormalize, rotation_problem
 from .kinematics import KinematicModel
 from .targets import Chessboard, Target
 
@@ -91,6 +91,14 @@ class Observation:
     searched: bool = False
     point_ids: np.ndarray | None = None
 
+    def __repr__(self) -> str:
+        parts = [] if self.image is None else [Path(self.image).name]
+        if self.corners is not None:
+            parts.append(f"{len(self.corners)} corners")
+        if self.camera_T_world is not None:
+            parts.append("board pose")
+        return f"<Observation {', '.join(parts) or 'empty'}>"
+
 
 @dataclass(frozen=True, eq=False)
 class Stop:
@@ -106,11 +114,35 @@ class Stop:
     observations : {camera name: Observation}
     joints : (J,) array, optional - the controller's joint readings (rad; prismatic
         joints in dataset units), in the order of the problem's robot model
+    base_T_hand : (4, 4) array, optional - instead of ``hand_T_base``: the hand's pose in
+        the base frame, as controllers report it (``Stop(base_T_hand=pose)``)
+
+    Examples
+    --------
+    >>> Stop(base_T_hand=np.eye(4)).hand_T_base.shape
+    (4, 4)
     """
 
-    hand_T_base: np.ndarray
+    hand_T_base: np.ndarray | None = None
     observations: dict[str, Observation] = field(default_factory=dict)
     joints: np.ndarray | None = None
+    base_T_hand: dataclasses.InitVar[np.ndarray | None] = None
+
+    def __post_init__(self, base_T_hand):
+        if base_T_hand is not None:
+            if self.hand_T_base is not None:
+                raise CalibrationError("a stop takes hand_T_base or base_T_hand, not both")
+            object.__setattr__(self, "hand_T_base",
+                               invert(_checked_pose(base_T_hand, "stop: base_T_hand")))
+        elif self.hand_T_base is None:
+            raise CalibrationError("a stop needs its robot pose: hand_T_base, or base_T_hand"
+                                   " (what robot controllers report)")
+
+    def __repr__(self) -> str:
+        seen = ", ".join(f"{name}: {obs!r}" for name, obs in self.observations.items())
+        joints = "" if self.joints is None else f", {len(self.joints)} joint readings"
+        t = np.asarray(self.hand_T_base, float)[:3, 3] if self.hand_T_base is not None else None
+        return f"<Stop hand_T_base t={np.round(t, 3).tolist()}{joints}; {seen or 'no views'}>"
 
 
 @dataclass(frozen=True)
@@ -275,6 +307,13 @@ class Problem:
         return dataclasses.replace(obs, camera_T_world=pose, corners=corners, point_ids=ids)
 
     # -- convenience views -------------------------------------------------
+
+    def __repr__(self) -> str:
+        views = sum(len(s.observations) for s in self.stops)
+        return (f"<Problem {self.source}: {self.mount.name}, {len(self.cameras)} camera(s)"
+                f" {self.camera_names}, {len(self.stops)} stops, {views} views,"
+                f" {self.board.describe()}, units {self.units}"
+                + (", robot model and joints" if self.has_joints else "") + ">")
 
     @property
     def camera_names(self) -> list[str]:

@@ -49,9 +49,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"rwhe: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentParser:
+def build_parser(recording_flags_for: str | None = None,
+                 only: str | None = None) -> argparse.ArgumentParser:
     """The ``rwhe`` parser; rerun's own flags are added to ``recording_flags_for`` only,
-    so that other commands need not import rerun."""
+    so that other commands need not import rerun.  ``only``: the command being run gets
+    its arguments and the others their one help line (their arguments take the
+    registries, which load gtsam and OpenCV: ``rwhe --help`` and ``--version`` need
+    none); None: every command in full."""
     from ... import __version__
 
     parser = _Parser(prog="rwhe", description="Robot-world hand-eye(s) calibration"
@@ -59,9 +63,14 @@ def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentPar
     parser.add_argument("--version", action="version", version=f"rwhe {__version__}")
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an unexpected error")
+    parser.add_argument("-v", "--verbose", action="store_true",
+                        help="say more: each stage's time, and auto's held-out table in full")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
-        command.add_parser(sub, recording_flags_for == command.NAME)
+        if only is None or only == command.NAME:
+            command.add_parser(sub, recording_flags_for == command.NAME)
+        else:
+            sub.add_parser(command.NAME, help=command.HELP)
     return parser
 
 
@@ -75,7 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(stream, "reconfigure"):
             stream.reconfigure(errors="backslashreplace")
     command = _command_of(argv)
-    args = build_parser(command if command in RECORDING_COMMANDS else None).parse_args(argv)
+    args = build_parser(command if command in RECORDING_COMMANDS else None,
+                        only=command or "").parse_args(argv)
     from ...io.signals import Terminated
 
     # Library warnings (numpy's RuntimeWarnings, OpenCV's log) must not come before the

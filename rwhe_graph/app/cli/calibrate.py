@@ -10,13 +10,15 @@ from . import common
 from .progress import ProgressBar
 
 NAME = "calibrate"
+#: The line ``rwhe --help`` lists it with.
+HELP = "calibrate a dataset folder"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = True
 
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``calibrate`` to the ``rwhe`` parser's subcommands."""
-    cal = sub.add_parser(NAME, help="calibrate a dataset folder",
+    cal = sub.add_parser(NAME, help=HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter,
                          description="Detect the board, calibrate intrinsics, solve for X"
                          " (world_T_base) and every Z (camera_T_hand); prints a summary.",
@@ -71,10 +73,25 @@ def run(args) -> int:
             log_calibration(result, sink)
         plan.publish()
     common.say(args, sink, result.summary())
+    if args.verbose:
+        common.say(args, sink, _details(result))
     if args.output:
         common.say(args, sink, f"wrote {args.output}")
     common.wrote(args, sink)
     return 0
+
+
+def _details(result) -> str:
+    """What ``-v`` adds: every stage's seconds, and every candidate's held-out scores."""
+    lines = ["stages (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timing.stages.items())]
+    if result.selection is not None:
+        lines.append("held-out prediction (RMS px per camera; predicted; obs/pred median):")
+        for method, score in result.selection.scores.items():
+            doc = score.to_dict()
+            lines.append(f"  {method:14s} {doc['rms_px']} {doc['predicted_rms_px']}"
+                         f" {doc['median_observed_over_predicted']}"
+                         + (f" failed: {score.failed}" if score.failed else ""))
+    return "\n".join(lines)
 
 
 def _solve(args, problem, sink, preload, own: dict, online_options: dict | None):

@@ -10,12 +10,14 @@ from . import common
 from .progress import ProgressBar
 
 NAME = "calibrate-many"
+#: The line ``rwhe --help`` lists it with.
+HELP = "calibrate every dataset folder in a folder"
 RECORDING = False
 
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``calibrate-many`` to the ``rwhe`` parser's subcommands."""
-    many = sub.add_parser(NAME, help="calibrate every dataset folder in a folder",
+    many = sub.add_parser(NAME, help=HELP,
                           formatter_class=argparse.RawDescriptionHelpFormatter,
                           description="Every dataset folder directly under DIR (a fleet of"
                           " robot cells), calibrated as `rwhe calibrate` would, in parallel"

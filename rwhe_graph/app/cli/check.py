@@ -7,27 +7,32 @@ from . import common
 from .progress import ProgressBar
 
 NAME = "check"
+#: The line ``rwhe --help`` lists it with.
+HELP = "look for convention mistakes before calibrating"
 RECORDING = False
 
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``check`` to the ``rwhe`` parser's subcommands."""
     chk = sub.add_parser(
-        NAME, help="look for convention mistakes before calibrating",
+        NAME, help=HELP,
         description="Detect the board, then test the robot pose direction (both ways, by the"
         " loop residual), the board's units against the robot's (a scale fit), the board's"
         " layout (mirrored: rows and cols swapped; the square's aspect), image sizes per"
         " camera, which image belongs to which stop (names sorted as text or by number, and"
-        " a residual per stop). Prints each finding with its evidence and fix; exit status 0"
-        " when it found nothing, 1 otherwise.")
+        " a residual per stop), whether the stops agree with each other. Prints each finding"
+        " with its evidence and fix; exit status 1 when it found a problem, 0 otherwise"
+        " (warnings alone: 0; with --strict, 1).")
     chk.add_argument("dataset", help="dataset folder (any layout rwhe reads)")
+    chk.add_argument("--strict", action="store_true",
+                     help="exit status 1 on warnings too (for scripts that gate on them)")
     common.add_detection(chk)
     common.add_reader_flags(chk)
     chk.set_defaults(func=run)
 
 
 def run(args) -> int:
-    """Print the findings; 0 when there is nothing wrong, 1 otherwise."""
+    """Print the findings; 1 when one is a problem (or, with --strict, a warning), else 0."""
     from ...diagnostics.conventions import PROBLEM, WARNING, Finding, check
     from ...io.readers import load_dataset
 
@@ -52,4 +57,4 @@ def run(args) -> int:
         print("found nothing wrong")
         return 0
     print(f"found {problems} problem(s) and {len(bad) - problems} warning(s)")
-    return 1
+    return 1 if problems or args.strict else 0

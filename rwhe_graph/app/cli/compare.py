@@ -7,6 +7,8 @@ import sys
 from . import common
 
 NAME = "compare"
+#: The line ``rwhe --help`` lists it with.
+HELP = "run every method on a dataset and tabulate"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = True
 
@@ -15,7 +17,7 @@ def add_parser(sub, recording_flags: bool) -> None:
     """Add ``compare`` to the ``rwhe`` parser's subcommands."""
     from ...methods import METHODS
 
-    cmp_ = sub.add_parser(NAME, help="run every method on a dataset and tabulate",
+    cmp_ = sub.add_parser(NAME, help=HELP,
                           description="Every method of the paper (and, on one-camera datasets,"
                           " the seven comparison methods) with the paper's metrics; prints a"
                           " table and, with --output-dir, writes compare.csv and compare.json.")

@@ -8,13 +8,15 @@ from ...errors import CalibrationError
 from . import common
 
 NAME = "convert"
+#: The line ``rwhe --help`` lists it with.
+HELP = "write any readable dataset in the native layout"
 RECORDING = False
 
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``convert`` to the ``rwhe`` parser's subcommands."""
     conv = sub.add_parser(
-        NAME, help="write any readable dataset in the native layout",
+        NAME, help=HELP,
         description="Read IN in any layout rwhe knows (native, the paper's, ViSP, RWHE-Calib,"
         " easy_handeye, CSV, ROS bags) and write OUT/dataset.json with the images copied"
         " to OUT/images/<camera>/; poses become hand_T_base in the dataset's unit.")

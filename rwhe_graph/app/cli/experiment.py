@@ -9,6 +9,8 @@ from . import common
 from .progress import ProgressBar
 
 NAME = "experiment"
+#: The line ``rwhe --help`` lists it with.
+HELP = "the paper's simulated experiments"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = True
 
@@ -18,7 +20,7 @@ def add_parser(sub, recording_flags: bool) -> None:
     from ...model.problem import MIN_STOPS
 
     whole = "a whole number"
-    exp = sub.add_parser(NAME, help="the paper's simulated experiments",
+    exp = sub.add_parser(NAME, help=HELP,
                          description="shah: Simulated Datasets I and II (paper Sect. 4): 25"
                          " stops, 19 eta values in (0, 0.25], 10 trials; a summary, and with"
                          " --output-dir the per-trial CSV and (--plots) the four figures per"

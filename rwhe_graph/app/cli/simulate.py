@@ -9,6 +9,8 @@ from ...errors import CalibrationError
 from . import common
 
 NAME = "simulate"
+#: The line ``rwhe --help`` lists it with.
+HELP = "write a simulated dataset"
 RECORDING = False
 #: Robot stops without --stops, per simulator.
 DEFAULT_STOPS = {"shah": 25, "rendered": 20}
@@ -22,7 +24,7 @@ def add_parser(sub, recording_flags: bool) -> None:
     from ...sim.arm import ARMS
 
     whole, number, bounded = "a whole number", "a number", common.bounded
-    sim = sub.add_parser(NAME, help="write a simulated dataset",
+    sim = sub.add_parser(NAME, help=HELP,
                          description="shah: pose-only data (paper Sect. 4), native layout."
                          " rendered: images of any target (--board) + ground_truth.json, in"
                          " the paper's layout for a chessboard, else the native one.  With"

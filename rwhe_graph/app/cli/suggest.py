@@ -8,6 +8,8 @@ from ...errors import CalibrationError
 from . import common
 
 NAME = "suggest"
+#: The line ``rwhe --help`` lists it with.
+HELP = "rank candidate robot stops by what they would add"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = True
 
@@ -16,7 +18,7 @@ def add_parser(sub, recording_flags: bool) -> None:
     """Add ``suggest`` to the ``rwhe`` parser's subcommands."""
     from ...model.frames import MOUNTS
 
-    sug = sub.add_parser(NAME, help="rank candidate robot stops by what they would add",
+    sug = sub.add_parser(NAME, help=HELP,
                          description="Calibrate the stops so far (the joint method), then rank"
                          " candidate robot poses by the expected information gain on X and"
                          " every Z: each candidate's board views are predicted through the"

@@ -7,6 +7,8 @@ import sys
 from . import common
 
 NAME = "validate"
+#: The line ``rwhe --help`` lists it with.
+HELP = "cross-validate methods by held-out stops"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = True
 
@@ -17,7 +19,7 @@ def add_parser(sub, recording_flags: bool) -> None:
     from ...methods import METHODS
     from ...selection import CANDIDATES
 
-    val = sub.add_parser(NAME, help="cross-validate methods by held-out stops",
+    val = sub.add_parser(NAME, help=HELP,
                          description="K-fold cross-validation by stops: every fold held out"
                          " once, the rest calibrated from scratch (intrinsics estimated again"
                          " from the training stops), the held-out stops' board corners"

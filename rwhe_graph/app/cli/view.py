@@ -8,12 +8,14 @@ from ...errors import CalibrationError
 from . import common
 
 NAME = "view"
+#: The line ``rwhe --help`` lists it with.
+HELP = "open a recording in the rerun viewer"
 RECORDING = False
 
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``view`` to the ``rwhe`` parser's subcommands."""
-    view = sub.add_parser(NAME, help="open a recording in the rerun viewer",
+    view = sub.add_parser(NAME, help=HELP,
                           description="Replay a recording written with --rerun (same as"
                           " `rerun FILE`).")
     view.add_argument("recording", help="an .rrd file")
