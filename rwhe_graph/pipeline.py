@@ -221,7 +221,8 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
              structure: Structure | None = None, robot=None) -> Result:
     """The one place a Result is made: the answer's metrics, its outliers (screened where
     the method tested none), the warnings its covariance gives, and the timing
-    (``timing(total seconds, stages) -> Timing``, called last)."""
+    (``timing(total seconds, stages) -> Timing``, called last).  ``robot_poses``: {stop:
+    B_i} the method estimated (joint, kinematic), or None."""
     # With calibrated kinematics the robot's poses are its model's at the readings.
     measured = problem if robot is None else problem.replace(stops=[
         dataclasses.replace(s, hand_T_base=robot.hand_T_base(s.joints)) for s in problem.stops])
@@ -241,7 +242,9 @@ def assemble(method: str, problem: Problem, X, Zs, robot_poses, *,
                                                        clock.stages),
                   optimizer=optimizer, detection=detection, start=start,
                   triangulated=triangulated, warnings=warnings, noise=noise,
-                  outliers=outliers, selection=selection, systematic=structure, robot=robot)
+                  outliers=outliers, selection=selection, systematic=structure, robot=robot,
+                  estimated_robot_poses=None if robot_poses is None else
+                  {int(i): np.asarray(B, dtype=float) for i, B in robot_poses.items()})
 
 
 class StageClock:

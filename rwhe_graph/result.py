@@ -11,12 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .diagnostics.metrics import UNITS, Metrics
+from .diagnostics.metrics import UNITS, Metrics, reprojection_residuals
 from .diagnostics.systematic import Structure
 from .estimation.estimates import Covariance, NoiseLevels, Outliers
 from .model.frames import Mount
 from .model.frames import mount as mount_named
+from .model.geometry import invert, rotation_angle_deg
 from .model.problem import Problem
+from .result_file import NamedFrames, SavedResult, read_result
 from .selection import Selection
 from .vision.detect import DetectionReport
 
@@ -51,12 +53,60 @@ class OptimizerReport:
     history: list = field(default_factory=list, repr=False)
 
     def to_dict(self) -> dict:
-        return {"iterations": self.iterations, "initial_error": self.initial_error,
-                "final_error": self.final_error}
+        """result.json's ``optimizer``; an error the method did not record is null, with
+        the reason beside it (``initial_error_note``, ``final_error_note``)."""
+        doc = {"iterations": self.iterations}
+        for key in ("initial_error", "final_error"):
+            value = getattr(self, key)
+            doc[key] = float(value) if np.isfinite(value) else None
+            if doc[key] is None:
+                doc[f"{key}_note"] = self._why_missing(key)
+        return doc
+
+    def _why_missing(self, key: str) -> str:
+        if self.iterations == 0:
+            return "a closed-form method: no optimiser ran"
+        if key == "initial_error":
+            # The joint and kinematic methods re-weight their graph between LM runs
+            # (variance components, outlier tests): each run starts on another graph.
+            return ("the method ran the optimiser on several re-weighted graphs; no one"
+                    " initial error describes them (final_error is the last graph's)")
+        return "the method did not record it"
+
+
+@dataclass(frozen=True)
+class RobotCorrection:
+    """How far a method moved one stop's robot pose (joint, kinematic).
+
+    Attributes
+    ----------
+    hand_T_base : (4, 4) the pose it estimated (base -> hand), dataset units
+    rotation_deg : angle of held_T_estimated (the held hand -> the estimated one), degrees
+    translation_hand : (3,) the estimated hand's origin in the held hand's frame, dataset
+        units
+    """
+
+    hand_T_base: np.ndarray
+    rotation_deg: float
+    translation_hand: np.ndarray
+
+    @classmethod
+    def between(cls, held_hand_T_base: np.ndarray, hand_T_base: np.ndarray) -> RobotCorrection:
+        """The correction from the held pose to the estimated one (both (4, 4) hand_T_base)."""
+        # base_T_hand_held^-1 @ base_T_hand_estimated: the estimated hand in the held one.
+        held_T_estimated = held_hand_T_base @ invert(hand_T_base)
+        return cls(np.asarray(hand_T_base, dtype=float),
+                   rotation_angle_deg(held_T_estimated[:3, :3]),
+                   held_T_estimated[:3, 3].copy())
+
+    @property
+    def translation(self) -> float:
+        """Length of the correction's translation, dataset units."""
+        return float(np.linalg.norm(self.translation_hand))
 
 
 @dataclass(frozen=True, repr=False, kw_only=True)
-class Result:
+class Result(NamedFrames):
     """One calibration.
 
     The unknowns are held in the paper's symbols (``X``, ``Z``; frames per
@@ -83,6 +133,10 @@ class Result:
     selection : how ``auto`` chose the method (held-out stops), or None
     systematic : the test of the robot's error against its configuration, or None
     robot : the robot's kinematics as calibrated (the kinematic method), or None
+    estimated_robot_poses : {stop: (4, 4) B_i} the method estimated, or None
+
+    :func:`read_result` reads ``result.json`` back (a :class:`SavedResult`: the frames,
+    intrinsics, sigmas and the rest, without the problem).
     """
 
     method: str
@@ -103,43 +157,16 @@ class Result:
     systematic: Structure | None = None
     robot: object | None = None
 
-    # -- named frames ----------------------------------------------------------------
+    #: {stop: B_i (4, 4)} the method estimated (joint, kinematic: each stop's pose is a
+    #: variable), the paper's B (frames ``mount.B``); None where the method takes the
+    #: robot's poses as they are
+    estimated_robot_poses: dict[int, np.ndarray] | None = None
+
+    # -- named frames (NamedFrames: frames(), world_T_base, camera_T_hand, ...) -----
 
     @property
     def mount(self) -> Mount:
         return self.problem.mount
-
-    def frames(self) -> dict:
-        """The unknowns by name: ``{x_name: (4, 4), z_name: [(4, 4) per camera]}``."""
-        return {self.mount.x_name: self.mount.named_x(self.X),
-                self.mount.z_name: [self.mount.named_z(z) for z in self.Z]}
-
-    def _named(self, name: str):
-        frames = self.frames()
-        if name not in frames:
-            raise AttributeError(f"a {self.mount.name} result has {' and '.join(frames)},"
-                                 f" not {name}")
-        return frames[name]
-
-    @property
-    def world_T_base(self) -> np.ndarray:
-        """(4, 4) robot base -> world (board), eye-in-hand only."""
-        return self._named("world_T_base")
-
-    @property
-    def camera_T_hand(self) -> list[np.ndarray]:
-        """[(4, 4) hand -> camera d], eye-in-hand only."""
-        return self._named("camera_T_hand")
-
-    @property
-    def hand_T_board(self) -> np.ndarray:
-        """(4, 4) board -> hand, eye-to-hand only."""
-        return self._named("hand_T_board")
-
-    @property
-    def camera_T_base(self) -> list[np.ndarray]:
-        """[(4, 4) robot base -> camera d], eye-to-hand only."""
-        return self._named("camera_T_base")
 
     @property
     def intrinsics(self) -> list[tuple[np.ndarray | None, np.ndarray | None]]:
@@ -154,6 +181,39 @@ class Result:
             return [self.mount.robot_pose(self.robot.hand_T_base(s.joints))
                     for s in self.problem.stops]
         return [self.mount.robot_pose(s.hand_T_base) for s in self.problem.stops]
+
+    def robot_corrections(self) -> dict[int, RobotCorrection]:
+        """{stop: RobotCorrection}: how far the method moved each stop's robot pose from the
+        one :meth:`robot_poses` holds (empty where it estimated none)."""
+        if not self.estimated_robot_poses:
+            return {}
+        held = self.robot_poses()
+        return {int(i): RobotCorrection.between(self.mount.hand_T_base(held[i]),
+                                                self.mount.hand_T_base(B))
+                for i, B in sorted(self.estimated_robot_poses.items())}
+
+    def reprojection_residuals(self, estimated: bool = False) -> list[dict[int, np.ndarray]]:
+        """Per camera, {stop: (k,) pixel distances between the detected corners and their
+        reprojections through the chain Z_d B_i X^-1}: B_i the robot's poses
+        (:meth:`robot_poses`), or with ``estimated`` those the method estimated (empty
+        dicts where it estimated none).  A camera without intrinsics or corners: {}."""
+        p = self.problem
+        robot = (self.estimated_robot_poses or {}) if estimated else \
+            dict(enumerate(self.robot_poses()))
+        points = p.board.points
+        out = []
+        for d, cam in enumerate(p.cameras):
+            stops = [i for i in p.corner_stops(cam.name) if i in robot]
+            if cam.K is None or not stops:
+                out.append({})
+                continue
+            seen = [p.stops[i].observations[cam.name] for i in stops]
+            residuals = reprojection_residuals(cam.K, cam.dist, self.X, self.Z[d],
+                                               [robot[i] for i in stops],
+                                               [o.corners for o in seen],
+                                               [points[o.point_ids] for o in seen])
+            out.append(dict(zip(map(int, stops), residuals)))
+        return out
 
     # -- output ----------------------------------------------------------------------
 
@@ -179,6 +239,8 @@ class Result:
             doc["systematic"] = self.systematic.to_dict()
         if self.robot is not None:
             doc["robot"] = self.robot.to_dict()
+        if self.estimated_robot_poses:
+            doc["estimated_robot_poses"] = self._estimated_document()
         doc["optimizer"] = self.optimizer.to_dict()
         doc["timing_s"] = self.timing.to_dict()
         if self.detection is not None:
@@ -190,6 +252,21 @@ class Result:
                                          "pnp_rms_px": r.pnp_rms_px}
                                 for r in self.detection.cameras}
         return doc
+
+    def _estimated_document(self) -> dict:
+        """result.json's ``estimated_robot_poses``: per stop the pose and its correction."""
+        held = ("the calibrated kinematics at the joint readings" if self.robot is not None
+                else "the robot's reported poses")
+        return {"relative_to": held,
+                "meaning": "per stop the hand_T_base the method estimated, and its correction"
+                           f" from {held}: base_T_hand_held @ held_T_estimated ="
+                           " base_T_hand_estimated; rotation_deg its angle, translation its"
+                           " length (dataset units), translation_hand its vector in the"
+                           " held hand's frame",
+                "stops": [{"stop": i, "hand_T_base": c.hand_T_base.tolist(),
+                           "rotation_deg": c.rotation_deg, "translation": c.translation,
+                           "translation_hand": c.translation_hand.tolist()}
+                          for i, c in self.robot_corrections().items()]}
 
     def summary(self) -> str:
         """What the CLI prints: the named frames, the metrics with units, the timing."""
@@ -278,4 +355,5 @@ def summary(doc: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Covariance", "OptimizerReport", "Result", "Timing", "UNITS", "summary"]
+__all__ = ["Covariance", "OptimizerReport", "Result", "RobotCorrection", "SavedResult", "Timing",
+           "UNITS", "read_result", "summary"]

@@ -10,6 +10,10 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# A NaN or Infinity on its way into a JSON file fails the test that writes it (with its
+# place), instead of becoming a null (io/writers.py json_text).
+os.environ.setdefault("RWHE_STRICT_JSON", "1")
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 

@@ -1,0 +1,248 @@
+"""A result read back from ``result.json``: the named frames, intrinsics, sigmas and the rest.
+
+A :class:`~rwhe_graph.result.Result` holds the problem it was solved on (stops, images);
+the file holds the answer alone, which is what a tool downstream needs (``rwhe export``,
+a robot cell's start-up).  :class:`SavedResult` reads it, checked, in the same names.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CalibrationError
+from .estimation.estimates import Covariance
+from .model.checks import shown
+from .model.frames import MOUNTS, Mount
+from .model.geometry import rotation_problem
+
+
+class NamedFrames:
+    """The unknowns by name, for anything with ``mount``, ``X`` and ``Z`` (the paper's
+    symbols): eye-in-hand ``world_T_base`` and ``camera_T_hand``, eye-to-hand
+    ``hand_T_board`` and ``camera_T_base``."""
+
+    mount: Mount
+    X: np.ndarray
+    Z: list
+
+    def frames(self) -> dict:
+        """The unknowns by name: ``{x_name: (4, 4), z_name: [(4, 4) per camera]}``."""
+        return {self.mount.x_name: self.mount.named_x(self.X),
+                self.mount.z_name: [self.mount.named_z(z) for z in self.Z]}
+
+    def _named(self, name: str):
+        frames = self.frames()
+        if name not in frames:
+            raise AttributeError(f"a {self.mount.name} result has {' and '.join(frames)},"
+                                 f" not {name}")
+        return frames[name]
+
+    @property
+    def world_T_base(self) -> np.ndarray:
+        """(4, 4) robot base -> world (board), eye-in-hand only."""
+        return self._named("world_T_base")
+
+    @property
+    def camera_T_hand(self) -> list[np.ndarray]:
+        """[(4, 4) hand -> camera d], eye-in-hand only."""
+        return self._named("camera_T_hand")
+
+    @property
+    def hand_T_board(self) -> np.ndarray:
+        """(4, 4) board -> hand, eye-to-hand only."""
+        return self._named("hand_T_board")
+
+    @property
+    def camera_T_base(self) -> list[np.ndarray]:
+        """[(4, 4) robot base -> camera d], eye-to-hand only."""
+        return self._named("camera_T_base")
+
+
+@dataclass(frozen=True, repr=False, kw_only=True)
+class SavedResult(NamedFrames):
+    """A calibration as ``result.json`` holds it (:func:`read_result`, :meth:`from_json`).
+
+    Attributes
+    ----------
+    method : str - the method that solved it (after ``auto``'s choice)
+    mount : Mount - which frames X and Z are (:mod:`rwhe_graph.model.frames`)
+    units : str - the dataset's length unit ("mm", "m", "cm", "in")
+    cameras : tuple of str - camera names, in the order of ``Z`` and ``intrinsics``
+    X : (4, 4) array - the paper's X, dataset units
+    Z : list of (4, 4) arrays - the paper's Z_d per camera, dataset units
+    intrinsics : [(K (3, 3) or None, dist (k,) or None)] per camera, pixels
+    covariance : Covariance or None - 6x6 blocks "X", "Z0", ... in the right-perturbation
+        tangent [rx, ry, rz (rad), tx, ty, tz (dataset units)] of X and each Z_d
+    warnings : tuple of str - what makes the calibration less trustworthy
+    estimated_robot_poses : {stop: (4, 4) B_i} the method estimated (joint, kinematic:
+        the paper's B, frames ``mount.B``), or None
+    document : dict - the whole document (metrics, selection, systematic, timing, ...)
+    source : str - where it was read from ("" for a document given directly)
+    """
+
+    method: str
+    mount: Mount
+    units: str
+    cameras: tuple[str, ...]
+    X: np.ndarray
+    Z: list[np.ndarray]
+    intrinsics: list[tuple[np.ndarray | None, np.ndarray | None]]
+    covariance: Covariance | None
+    warnings: tuple[str, ...] = ()
+    estimated_robot_poses: dict[int, np.ndarray] | None = None
+    document: dict = field(default_factory=dict)
+    source: str = ""
+
+    @classmethod
+    def from_json(cls, doc: dict, source: str = "") -> SavedResult:
+        """Read a ``result.json`` document (:meth:`Result.to_json`'s dict).
+
+        Raises
+        ------
+        CalibrationError : not a result document, or a frame that is not a rigid transform
+        """
+        where = source or "result document"
+        if not isinstance(doc, dict):
+            raise CalibrationError(f"{where}: not a result.json (expected a JSON object)")
+        missing = [k for k in ("method", "mount", "units", "cameras") if k not in doc]
+        if missing:
+            raise CalibrationError(f"{where}: not a result.json of rwhe calibrate (no"
+                                   f" {', '.join(missing)})")
+        if doc["mount"] not in MOUNTS:
+            raise CalibrationError(f"{where}: mount {doc['mount']!r} is not one of"
+                                   f" {', '.join(MOUNTS)}")
+        mount = MOUNTS[doc["mount"]]
+        cameras = doc["cameras"]
+        if not isinstance(cameras, list) or not cameras \
+                or not all(isinstance(c, str) for c in cameras):
+            raise CalibrationError(f"{where}: 'cameras' must be a list of camera names")
+        for key in (mount.x_name, mount.z_name):
+            if key not in doc:
+                raise CalibrationError(f"{where}: a {mount.name} result needs {mount.x_name}"
+                                       f" and {mount.z_name}; {key} is missing")
+        zs = doc[mount.z_name]
+        if not isinstance(zs, list) or len(zs) != len(cameras):
+            raise CalibrationError(f"{where}: {mount.z_name} must hold one 4x4 matrix per"
+                                   f" camera ({len(cameras)})")
+        X = mount.x_from_named(_pose(doc[mount.x_name], f"{where}: {mount.x_name}"))
+        Z = [mount.z_from_named(_pose(z, f"{where}: {mount.z_name}[{d}] ({cameras[d]})"))
+             for d, z in enumerate(zs)]
+        intrinsics = [(_array(c.get("K"), (3, 3)), _array(c.get("dist"), None))
+                      for c in doc.get("intrinsics") or [{}] * len(cameras)]
+        return cls(method=str(doc["method"]), mount=mount, units=str(doc["units"]),
+                   cameras=tuple(cameras), X=X, Z=Z, intrinsics=intrinsics,
+                   covariance=_covariance(doc.get("covariance"), len(cameras)),
+                   warnings=tuple(doc.get("warnings") or ()),
+                   estimated_robot_poses=_robot_poses(doc.get("estimated_robot_poses"),
+                                                      mount, where),
+                   document=doc, source=source)
+
+    # -- what a user asks of it ------------------------------------------------------
+
+    def sigma(self, name: str) -> np.ndarray | None:
+        """(6,) 1-sigma per axis of "X", "Z0", ...: rotation rad x3, translation in dataset
+        units x3 (the right-perturbation tangent of the paper's symbol); None without a
+        covariance."""
+        if self.covariance is None or name not in self.covariance.blocks:
+            return None
+        return self.covariance.sigma(name)
+
+    @property
+    def metrics(self) -> dict:
+        """result.json's ``metrics`` (``rrmse_px`` per camera, ``e_R2_deg``, ``e_t``, ...)."""
+        return self.document.get("metrics", {})
+
+    @property
+    def selection(self) -> dict | None:
+        """How ``auto`` chose the method (held-out stops), or None."""
+        return self.document.get("selection")
+
+    @property
+    def systematic(self) -> dict | None:
+        """The test of the robot's error against its configuration, or None."""
+        return self.document.get("systematic")
+
+    def to_json(self) -> dict:
+        """The document it was read from."""
+        return self.document
+
+    def summary(self) -> str:
+        """What ``rwhe calibrate`` printed for it."""
+        from .result import summary
+
+        return summary(self.document)
+
+    def __repr__(self) -> str:
+        return (f"<SavedResult {self.method} {self.mount.name}: {len(self.Z)} camera(s),"
+                f" {self.units}{', from ' + self.source if self.source else ''}>")
+
+
+def read_result(path: str | os.PathLike) -> SavedResult:
+    """Read ``result.json`` (``rwhe calibrate -o``) into a :class:`SavedResult`.
+
+    Raises
+    ------
+    CalibrationError : the file is missing, not JSON, or not a result
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CalibrationError(f"{shown(path)}: no such file; give the result.json that"
+                               " rwhe calibrate -o wrote") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{shown(path)}: cannot read it ({exc})") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"{shown(path)}: not JSON ({exc})") from None
+    return SavedResult.from_json(doc, shown(path))
+
+
+def _pose(value, where: str) -> np.ndarray:
+    try:
+        matrix = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{where}: not a 4x4 matrix of numbers") from None
+    problem = rotation_problem(matrix)
+    if problem is not None:
+        raise CalibrationError(f"{where}: not a rigid transform: {problem}")
+    return matrix
+
+
+def _array(value, shape) -> np.ndarray | None:
+    if value is None:
+        return None
+    array = np.asarray(value, dtype=float)
+    return array.reshape(shape) if shape is not None else array
+
+
+def _covariance(doc: dict | None, n_cameras: int) -> Covariance | None:
+    """The 6x6 blocks of result.json's ``covariance`` (those it holds)."""
+    if not doc:
+        return None
+    names = ["X"] + [f"Z{d}" for d in range(n_cameras)]
+    blocks = {n: np.asarray(doc[n], dtype=float) for n in names
+              if doc.get(n) is not None and np.shape(doc[n]) == (6, 6)}
+    if not blocks:
+        return None
+    return Covariance(blocks, float(doc.get("variance_scale") or 1.0), doc.get("basis", ""),
+                      doc.get("intrinsics", ""))
+
+
+def _robot_poses(doc: dict | None, mount: Mount, where: str) -> dict[int, np.ndarray] | None:
+    """{stop: B_i} from result.json's ``estimated_robot_poses`` (``hand_T_base`` per stop)."""
+    if not doc:
+        return None
+    return {int(s["stop"]): mount.robot_pose(_pose(s["hand_T_base"],
+                                                   f"{where}: estimated_robot_poses stop"
+                                                   f" {s['stop']}"))
+            for s in doc.get("stops", [])}
+
+
+__all__ = ["NamedFrames", "SavedResult", "read_result"]
