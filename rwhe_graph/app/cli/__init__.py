@@ -1,7 +1,7 @@
 """The ``rwhe`` command.  Known errors become one line on stderr and exit status 2.
 
-One module per command (``calibrate``, ``validate``, ``calibrate_many``, ``suggest``, ``view``,
-``compare``, ``experiment``, ``simulate``, ``check``, ``convert``), each with
+One module per command (``calibrate``, ``validate``, ``export``, ``calibrate_many``,
+``suggest``, ``view``, ``compare``, ``experiment``, ``simulate``, ``check``, ``convert``), each with
 ``add_parser(sub, recording_flags)`` and ``run(args)``, glue over a library call; what
 several share is in :mod:`.common`.  Start-up: these modules import only the standard
 library and :mod:`rwhe_graph.errors` at their top, and each ``run`` imports the library
@@ -29,6 +29,7 @@ from . import (
     compare,
     convert,
     experiment,
+    export,
     simulate,
     suggest,
     validate,
@@ -36,8 +37,8 @@ from . import (
 )
 
 #: The subcommands, in the order ``rwhe --help`` lists them.
-COMMANDS = (calibrate, validate, calibrate_many, suggest, view, compare, experiment, simulate,
-            check, convert)
+COMMANDS = (calibrate, validate, export, calibrate_many, suggest, view, compare, experiment,
+            simulate, check, convert)
 #: Subcommands that can write a rerun recording.
 RECORDING_COMMANDS = tuple(c.NAME for c in COMMANDS if c.RECORDING)
 
