@@ -24,6 +24,11 @@ def add_parser(sub, recording_flags: bool) -> None:
     cal.add_argument("dataset", help="dataset folder (native dataset.json or the paper's layout)")
     cal.add_argument("-o", "--output", metavar="FILE",
                      help="write the result JSON here (atomically)")
+    cal.add_argument("--report", metavar="FILE.html",
+                     help="write one self-contained HTML page of the calibration: frames,"
+                     " sigmas, per-stop reprojection errors, the robot pose corrections,"
+                     " residual histograms, board coverage, outliers, auto's choice (needs"
+                     " matplotlib: pip install 'rwhe-graph[plots]')")
     common.add_calibration_options(cal, "one of the methods listed below; default auto: joint"
                                    " on datasets with images (or corners), c2-separable on"
                                    " robot and board poses alone")
@@ -53,8 +58,12 @@ def run(args) -> int:
     sink = common.recording_sink(args)
     own = common.method_options(args)
     online_options = _online_options(args, own)  # flags only: refused before any work
+    if args.report:
+        from ..report import require_matplotlib
+        require_matplotlib()
     with common.output_plan(args) as plan:
         result_file = plan.file("--output", args.output) if args.output else None
+        report_file = plan.file("--report", args.report) if args.report else None
         sink = common.planned_sink(plan, sink)
         problem = common.load_planned(args, plan)
         preload = common.preload_rerun() if sink else None
@@ -65,14 +74,18 @@ def run(args) -> int:
                 doc["online"] = online.history()
                 doc["online_mode"] = online.summary_document()
             result_file.write_text(json_text(doc))
+        if report_file is not None:
+            from ..report import report_html
+            report_file.write_text(report_html(result))
         if sink and online is None:  # the online run recorded itself as it went
             from ..viz import log_calibration
             preload.join()
             log_calibration(result, sink)
         plan.publish()
     common.say(args, sink, result.summary())
-    if args.output:
-        common.say(args, sink, f"wrote {args.output}")
+    for written in (args.output, args.report):
+        if written:
+            common.say(args, sink, f"wrote {written}")
     common.wrote(args, sink)
     return 0
 
