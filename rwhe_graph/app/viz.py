@@ -26,6 +26,9 @@ board under ``base/hand``):
     outliers                            TextLog per flagged stop or image (stop timeline)
     plots/optimizer/<method>/error      Scalars per LM iteration
     validation/<cam>/<method>/{observed,predicted}   Scalars per held-out stop (rwhe validate)
+
+and :mod:`.viz_diagnostics`' entities: the estimated robot poses and their corrections,
+the outlier tests' statistics, residual histograms, board coverage, rotation uncertainty.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from ..io.images import read_encoded
 from ..io.outputs import OutputPlan
 from ..model.frames import mount as mount_named
 from ..model.geometry import invert
+from . import viz_diagnostics
 from .experiment import summary
 
 STOP_TIMELINE = "stop"
@@ -103,12 +107,14 @@ def blueprint(camera_names, mount="eye-in-hand"):
 
     paths = Paths(mount_named(mount))
     images = [rrb.Spatial2DView(origin=paths.image(n), name=n) for n in camera_names]
+    per_stop = rrb.Vertical(
+        rrb.TimeSeriesView(origin="plots/rmse_per_stop", name="RMSE per stop (px)"),
+        rrb.TimeSeriesView(origin="plots/loop_error", name="loop error per stop"),
+        rrb.TimeSeriesView(origin="plots/optimizer", name="LM error"), name="per stop")
     return rrb.Blueprint(rrb.Horizontal(
         rrb.Spatial3DView(origin=paths.root, name="scene"),
         rrb.Vertical(*images, name="images"),
-        rrb.Vertical(rrb.TimeSeriesView(origin="plots/rmse_per_stop", name="RMSE per stop (px)"),
-                     rrb.TimeSeriesView(origin="plots/loop_error", name="loop error per stop"),
-                     rrb.TimeSeriesView(origin="plots/optimizer", name="LM error")),
+        rrb.Tabs(per_stop, *viz_diagnostics.views(camera_names)),
         column_shares=[3, 2, 2]))
 
 
@@ -485,6 +491,7 @@ def _log_result(rec, rr, result, paths, images):
     log_loop_errors(rec, rr, result)
     log_uncertainty(rec, rr, result, paths)
     log_outliers(rec, rr, result, paths)
+    viz_diagnostics.log_diagnostics(rec, rr, result, paths)
 
 
 def log_calibration_live(problem, target, run, images: bool = True):

@@ -175,3 +175,59 @@ def test_flagged_stops_are_marked(tmp_path):
     assert _rows(chunks, "/outliers", "TextLog:text") == len(result.outliers.evidence) >= 2
     text = _print(tmp_path / "o.rrd", "-vvv")
     assert "robot's pose against the images" in text
+
+
+def test_estimated_poses_statistics_histograms_coverage_and_rotation_cones(tmp_path):
+    """A joint calibration with a wrong robot pose: the estimated hand per stop beside the
+    reported one, the corrections and the tests' statistics per stop, a residual bar chart
+    and the corners of every stop per camera, rotation ellipsoids on X and every Z_d."""
+    from rwhe_graph.app.viz import log_calibration
+    from rwhe_graph.sim.faults import wrong_robot_poses
+    from rwhe_graph.sim.simulate import corner_problem
+
+    problem = corner_problem(2, seed=6, robot_rotation_noise_deg=0.05,
+                             robot_translation_noise_mm=0.5)
+    faulty, _ = wrong_robot_poses(problem, 0.1, "offset", np.random.default_rng(3))
+    result = calibrate(faulty, "joint")
+    log_calibration(result, tmp_path / "d.rrd", images=False)
+    chunks = _chunks(_print(tmp_path / "d.rrd"))
+    n = len(result.problem.stops)
+    assert _rows(chunks, "/world/base/hand_estimated", "Transform3D:translation") == n
+    for part in ("rotation_deg", "translation"):
+        assert _rows(chunks, f"/plots/robot_correction/{part}", "Scalars:scalars") == n
+    tested = sum(_rows(chunks, path, "Scalars:scalars") for path in chunks
+                 if path.startswith("/plots/outlier_tests/") and path.endswith("/statistic"))
+    assert tested == len(result.outliers.evidence) >= 2
+    for cam in result.problem.camera_names:
+        for key in ("residuals_px", "residuals_estimated_px"):
+            assert _rows(chunks, f"/histograms/{key}/{cam}", "BarChart:values") == 1
+        assert _rows(chunks, f"/coverage/{cam}/corners", "Points2D:positions") == 1
+        assert _rows(chunks, f"/coverage/{cam}/image", "LineStrips2D:strips") == 1
+        assert _rows(chunks, f"/world/base/hand/{cam}/rotation_uncertainty",
+                     "Ellipsoids3D:half_sizes") == 1
+    assert _rows(chunks, "/world/base/rotation_uncertainty", "Ellipsoids3D:half_sizes") == 1
+
+
+def test_rotation_uncertainty_of_a_frame_placed_by_an_inverse(rng):
+    """The ellipsoids' covariances against samples: U perturbed on the right, the frame
+    placed by U^-1, its axis tips seen in the frame itself."""
+    import gtsam
+
+    from rwhe_graph.app.viz_diagnostics import frame_rotation_covariance, tip_covariances
+    from rwhe_graph.model.geometry import make_pose, random_rotation
+
+    U = make_pose(random_rotation(rng), rng.normal(size=3) * 100)
+    A = rng.normal(size=(6, 6)) * 1e-3
+    covariance = A @ A.T
+    xi = rng.multivariate_normal(np.zeros(6), covariance, size=20000)
+    length = 50.0
+    tips = {k: [] for k in range(3)}
+    for x in xi:
+        moved = invert(U @ gtsam.Pose3.Expmap(x).matrix())  # the frame, placed by U^-1
+        in_frame = U @ moved  # (U^-1)^-1 @ moved: the moved frame in the nominal one
+        for k in range(3):
+            tips[k].append(in_frame[:3, :3] @ (length * np.eye(3)[k]))
+    expected = tip_covariances(frame_rotation_covariance(covariance, U, True), length)
+    for k in range(3):
+        sampled = np.cov(np.array(tips[k]).T)
+        np.testing.assert_allclose(sampled, expected[k], atol=0.05 * np.abs(expected[k]).max())
