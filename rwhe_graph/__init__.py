@@ -9,6 +9,7 @@ Data flows one way::
 
     load_dataset(folder) -> Problem -> calibrate(problem, method) -> Result
                                       -> validate(problem, methods) -> Validation
+    read_result("result.json") -> SavedResult (the frames, intrinsics and sigmas again)
 
 The pipeline's names are here; the rest lives in subpackages by role:
 ``rwhe_graph.graph`` (factor builders and keys for your own gtsam graph),
@@ -28,6 +29,7 @@ __version__ = "0.2.0"
 #: public name -> the module that defines it
 _WHERE = {
     "calibrate": ".pipeline", "validate": ".validation", "Result": ".result",
+    "read_result": ".result_file", "SavedResult": ".result_file",
     "CalibrationError": ".errors",
     "load_dataset": ".io.readers", "READERS": ".io.readers",
     "Problem": ".model.problem", "Stop": ".model.problem", "Observation": ".model.problem",
@@ -39,7 +41,8 @@ _WHERE = {
     "OnlineCalibrator": ".online",
 }
 
-__all__ = ["calibrate", "validate", "Result", "CalibrationError", "load_dataset", "READERS",
+__all__ = ["calibrate", "validate", "Result", "read_result", "SavedResult", "CalibrationError",
+           "load_dataset", "READERS",
            "Problem", "Stop", "Observation", "Camera", "Target", "Chessboard", "Detection",
            "TARGETS", "METHODS", "Method", "Mount", "EYE_IN_HAND", "EYE_TO_HAND",
            "OnlineCalibrator", "__version__"]
@@ -54,6 +57,7 @@ if TYPE_CHECKING:
     from .online import OnlineCalibrator
     from .pipeline import calibrate
     from .result import Result
+    from .result_file import SavedResult, read_result
     from .validation import validate
 
 

@@ -280,7 +280,7 @@ def test_export_refuses_what_is_not_a_result(tmp_path):
 
 
 def test_quaternions_round_trip():
-    from rwhe_graph.io.export import StaticTransform
+    from rwhe_graph.export import StaticTransform
 
     rng = np.random.default_rng(5)
     rotations = [random_rotation(rng) for _ in range(200)]
@@ -295,6 +295,6 @@ def test_quaternions_round_trip():
 
 def test_cli_lists_the_library_formats():
     from rwhe_graph.app.cli import export as command
-    from rwhe_graph.io.export import FORMATS
+    from rwhe_graph.export import FORMATS
 
     assert command.FORMATS == tuple(FORMATS)

@@ -11,7 +11,7 @@ NAME = "export"
 #: Takes rerun's own recording flags when it is the command being run.
 RECORDING = False
 
-#: The formats and the -o endings that name them; :mod:`rwhe_graph.io.export` holds the
+#: The formats and the -o endings that name them; :mod:`rwhe_graph.export` holds the
 #: same (kept here too so that ``rwhe --help`` imports nothing).
 FORMATS = ("ros2-static-tf", "launch", "urdf", "easy-handeye", "json", "yaml")
 
@@ -70,7 +70,7 @@ def add_parser(sub, recording_flags: bool) -> None:
 
 def run(args) -> int:
     """Read the result, write the transforms in the format asked for."""
-    from ...io.export import format_for, render, static_transforms
+    from ...export import format_for, render, static_transforms
     from ...io.outputs import OutputPlan
     from ...result_file import read_result
 
@@ -96,7 +96,7 @@ def run(args) -> int:
 def frame_names(args, mount):
     """The frame names from the flags; --parent / --child as the camera transform's frames
     for the mount."""
-    from ...io.export import FrameNames
+    from ...export import FrameNames
 
     given = {"base": args.base_frame, "hand": args.hand_frame, "camera": args.camera_frame,
              "board": args.board_frame}

@@ -24,12 +24,12 @@ import gtsam
 import numpy as np
 import yaml
 
-from ..errors import CalibrationError
-from ..model.frames import frames_of, reframe
-from ..model.geometry import rotation_to_quaternion
-from ..result_file import SavedResult
-from .readers.common import MM_PER
-from .writers import json_text
+from .errors import CalibrationError
+from .io.readers.common import MM_PER
+from .io.writers import json_text
+from .model.frames import frames_of, reframe
+from .model.geometry import rotation_to_quaternion
+from .result_file import SavedResult
 
 #: Metres per dataset unit.
 METRES_PER = {unit: mm / 1000.0 for unit, mm in MM_PER.items()}
