@@ -132,8 +132,9 @@ class SavedResult(NamedFrames):
         X = mount.x_from_named(_pose(doc[mount.x_name], f"{where}: {mount.x_name}"))
         Z = [mount.z_from_named(_pose(z, f"{where}: {mount.z_name}[{d}] ({cameras[d]})"))
              for d, z in enumerate(zs)]
-        intrinsics = [(_array(c.get("K"), (3, 3)), _array(c.get("dist"), None))
-                      for c in doc.get("intrinsics") or [{}] * len(cameras)]
+        intrinsics = [(_array(c.get("K"), (3, 3), f"{where}: intrinsics[{d}].K"),
+                       _array(c.get("dist"), None, f"{where}: intrinsics[{d}].dist"))
+                      for d, c in enumerate(doc.get("intrinsics") or [{}] * len(cameras))]
         return cls(method=str(doc["method"]), mount=mount, units=str(doc["units"]),
                    cameras=tuple(cameras), X=X, Z=Z, intrinsics=intrinsics,
                    covariance=_covariance(doc.get("covariance"), len(cameras)),
@@ -215,11 +216,15 @@ def _pose(value, where: str) -> np.ndarray:
     return matrix
 
 
-def _array(value, shape) -> np.ndarray | None:
+def _array(value, shape, where: str) -> np.ndarray | None:
     if value is None:
         return None
-    array = np.asarray(value, dtype=float)
-    return array.reshape(shape) if shape is not None else array
+    try:
+        array = np.asarray(value, dtype=float)
+        return array.reshape(shape) if shape is not None else array.ravel()
+    except (TypeError, ValueError):
+        raise CalibrationError(f"{where}: not {'a 3x3 matrix' if shape else 'a list'} of"
+                               " numbers") from None
 
 
 def _covariance(doc: dict | None, n_cameras: int) -> Covariance | None:
@@ -227,8 +232,12 @@ def _covariance(doc: dict | None, n_cameras: int) -> Covariance | None:
     if not doc:
         return None
     names = ["X"] + [f"Z{d}" for d in range(n_cameras)]
-    blocks = {n: np.asarray(doc[n], dtype=float) for n in names
-              if doc.get(n) is not None and np.shape(doc[n]) == (6, 6)}
+    try:
+        blocks = {n: np.asarray(doc[n], dtype=float) for n in names
+                  if doc.get(n) is not None and np.shape(doc[n]) == (6, 6)}
+    except (TypeError, ValueError):
+        raise CalibrationError("covariance: the blocks X, Z0, ... must be 6x6 matrices of"
+                               " numbers") from None
     if not blocks:
         return None
     return Covariance(blocks, float(doc.get("variance_scale") or 1.0), doc.get("basis", ""),
@@ -239,10 +248,14 @@ def _robot_poses(doc: dict | None, mount: Mount, where: str) -> dict[int, np.nda
     """{stop: B_i} from result.json's ``estimated_robot_poses`` (``hand_T_base`` per stop)."""
     if not doc:
         return None
-    return {int(s["stop"]): mount.robot_pose(_pose(s["hand_T_base"],
-                                                   f"{where}: estimated_robot_poses stop"
-                                                   f" {s['stop']}"))
-            for s in doc.get("stops", [])}
+    try:
+        return {int(s["stop"]): mount.robot_pose(_pose(s["hand_T_base"],
+                                                       f"{where}: estimated_robot_poses stop"
+                                                       f" {s['stop']}"))
+                for s in doc.get("stops", [])}
+    except (KeyError, TypeError, ValueError):
+        raise CalibrationError(f"{where}: estimated_robot_poses: each stop needs 'stop' and"
+                               " 'hand_T_base'") from None
 
 
 __all__ = ["NamedFrames", "SavedResult", "read_result"]
