@@ -47,11 +47,19 @@ def test_sigma_by_frame_name_with_units():
     result = calibrate(corner_problem(1, seed=2, n_stops=10, robot_rotation_noise_deg=0.05,
                                       robot_translation_noise_mm=0.5), "c2")
     sigma = result.sigma("world_T_base")
-    assert sigma["units"] == "mm" and sigma["frame"] == "world_T_base"
-    assert np.allclose(np.radians(sigma["rotation_deg"]), result.covariance.sigma("X")[:3])
+    assert sigma.units == "mm" and sigma.frame == "world_T_base"
+    assert np.allclose(sigma.vector, result.covariance.sigma("X"))
+    assert "deg" in str(sigma) and "mm" in str(sigma)
     inverse = result.sigma("base_T_world")  # the other direction, its own tangent
-    assert inverse["translation"].shape == (3,) and np.all(inverse["translation"] > 0)
-    assert np.allclose(result.sigma("camera_T_hand")["translation"],
+    # its tangent by sampling: (X Exp(xi))^-1 = X^-1 Exp(eta), eta's spread is the claim
+    rng = np.random.default_rng(0)
+    X = gtsam.Pose3(result.X)
+    xis = rng.multivariate_normal(np.zeros(6), result.covariance.blocks["X"], 4000)
+    etas = np.array([gtsam.Pose3.Logmap(X.compose(  # X^-1 inverted
+        X.compose(gtsam.Pose3.Expmap(xi)).inverse())) for xi in xis])
+    np.testing.assert_allclose(inverse.vector, etas.std(axis=0), rtol=0.08)
+    assert not np.allclose(inverse.translation, sigma.translation, rtol=0.08)
+    assert np.allclose(result.sigma("camera_T_hand").translation,
                        result.covariance.sigma("Z0")[3:])
 
 

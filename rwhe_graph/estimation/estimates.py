@@ -67,6 +67,33 @@ class NoiseLevels:
 
 
 @dataclass(frozen=True)
+class Sigma:
+    """One unknown's 1-sigma per axis of its right tangent, by the frame it was asked by.
+
+    Attributes
+    ----------
+    frame : str - the name asked for ("world_T_base", "base_T_world", "X", "Z0", ...)
+    rotation_deg : (3,) array - about the pose's own x, y, z axes, degrees
+    translation : (3,) array - along x, y, z, in ``units``
+    units : str - the dataset's length unit
+    """
+
+    frame: str
+    rotation_deg: np.ndarray
+    translation: np.ndarray
+    units: str
+
+    @property
+    def vector(self) -> np.ndarray:
+        """(6,) rotation in radians x3, translation x3: the layout of Covariance.sigma."""
+        return np.concatenate([np.radians(self.rotation_deg), self.translation])
+
+    def __str__(self) -> str:
+        r, t = (np.round(v, 4).tolist() for v in (self.rotation_deg, self.translation))
+        return f"1-sigma {self.frame}: rotation {r} deg, translation {t} {self.units}"
+
+
+@dataclass(frozen=True)
 class Covariance:
     """Marginal covariances of the paper's X and each Z_d.
 
