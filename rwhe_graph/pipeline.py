@@ -17,6 +17,7 @@ from .diagnostics import systematic
 from .diagnostics.conventions import preflight
 from .diagnostics.heldout import FOLDS, fold_spread, folds_of
 from .diagnostics.metrics import evaluate
+from .diagnostics.mounts import settle_mount
 from .diagnostics.observability import check_motions, weak_directions
 from .diagnostics.outliers import screen
 from .diagnostics.systematic import Structure
@@ -105,7 +106,10 @@ def calibrate(dataset: Problem | str | os.PathLike, method: str | None = None, *
     if needs_detection(problem):
         problem, report = detect(problem, distortion=distortion, jobs=jobs, progress=progress)
     clock.lap("detection")
-    warnings = check_motions(problem)
+    warnings = []
+    if checks:  # a mount the dataset does not say, tested before anything depends on it
+        problem, warnings = settle_mount(problem)
+    warnings += check_motions(problem)
     loops = loops_of(problem)
     # One closed form serves the checks' loop test and the start.
     closed = ClosedForm.of(loops, len(problem.cameras))
@@ -206,6 +210,8 @@ def _intrinsics_in_covariance(entry, inp: MethodInput, solution) -> tuple[Covari
         return cov, lost
     if solution.calibrations is not None:
         return cov.replace(intrinsics="refined with the rest"), lost
+    if all(c.K is None for c in inp.problem.cameras):
+        return cov.replace(intrinsics="not used (the board poses are given)"), lost
     if not estimated:
         return cov.replace(intrinsics="taken as exact (given by the dataset)"), lost
     if entry.holds_intrinsics:

@@ -75,9 +75,8 @@ def calibrate_one(job: DatasetJob) -> dict:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            problem = load_dataset(job.folder, allow_outside=job.allow_outside)
-            if job.mount:
-                problem = problem.replace(mount=job.mount)
+            problem = load_dataset(job.folder, allow_outside=job.allow_outside,
+                                   mount=job.mount)
             result = calibrate(problem, job.method, start=job.start, weights=job.weights,
                                distortion=job.distortion, jobs=job.detect_jobs, **job.options)
             doc = result.to_json()

@@ -21,15 +21,13 @@ Mixed image sizes in one camera are refused by detection itself.
 
 from __future__ import annotations
 
-from contextvars import ContextVar
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from ..errors import CalibrationError
-from ..estimation.starts import ClosedForm, shah_closed_form
+from ..estimation.starts import ClosedForm
 from ..io.readers.common import natural_key
 from ..model.geometry import invert, rotation_angle_deg
 from ..model.problem import Problem
@@ -37,137 +35,27 @@ from ..model.targets import Chessboard
 from ..vision.detect import detect, needs_detection
 from . import metrics
 from .consistency import corners_outside, diagnose, repeated_poses
+from .findings import OK, PROBLEM, WARNING, Finding
+from .loop_fit import (
+    DEFINITE_RATIO,
+    LIKELY_RATIO,
+    MEMO,
+    MIN_WRONG_DEG,
+    loop_errors,
+    median_deg,
+    problem_loops,
+    solve_remembered,
+)
+from .mounts import mount_finding
 
-OK, WARNING, PROBLEM = "ok", "warning", "problem"
-
-#: Robot poses are called inverted when inverting them shrinks the median loop rotation
-#: error this many times (warned from LIKELY_RATIO) and it was at least this large.
-#: Real sets fit 15-500x better in their right direction.
-DEFINITE_RATIO, LIKELY_RATIO, MIN_WRONG_DEG = 5.0, 2.0, 0.5
 #: Board-to-robot scale: refused outside [1/3, 3] (unit mix-ups are 10x, 25.4x, 1000x);
 #: warned when it differs from 1 by more than this share and by 2 standard errors.
 SCALE_REFUSED, SCALE_WARNED = 3.0, 0.05
+#: The scale is checked only when the fit is this many sigmas from 0 (else the motions
+#: do not resolve it: easy_handeye2's demo samples fit 0.0053 +- 0.0092).
+SCALE_RESOLVED = 3.0
 #: A stop whose loop error exceeds this many times the median (and 1 degree) stands out.
 STOP_OUTLIER = 5.0
-
-
-@dataclass(frozen=True)
-class Finding:
-    """What one check found.
-
-    Attributes
-    ----------
-    check : str - what was checked ("robot pose direction", "board units", ...)
-    level : "ok", "warning" (likely wrong) or "problem" (definitely wrong)
-    evidence : str - the numbers behind it
-    fix : str - what to change (empty when all is well)
-    """
-
-    check: str
-    level: str
-    evidence: str
-    fix: str = ""
-
-    def line(self) -> str:
-        text = f"{self.level:8s}{self.check}: {self.evidence}"
-        return text + (f"\n        fix: {self.fix}" if self.fix else "")
-
-
-# -- the loop residual -------------------------------------------------------------------
-
-def _loops(problem: Problem, inverted: bool = False, order: dict | None = None):
-    """[(camera, stop, A_i, B_i)] where a camera has a board pose; ``inverted`` inverts
-    every robot pose; ``order`` {camera: {stop: stop whose A to use}} re-pairs them."""
-    mount = problem.mount
-    out = []
-    for d, name in enumerate(problem.camera_names):
-        stops = problem.pose_stops(name)
-        seen = set(stops)  # membership in O(1): a list search made this O(N^2)
-        remap = (order or {}).get(name, {})
-        for i in stops:
-            j = remap.get(i, i)
-            if j not in seen:
-                continue
-            hand_T_base = problem.stops[i].hand_T_base
-            B = mount.robot_pose(invert(hand_T_base) if inverted else hand_T_base)
-            out.append((d, i, problem.stops[j].observations[name].camera_T_world, B))
-    return out
-
-
-def _solve(loops, n_cameras: int, closed: ClosedForm | None = None):
-    """Closed-form X and every Z_d (None for a camera with fewer than 3 loops);
-    ``closed``: the solve of these loops' busiest camera, when calibrate() made it."""
-    per_camera = [[(a, b) for d, _, a, b in loops if d == c] for c in range(n_cameras)]
-    best = int(np.argmax([len(p) for p in per_camera]))
-    if len(per_camera[best]) < 3:
-        return None
-    X, Z_best = closed.solve() if closed is not None else \
-        shah_closed_form(*zip(*per_camera[best]))
-    Zs = []
-    for d, pairs in enumerate(per_camera):
-        if len(pairs) < 3 or d == best:
-            Zs.append(Z_best if d == best else None)
-            continue
-        # Z from the shared X: the mean of A X B^-1, projected onto SO(3).
-        ms = np.array([a @ X @ invert(b) for a, b in pairs])
-        R = ms[:, :3, :3].mean(axis=0)
-        u, _, vt = np.linalg.svd(R)
-        Z = np.eye(4)
-        Z[:3, :3] = u @ np.diag([1, 1, np.linalg.det(u @ vt)]) @ vt
-        Z[:3, 3] = ms[:, :3, 3].mean(axis=0)
-        Zs.append(Z)
-    return X, Zs
-
-
-#: Within one :func:`check_detected`: {(inverted, loops' (camera, stop)s): closed form}
-#: and {inverted: loop errors} of its problem - the checks ask for the same ones again -
-#: and under "closed" the ClosedForm calibrate() handed in.
-_MEMO: ContextVar[dict | None] = ContextVar("conventions_memo", default=None)
-
-
-def _solved(loops, n_cameras: int, inverted: bool, every_loop: bool = False):
-    """:func:`_solve` of loops as :func:`_loops` gives them (no re-pairing), remembered
-    within one check_detected; ``every_loop``: all of the problem's (with the poses as
-    given, the handed closed form's)."""
-    memo = _MEMO.get()
-    if memo is None:
-        return _solve(loops, n_cameras)
-    key = ("solve", inverted, tuple((d, i) for d, i, _, _ in loops))
-    if key not in memo:
-        closed = memo.get("closed") if every_loop and not inverted else None
-        memo[key] = _solve(loops, n_cameras, closed)
-    return memo[key]
-
-
-def loop_errors(problem: Problem, inverted: bool = False, order: dict | None = None):
-    """Per loop (camera, stop, rotation error deg, translation error dataset units) of
-    the closed-form solution, or None when no camera has 3 loops."""
-    memo = _MEMO.get()
-    if memo is not None and order is None:
-        if ("errors", inverted) not in memo:
-            memo["errors", inverted] = _loop_errors(problem, inverted, None)
-        return memo["errors", inverted]
-    return _loop_errors(problem, inverted, order)
-
-
-def _loop_errors(problem: Problem, inverted: bool, order: dict | None):
-    loops = _loops(problem, inverted, order)
-    solved = (_solve(loops, len(problem.cameras)) if order else
-              _solved(loops, len(problem.cameras), inverted, every_loop=True))
-    if solved is None:
-        return None
-    X, Zs = solved
-    kept = [(d, i, a, b) for d, i, a, b in loops if Zs[d] is not None]
-    if not kept:
-        return []
-    errors = metrics.loop_errors(np.array([a for _, _, a, _ in kept]),
-                                 np.array([b for _, _, _, b in kept]), X,
-                                 np.array([Zs[d] for d, _, _, _ in kept]))
-    return [(d, i, r, t) for (d, i, _, _), (r, t) in zip(kept, errors)]
-
-
-def _median_deg(errors) -> float:
-    return float(np.median([e[2] for e in errors]))
 
 
 # -- the checks ------------------------------------------------------------------------
@@ -180,7 +68,7 @@ def pose_direction(problem: Problem) -> Finding | None:
     given, flipped = loop_errors(problem), loop_errors(problem, inverted=True)
     if given is None or flipped is None:
         return None
-    g, f = _median_deg(given), _median_deg(flipped)
+    g, f = median_deg(given), median_deg(flipped)
     gt, ft = (float(np.median([e[3] for e in errors])) for errors in (given, flipped))
     rot, trans = g / max(f, 1e-9), gt / max(ft, 1e-12)
     units = problem.units
@@ -204,7 +92,7 @@ def _outliers(problem: Problem, inverted: bool = False) -> tuple[set, float, flo
     errors = loop_errors(problem, inverted)
     if errors is None or len(errors) < 6:
         return set(), float("inf"), float("nan")
-    median = _median_deg(errors)
+    median = median_deg(errors)
     bound = max(STOP_OUTLIER * median, 1.0)
     return {(d, i) for d, i, r, _ in errors if r > bound}, bound, median
 
@@ -217,8 +105,8 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
     do not fit the loop (:func:`stop_residuals`) are left out.
     """
     bad, _, _ = _outliers(problem, inverted)
-    loops = [lp for lp in _loops(problem, inverted) if (lp[0], lp[1]) not in bad]
-    solved = _solved(loops, len(problem.cameras), inverted, every_loop=not bad)
+    loops = [lp for lp in problem_loops(problem, inverted) if (lp[0], lp[1]) not in bad]
+    solved = solve_remembered(loops, len(problem.cameras), inverted, every_loop=not bad)
     if solved is None:
         return None
     _, Zs = solved
@@ -247,25 +135,34 @@ def board_scale(problem: Problem, inverted: bool = False) -> Finding | None:
         return None
     units = problem.units
     evidence = f"board-to-robot scale fit {s:.4g} (1-sigma {sigma:.2g})"
-    if not np.isfinite(s) or s <= 0:
+    if not np.isfinite(sigma) or not abs(s) > SCALE_RESOLVED * sigma:
+        # A fit whose sigma is comparable to its value says the motions cannot tell the
+        # scale (small or parallel translations), not that the units differ.
+        return Finding("board units", OK, f"{evidence}: these motions do not resolve the"
+                       " scale, so the units are not checked")
+    if s <= 0:
         return Finding("board units", WARNING, f"{evidence}: the translations do not fit a"
-                       " positive scale", "check the board size and the robot's translations")
+                       " positive scale", "check the board size and the robot's translations"
+                       if problem.board_given else "check the board poses' and the robot's"
+                       " translations")
     if (s > SCALE_REFUSED or s < 1 / SCALE_REFUSED) and abs(s - 1) > 5 * sigma:
         bigger = "robot's" if s > 1 else "board's"
-        return Finding(
-            "board units", PROBLEM,
-            f"{evidence}: the {bigger} translations are {max(s, 1 / s):.3g}x the other's;"
-            " the board and the robot poses are in different units",
-            f"give the board's size in the robot's unit ({units}): square"
-            f" {problem.board.scale:g} -> {problem.board.scale * s:.4g}, or convert the robot"
-            " poses")
+        fix = (f"give the board's size in the robot's unit ({units}): square"
+               f" {problem.board.scale:g} -> {problem.board.scale * s:.4g}, or convert the robot"
+               " poses") if problem.board_given else (
+               "give the board poses and the robot poses in one unit (rwhe.json's"
+               " source_units says the file's)")
+        return Finding("board units", PROBLEM,
+                       f"{evidence}: the {bigger} translations are {max(s, 1 / s):.3g}x the"
+                       " other's; the board and the robot poses are in different units", fix)
     if abs(s - 1) > max(SCALE_WARNED, 2 * sigma):
         return Finding(
             "board units", WARNING,
             f"{evidence}: the board's translations are {s:.3f}x the robot's, beyond their"
             " uncertainty",
             f"measure the printed square (stated {problem.board.scale:g} {units}; the fit says"
-            f" {problem.board.scale * s:.4g}) and the robot's calibration")
+            f" {problem.board.scale * s:.4g}) and the robot's calibration"
+            if problem.board_given else "check the tracking system's and the robot's scale")
     return Finding("board units", OK, evidence)
 
 
@@ -400,7 +297,7 @@ def image_order(problem: Problem) -> Finding | None:
         now, then = loop_errors(problem), loop_errors(problem, order=order)
         if now is None or then is None:
             continue
-        g, f = _median_deg(now), _median_deg(then)
+        g, f = median_deg(now), median_deg(then)
         evidence = (f"camera {name}: images are matched to stops in {current} order"
                     f" ({', '.join(names[:4])}, ...); median loop rotation error {g:.3g} deg,"
                     f" {f:.3g} deg in {other} order")
@@ -429,10 +326,10 @@ def stop_residuals(problem: Problem, inverted: bool = False) -> Finding | None:
     swaps = []
     # Each candidate swap is tested against one solution from the stops that fit (O(1) a
     # pair); re-solving per pair cost O(N) each, O(N^3) when the outliers grow with N.
-    loops = {(d, i): (a, b) for d, i, a, b in _loops(problem, inverted)}
+    loops = {(d, i): (a, b) for d, i, a, b in problem_loops(problem, inverted)}
     outlying = set(bad)
     fitting = [(d, i, a, b) for (d, i), (a, b) in loops.items() if (d, i) not in outlying]
-    reference = _solved(fitting, len(problem.cameras), inverted)
+    reference = solve_remembered(fitting, len(problem.cameras), inverted)
     for k, (d, i) in enumerate(bad):
         for d2, j in bad[k + 1:]:
             if d2 != d:
@@ -544,7 +441,7 @@ def check_detected(problem: Problem, closed_form: ClosedForm | None = None) -> l
     """Every check that needs board poses, on a problem after detection; ``closed_form``:
     the closed-form solve of its loops (:func:`~rwhe_graph.graph.measurements.loops_of`),
     when the caller made it."""
-    token = _MEMO.set({"closed": closed_form})
+    token = MEMO.set({"closed": closed_form})
     try:
         findings = [corners_in_image(problem), repeated_stops(problem),
                      pose_direction(problem), image_order(problem)]
@@ -555,7 +452,7 @@ def check_detected(problem: Problem, closed_form: ClosedForm | None = None) -> l
         if not inverted:
             findings.append(stop_consistency(problem))
     finally:
-        _MEMO.reset(token)
+        MEMO.reset(token)
     return [f for f in findings if f is not None]
 
 
@@ -582,4 +479,5 @@ def check(problem: Problem, distortion: str = "k1k2p1p2", jobs: int | None = Non
             return [Finding("detection", PROBLEM, str(exc),
                             "fix what the message says; the other checks need detected"
                             " boards")]
-    return check_detected(problem)
+    mount, problem = mount_finding(problem)
+    return ([mount] if mount is not None else []) + check_detected(problem)

@@ -161,6 +161,14 @@ class Problem:
     ground_truth : dict, optional - ``ground_truth.json``
     robot : KinematicModel, optional - the robot's kinematic model (nominal), when the
         stops carry joint readings (:mod:`.kinematics`)
+    mount_from : str or None - where the mount was said (a file, a key, ``--mount``);
+        None when the layout did not say it and ``mount`` is its default: calibrate
+        then tests both mounts against the data (:mod:`rwhe_graph.diagnostics.mounts`)
+    poses_follow_mount : the layout's robot poses turn with the mount (easy_handeye's
+        ``robot`` is base->effector eye-in-hand, effector->base eye-on-base), so reading
+        it as the other mount inverts every ``hand_T_base`` (:meth:`with_mount`)
+    board_given : False when the layout named no board (pose-only samples): the target
+        is a stand-in whose size only scales messages, and messages do not name it
     """
 
     board: Target
@@ -172,6 +180,9 @@ class Problem:
     internal_images: dict[str, list[Path]] = field(default_factory=dict)
     ground_truth: dict | None = None
     robot: KinematicModel | None = None
+    mount_from: str | None = "given"
+    poses_follow_mount: bool = False
+    board_given: bool = True
 
     def __post_init__(self):
         where = self.source
@@ -312,8 +323,24 @@ class Problem:
         views = sum(len(s.observations) for s in self.stops)
         return (f"<Problem {self.source}: {self.mount.name}, {len(self.cameras)} camera(s)"
                 f" {self.camera_names}, {len(self.stops)} stops, {views} views,"
-                f" {self.board.describe()}, units {self.units}"
+                f" {self.board_shown}, units {self.units}"
                 + (", robot model and joints" if self.has_joints else "") + ">")
+
+    @property
+    def board_shown(self) -> str:
+        """The target as messages name it (never a stand-in the user did not give)."""
+        return self.board.describe() if self.board_given else "board poses given (no board)"
+
+    def with_mount(self, mount: Mount | str, source: str = "given") -> Problem:
+        """The problem read as ``mount`` (said by ``source``): where the layout's poses
+        turn with the mount (``poses_follow_mount``), every ``hand_T_base`` inverted,
+        else the same poses.  Use this, not ``replace(mount=...)``, to change the mount
+        of a problem a reader made."""
+        new = mount_named(mount)
+        stops = self.stops
+        if new != self.mount and self.poses_follow_mount:
+            stops = [Stop(invert(s.hand_T_base), s.observations, s.joints) for s in stops]
+        return self.replace(mount=new, stops=stops, mount_from=source)
 
     @property
     def camera_names(self) -> list[str]:

@@ -46,9 +46,11 @@ def run(args) -> int:
                          progress=ProgressBar("detecting"))
     if problem is not None:
         cams = len(problem.cameras)
-        print(f"rwhe check {args.dataset}: {problem.mount.name}, {cams} camera"
+        said = f" ({problem.mount_from})" if problem.mount_from not in (None, "given") else \
+            " (not said: tested below)" if problem.mount_from is None else ""
+        print(f"rwhe check {args.dataset}: {problem.mount.name}{said}, {cams} camera"
               f"{'s' if cams > 1 else ''}, {len(problem.stops)} stops,"
-              f" {problem.board.describe()}, units {problem.units}")
+              f" {problem.board_shown}, units {problem.units}")
     for finding in findings:
         print("  " + finding.line().replace("\n", "\n  "))
     bad = [f for f in findings if f.level in (PROBLEM, WARNING)]

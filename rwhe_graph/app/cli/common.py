@@ -152,9 +152,9 @@ def load_planned(args, plan):
     """The dataset, checked; its files join the plan's inputs before any work."""
     from ...io.readers import input_paths, load_dataset
 
-    problem = load_dataset(args.dataset, allow_outside=getattr(args, "allow_outside", False))
-    if args.mount:
-        problem = problem.replace(mount=args.mount)
+    # The mount goes to the reader: a layout whose poses turn with it reads them its way.
+    problem = load_dataset(args.dataset, allow_outside=getattr(args, "allow_outside", False),
+                           **reader_settings(args))
     plan.add_inputs(*input_paths(args.dataset, problem))
     return problem
 
@@ -217,16 +217,13 @@ def add_recording(parser, with_rerun_flags: bool, what: str) -> None:
 
 
 def add_common_solve(parser) -> None:
-    """``--start`` and ``--mount``."""
+    """``--start``, and what a dataset's files may not say (:func:`add_reader_flags`)."""
     from ...estimation.starts import STARTS
-    from ...model.frames import MOUNTS
 
     parser.add_argument("--start", default="closed-form", choices=STARTS,
                         help="initial X and Z: closed-form (Shah's, as OpenCV's; default) or"
                         " identity (the paper's)")
-    parser.add_argument("--mount", choices=MOUNTS,
-                        help="override the dataset's mount: eye-in-hand (cameras on the hand)"
-                        " or eye-to-hand (cameras fixed, board on the hand)")
+    add_reader_flags(parser)
 
 
 def add_calibration_options(parser, method_help: str) -> None:
@@ -303,7 +300,10 @@ def add_reader_flags(parser) -> None:
                         help="the target, as dataset.json's board entry (JSON text or a"
                         " .json file), for layouts that do not say it")
     parser.add_argument("--mount", choices=MOUNTS,
-                        help="the mount, for layouts that do not say it")
+                        help="eye-in-hand (cameras on the hand) or eye-to-hand (cameras fixed,"
+                        " board on the hand); over what the dataset says, read before any"
+                        " pose is turned (without it, a layout that does not say is tested"
+                        " both ways)")
     group = parser.add_argument_group("ROS bags")
     for key, text in SETTING_FLAGS.items():
         flag = "--" + key.replace("_", "-")

@@ -66,5 +66,5 @@ def run(args) -> int:
         plan.publish()
     images = sum(o.image is not None for s in problem.stops for o in s.observations.values())
     print(f"wrote {out / native.FILE}: {len(problem.stops)} stops, {len(problem.cameras)}"
-          f" camera(s), {images} images, {problem.board.describe()}")
+          f" camera(s), {images} images, {problem.board_shown}")
     return 0

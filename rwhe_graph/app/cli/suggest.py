@@ -16,7 +16,6 @@ RECORDING = True
 
 def add_parser(sub, recording_flags: bool) -> None:
     """Add ``suggest`` to the ``rwhe`` parser's subcommands."""
-    from ...model.frames import MOUNTS
 
     sug = sub.add_parser(NAME, help=HELP,
                          description="Calibrate the stops so far (the joint method), then rank"
@@ -46,7 +45,7 @@ def add_parser(sub, recording_flags: bool) -> None:
                      " estimated, as the joint method does)")
     sug.add_argument("--pixel-noise", type=float, default=None, metavar="PX",
                      help="the corners' noise (default: estimated)")
-    sug.add_argument("--mount", choices=MOUNTS, help="override the dataset's mount")
+    common.add_reader_flags(sug)
     common.add_allow_outside(sug)
     common.add_detection(sug)
     sug.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")

@@ -37,8 +37,7 @@ def add_parser(sub, recording_flags: bool) -> None:
                      default=0, help="seed of the stops' shuffle into folds")
     val.add_argument("-o", "--output", metavar="FILE",
                      help="write the validation JSON here (atomically)")
-    val.add_argument("--mount", choices=("eye-in-hand", "eye-to-hand"),
-                     help="override the dataset's mount")
+    common.add_reader_flags(val)
     val.add_argument("--no-weights", action="store_true",
                      help="turn off the per-camera weights w_d = min_s/|S_d| (paper Eq. 23)")
     common.add_allow_outside(val)

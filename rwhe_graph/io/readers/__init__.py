@@ -62,7 +62,8 @@ def load_dataset(path: str | os.PathLike, *, allow_outside: bool = False,
                                        f" {', '.join(extra)}; those settings are for layouts"
                                        " that do not")
             problem = reader.read(folder)
-            return problem.replace(mount=settings["mount"]) if "mount" in settings else problem
+            return problem.with_mount(settings["mount"], "--mount") if "mount" in settings \
+                else problem
     raise CalibrationError(
         f"{shown(folder)}: not a dataset: expected {native.FILE} (native layout),"
         " robot_cali.txt, calibration_object.txt and images/ (the paper's layout),"

@@ -442,6 +442,15 @@ def settings(folder: Path, given: dict | None = None, robot: bool = False) -> Se
     return Settings(out, origins)
 
 
+def mount_of(config: Settings, default: str = "eye-in-hand") -> tuple[str, str | None]:
+    """The mount the settings say and who said it (``--mount`` or ``rwhe.json``), or the
+    layout's default and None: the layout did not say it (Problem.mount_from)."""
+    if "mount" not in config:
+        return default, None
+    origin = config.where("mount")
+    return config["mount"], SETTINGS_FILE if isinstance(origin, Where) else str(origin)
+
+
 def board_of(folder: Path, config: Settings, layout: str):
     """The target the settings describe; CalibrationError saying how to give it."""
     if "board" not in config:

@@ -50,6 +50,7 @@ from .common import (
     line_numbers,
     lines_of,
     matrix_pose,
+    mount_of,
     pose_from_quaternion,
     scaled,
     settings,
@@ -202,9 +203,10 @@ def read(folder: Path, **given) -> Problem:
             seen[name] = Observation(image=image)
     if not cameras:
         raise CalibrationError(f"{shown(folder)}: no images/cameraK/ folders beside {FILE}")
+    mount, mount_from = mount_of(config)
     return Problem(board=board_of(folder, config, "CSV"), cameras=cameras,
                    stops=[Stop(b, o, q) for b, o, q in zip(hand_T_bases, observations, joints)],
-                   mount=config.get("mount", "eye-in-hand"), units="mm", source=shown(folder),
+                   mount=mount, mount_from=mount_from, units="mm", source=shown(folder),
                    ground_truth=ground_truth.read(folder), robot=robot)
 
 

@@ -1,21 +1,29 @@
 """easy_handeye's (ROS 1) and easy_handeye2's (ROS 2) saved samples: a YAML file of
 tf samples, no images (the tracking system measured the marker)::
 
-    *.samples, *samples.yaml   {"parameters": {"eye_on_hand": bool, frames...},
+    *.samples, *samples.yaml   {"parameters": {"calibration_type": "eye_in_hand" |
+                                "eye_on_base" (easy_handeye2; "" says nothing), or
+                                "eye_on_hand": bool (easy_handeye), frames...},
                                 "samples": [{"robot": T, "optical": T}, ...]}
                                or the bare list of samples; T is a transform
                                {"translation": {x, y, z}, "rotation": {x, y, z, w}}
                                (geometry_msgs/Transform) or {x, y, z, qx, qy, qz, qw};
                                "tracking" is read as "optical"
+    <name>.calib               optional: easy_handeye2's saved calibration; only its
+                               calibration_type is read (its samples leave it empty)
     rwhe.json                  optional: the marker board (only its size is used, in
-                               messages), the unit if not metres ("source_units")
+                               messages), the unit if not metres ("source_units"), the
+                               mount
 
 Poses (easy_handeye's sampler): ``robot`` is tf's lookup of the effector in the
 robot base, ``base_T_hand``, when ``eye_on_hand``, and of the base in the effector,
 ``hand_T_base``, eye-on-base: the inverse of the paper's B either way, so it is
 inverted here, once (frames.py says what B is for the mount); ``optical`` is the
 marker in the tracking (camera) frame: the paper's A, as is.
-Units: tf's metres become millimetres.  Mount: ``eye_on_hand`` false is eye-to-hand.
+Units: tf's metres become millimetres.  Mount, first found: ``--mount`` (the
+keyword), the samples' parameters, the .calib beside them, rwhe.json.  None says it:
+the problem's ``mount_from`` is None and calibrate tests both mounts (the loop fits
+both alike here, as the poses turn with the mount: it refuses, naming the likelier).
 
 Validation (:mod:`.common`): one samples file, a regular UTF-8 YAML file inside the
 folder (16 MiB, 32 levels, 200,000 values at most, aliases counted as expanded: about
@@ -46,6 +54,7 @@ from .common import (
     board_of,
     load_yaml,
     matching,
+    mount_of,
     pose_from_quaternion,
     scaled,
     settings,
@@ -56,9 +65,13 @@ NAME = "easy_handeye"
 SETTINGS = True
 CAMERA = "camera0"
 SAMPLES = re.compile(r".*(?:\.samples|samples\.ya?ml)")
+#: What a samples file's name ends with, for the name of its calibration beside it.
+SAMPLES_SUFFIX = re.compile(r"(?:\.samples|[._-]?samples\.ya?ml)$")
+#: easy_handeye2's saved calibration beside its samples (read for its mount only).
+CALIB = re.compile(r".*\.calib")
 #: What this layout reads in a dataset folder: rwhe.json and the samples file.
 FILES = (SETTINGS_FILE,)
-PATTERNS = (SAMPLES,)
+PATTERNS = (SAMPLES, CALIB)
 #: Stands for the marker when rwhe.json does not describe it: a pose-only set never
 #: detects it, its size only scales warnings.
 NOMINAL_MARKER = TagGrid(square=50.0)
@@ -114,10 +127,8 @@ def read(folder: Path, **given) -> Problem:
         samples, parameters, samples_at = doc, {}, where
     samples = checks.items(samples, samples_at, limits.MAX_STOPS, 1,
                            "samples (robot and optical transforms)")
-    mount = mount_named(config.get("mount", "eye-in-hand"))
-    if "eye_on_hand" in parameters:
-        on_hand = checks.flag(parameters["eye_on_hand"], where / "parameters" / "eye_on_hand")
-        mount = mount_named("eye-in-hand" if on_hand else "eye-to-hand")
+    name, mount_from = _mount(folder, path, parameters, where, config)
+    mount = mount_named(name)
     factor = unit_factor(config.get("source_units", "m"), config.where("source_units"))
     stops = []
     for k, sample in enumerate(samples):
@@ -129,8 +140,49 @@ def read(folder: Path, **given) -> Problem:
         hand_T_base = mount.hand_T_base(invert(robot))
         stops.append(Stop(hand_T_base, {CAMERA: Observation(camera_T_world=camera_T_board)}))
     board = board_of(folder, config, "easy_handeye") if "board" in config else NOMINAL_MARKER
-    return Problem(board=board, cameras=[Camera(CAMERA)], stops=stops,
-                   mount=mount, units="mm", source=shown(path))
+    return Problem(board=board, cameras=[Camera(CAMERA)], stops=stops, mount=mount,
+                   units="mm", source=shown(path), mount_from=mount_from,
+                   poses_follow_mount=True, board_given="board" in config)
+
+
+#: easy_handeye2's ``calibration_type`` values, and easy_handeye's ``eye_on_hand``.
+CALIBRATION_TYPES = {"eye_in_hand": "eye-in-hand", "eye_on_base": "eye-to-hand"}
+
+
+def _stated(parameters: dict, where: Where) -> str | None:
+    """The mount a file's ``parameters`` say (None: they do not; ``""`` is not saying)."""
+    if parameters.get("calibration_type") not in (None, ""):
+        value = checks.text(parameters["calibration_type"], where / "calibration_type")
+        if value not in CALIBRATION_TYPES:
+            checks.fail(where / "calibration_type", f"{shown(value)!r} is not a calibration"
+                        f" type; easy_handeye2 writes {' or '.join(CALIBRATION_TYPES)}")
+        return CALIBRATION_TYPES[value]
+    if "eye_on_hand" in parameters:
+        on_hand = checks.flag(parameters["eye_on_hand"], where / "eye_on_hand")
+        return "eye-in-hand" if on_hand else "eye-to-hand"
+    return None
+
+
+def _mount(folder: Path, path: Path, parameters: dict, where: Where, config):
+    """(mount, who said it): ``--mount`` (or the keyword), the samples' parameters, the
+    calibration easy_handeye2 saved beside them (``<name>.calib``, whose parameters hold
+    the calibration_type its samples file leaves empty), rwhe.json; else eye-in-hand
+    and None (calibrate then tests both, :mod:`rwhe_graph.diagnostics.mounts`)."""
+    given, origin = mount_of(config)
+    if origin is not None and origin != SETTINGS_FILE:
+        return given, origin
+    stated = _stated(parameters, where / "parameters")
+    if stated is not None:
+        return stated, shown(path.name)
+    calib = path.with_name(SAMPLES_SUFFIX.sub("", path.name) + ".calib")
+    if os.path.lexists(calib):
+        doc = load_yaml(folder, calib)
+        calib_at = Where(calib)
+        if isinstance(doc, dict) and isinstance(doc.get("parameters"), dict):
+            stated = _stated(doc["parameters"], calib_at / "parameters")
+            if stated is not None:
+                return stated, shown(calib.name)
+    return given, origin
 
 
 def write(problem: Problem, folder: str | os.PathLike) -> None:
@@ -157,4 +209,5 @@ def write(problem: Problem, folder: str | os.PathLike) -> None:
         samples.append({"robot": transform(robot), "optical": transform(obs.camera_T_world)})
 
     write_text_atomic(folder / "rwhe.samples", yaml.safe_dump(
-        {"parameters": {"eye_on_hand": eye_on_hand}, "samples": samples}, sort_keys=False))
+        {"parameters": {"calibration_type": "eye_in_hand" if eye_on_hand else "eye_on_base",
+                        "eye_on_hand": eye_on_hand}, "samples": samples}, sort_keys=False))

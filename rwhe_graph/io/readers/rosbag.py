@@ -54,6 +54,7 @@ from .common import (
     layout_file,
     load_yaml,
     matching,
+    mount_of,
     one_line,
     pose_from_quaternion,
     settings,
@@ -516,5 +517,6 @@ def read(folder: Path, **given) -> Problem:
         seen = {f"camera{d}": Observation(image=files[n, d]) for d in range(len(topics))
                 if (n, d) in files}
         stops.append(Stop(invert(matched[k][2]), seen))
+    mount, mount_from = mount_of(config)
     return Problem(board=board, cameras=cameras, stops=stops,
-                   mount=config.get("mount", "eye-in-hand"), units="mm", source=shown(bag))
+                   mount=mount, mount_from=mount_from, units="mm", source=shown(bag))

@@ -39,6 +39,7 @@ from .common import (
     line_numbers,
     lines_of,
     matrix_pose,
+    mount_of,
     scaled,
     settings,
     write_settings,
@@ -94,8 +95,9 @@ def read(folder: Path, **given) -> Problem:
                                f" {len(poses)} poses; each stop needs one image")
     stops = [Stop(invert(p), {CAMERA: Observation(image=images[i])} if images else {})
              for i, p in enumerate(poses)]
+    mount, mount_from = mount_of(config)
     return Problem(board=board_of(folder, config, "RWHE-Calib"), cameras=[Camera(CAMERA)],
-                   stops=stops, mount=config.get("mount", "eye-in-hand"), units="mm",
+                   stops=stops, mount=mount, mount_from=mount_from, units="mm",
                    source=shown(folder), ground_truth=ground_truth.read(folder))
 
 

@@ -53,6 +53,7 @@ from .common import (
     layout_file,
     load_yaml,
     matching,
+    mount_of,
     pose_from_thetau,
     read_text,
     scaled,
@@ -226,8 +227,9 @@ def read(folder: Path, **given) -> Problem:
         elif os.path.lexists(cpo):
             seen[CAMERA] = Observation(camera_T_world=read_pose_vector(cpo, folder))
         stops.append(Stop(invert(base_T_hand), seen))
+    mount, mount_from = mount_of(config)
     return Problem(board=board, cameras=[camera], stops=stops,
-                   mount=config.get("mount", "eye-in-hand"), units="mm", source=shown(folder),
+                   mount=mount, mount_from=mount_from, units="mm", source=shown(folder),
                    ground_truth=ground_truth.read(folder))
 
 
