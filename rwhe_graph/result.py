@@ -234,6 +234,8 @@ class Result(NamedFrames):
                "cameras": p.camera_names, "start": self.start}
         if p.mount_from != "given":  # said by a file beside, a flag, or the loop fit
             doc["mount_from"] = p.mount_from
+        if p.reading is not None:
+            doc["reading"] = p.reading
         doc.update(p.mount.unknowns_document(self.X, self.Z))
         doc["intrinsics"] = [{"K": K.tolist() if K is not None else None,
                               "dist": dist.tolist() if dist is not None else None}
@@ -301,8 +303,10 @@ def summary(doc: dict) -> str:
     """The summary of a ``result.json`` document."""
     start = f", start: {doc['start']}" if doc["start"] else ""
     units = doc["units"]
-    said = f", said by {doc['mount_from']}" if doc.get("mount_from") else ""
+    said = f" from {doc['mount_from']}" if doc.get("mount_from") else ""
     lines = [f"method {doc['method']} ({doc['mount']}{said}{start}), units {units}"]
+    if doc.get("reading"):
+        lines.append(f"read: {doc['reading']}")
     chosen = doc.get("selection")
     if chosen:
         scores = ", ".join(f"{m} {c['total_rms_px']:.3g}" for m, c in chosen["candidates"].items()

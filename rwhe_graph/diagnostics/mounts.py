@@ -29,7 +29,7 @@ from .findings import OK, PROBLEM, WARNING, Finding
 from .loop_fit import DEFINITE_RATIO, LIKELY_RATIO, loop_errors
 
 #: Said in place of Problem.mount_from once the fit chose the mount.
-BY_FIT = "the loop fit (the dataset does not say)"
+BY_FIT = "the loop fit; the dataset does not say"
 #: The likelier mount is named when one of the two unknowns' distances is this many
 #: times the other's.
 SIZE_RATIO = 2.0

@@ -169,6 +169,8 @@ class Problem:
         it as the other mount inverts every ``hand_T_base`` (:meth:`with_mount`)
     board_given : False when the layout named no board (pose-only samples): the target
         is a stand-in whose size only scales messages, and messages do not name it
+    reading : str, optional - what the reader took from the input, where it chose (a
+        bag's frames, topics and stops), for the summary
     """
 
     board: Target
@@ -183,6 +185,7 @@ class Problem:
     mount_from: str | None = "given"
     poses_follow_mount: bool = False
     board_given: bool = True
+    reading: str | None = None
 
     def __post_init__(self):
         where = self.source

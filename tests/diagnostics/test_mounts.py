@@ -125,7 +125,7 @@ def test_mount_flag_goes_in_before_the_poses_are_turned(tmp_path, mount, name):
     doc = json.loads(out.read_text())
     assert doc["mount"] == name and doc["mount_from"] == "--mount"
     assert _close(_camera_pose(doc), truth)
-    assert "said by --mount" in stdout
+    assert "(eye-in-hand from --mount" in stdout or "(eye-to-hand from --mount" in stdout
 
 
 @pytest.mark.parametrize("mount,likelier", [("eye_on_base", "eye-to-hand"),

@@ -21,9 +21,16 @@ def add_parser(sub, recording_flags: bool) -> None:
     cal = sub.add_parser(NAME, help=HELP,
                          formatter_class=argparse.RawDescriptionHelpFormatter,
                          description="Detect the board, calibrate intrinsics, solve for X"
-                         " (world_T_base) and every Z (camera_T_hand); prints a summary.",
+                         " (world_T_base) and every Z (camera_T_hand); prints a summary.\n\n"
+                         "Reads a dataset folder in any layout: native (dataset.json), the"
+                         " paper's (robot_cali.txt,\nimages/cameraK/), ViSP's (pose_fPe_N.yaml),"
+                         " RWHE-Calib's, easy_handeye's samples (*.samples),\nposes.csv with"
+                         " images, or a ROS 1/2 bag of tf and images (--base-frame,"
+                         " --hand-frame,\n--image-topic, --board; or rwhe.json in or beside"
+                         " it). What a layout does not say (the\nboard, the mount) comes from"
+                         " the flags or rwhe.json.",
                          epilog=common.methods_epilog())
-    cal.add_argument("dataset", help="dataset folder (native dataset.json or the paper's layout)")
+    cal.add_argument("dataset", help="dataset folder (any layout above) or a ROS bag")
     cal.add_argument("-o", "--output", metavar="FILE",
                      help="write the result JSON here (atomically)")
     cal.add_argument("--report", metavar="FILE.html",

@@ -18,6 +18,9 @@ SETTING_FLAGS = {
     "image_topic": "bags: the image topic (sensor_msgs/Image or CompressedImage); repeat it"
                    " per camera",
     "tolerance": "bags: largest gap between an image and the robot pose it takes, seconds",
+    "camera_info_topic": "bags: a camera's sensor_msgs/CameraInfo topic, in the image topics'"
+                         " order (default: camera_info beside each image topic, read where"
+                         " the bag has it)",
 }
 
 
@@ -307,7 +310,7 @@ def add_reader_flags(parser) -> None:
     group = parser.add_argument_group("ROS bags")
     for key, text in SETTING_FLAGS.items():
         flag = "--" + key.replace("_", "-")
-        if key == "image_topic":
+        if key in ("image_topic", "camera_info_topic"):
             group.add_argument(flag, action="append", metavar="TOPIC", help=text)
         elif key == "tolerance":
             group.add_argument(flag, type=float, metavar="S", help=text)

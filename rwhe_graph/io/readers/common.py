@@ -389,6 +389,9 @@ SETTING_CHECKS = {
     "tolerance": lambda v, w: checks.real(v, w, 0.0, limits.MAX_TOLERANCE_S, open_lo=True,
                                           what="a tolerance in seconds"),
     "stops": lambda v, w: checks.choice(v, w, ("still", "all")),
+    # bags: the CameraInfo topics (one a camera), or false to read none
+    "camera_info_topic": _topics,
+    "camera_info": checks.flag,
     # dataset.json's "robot" entry; the layout that reads it builds the model.
     "robot": checks.obj,
 }

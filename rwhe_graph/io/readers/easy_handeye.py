@@ -150,17 +150,22 @@ CALIBRATION_TYPES = {"eye_in_hand": "eye-in-hand", "eye_on_base": "eye-to-hand"}
 
 
 def _stated(parameters: dict, where: Where) -> str | None:
-    """The mount a file's ``parameters`` say (None: they do not; ``""`` is not saying)."""
+    """The mount a file's ``parameters`` say (None: they do not; ``""`` is not saying);
+    both keys, where both are given, must agree."""
+    said = []
     if parameters.get("calibration_type") not in (None, ""):
         value = checks.text(parameters["calibration_type"], where / "calibration_type")
         if value not in CALIBRATION_TYPES:
             checks.fail(where / "calibration_type", f"{shown(value)!r} is not a calibration"
                         f" type; easy_handeye2 writes {' or '.join(CALIBRATION_TYPES)}")
-        return CALIBRATION_TYPES[value]
+        said.append(CALIBRATION_TYPES[value])
     if "eye_on_hand" in parameters:
         on_hand = checks.flag(parameters["eye_on_hand"], where / "eye_on_hand")
-        return "eye-in-hand" if on_hand else "eye-to-hand"
-    return None
+        said.append("eye-in-hand" if on_hand else "eye-to-hand")
+    if len(set(said)) > 1:
+        checks.fail(where, f"calibration_type says {said[0]} and eye_on_hand {said[1]};"
+                    " keep the one that is right")
+    return said[0] if said else None
 
 
 def _mount(folder: Path, path: Path, parameters: dict, where: Where, config):

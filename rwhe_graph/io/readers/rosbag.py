@@ -1,13 +1,16 @@
 """ROS 1 (``.bag``) and ROS 2 (a folder with ``metadata.yaml``) bags, read with the
 ``rosbags`` package (``pip install 'rwhe-graph[ros]'``).
 
-Settings (``rwhe.json`` beside the bag, or ``rwhe convert``'s flags): ``base_frame``
+Settings (``rwhe.json`` in the folder given, inside a ROS 2 bag's folder or beside it;
+or the flags of ``rwhe calibrate``, ``check``, ``convert``): ``base_frame``
 and ``hand_frame`` (tf frames; the chain between them may pass through other
 frames), ``image_topic`` (one topic, or a list: one camera each, sensor_msgs/Image or
 CompressedImage), ``tolerance`` (s, default 0.02: the largest gap between an image's
 stamp and the tf samples it takes), ``stops`` ("still", default: one image per
 stretch where the hand stands still, the robot's stops; "all": every image), the
-board and the mount.
+board and the mount, ``camera_info_topic`` / ``camera_info`` (:mod:`.camera_info`: each
+camera's intrinsics as its driver publishes them, by default from the camera_info topic
+beside its image topic where the bag has one).
 
 Poses: tf's transform of ``hand_frame`` in ``base_frame`` is ``base_T_hand``; it is
 inverted here, once, into ``hand_T_base``.  Units: tf's metres become millimetres.
@@ -48,6 +51,7 @@ from ...model.checks import Where, shown
 from ...model.geometry import invert, rotation_angle_deg
 from ...model.problem import Camera, Observation, Problem, Stop
 from .. import images
+from . import camera_info
 from .common import (
     SETTINGS_FILE,
     board_of,
@@ -90,6 +94,11 @@ def _bag_path(path: Path) -> Path | None:
         bags = matching(path, (BAG,))
         if len(bags) == 1:
             return bags[0]
+        if not bags:  # the folder that holds one ROS 2 bag (and rwhe.json beside it)
+            inner = [p for p in sorted(path.iterdir())[:limits.MAX_CAMERAS * 16]
+                     if p.is_dir() and not p.is_symlink() and os.path.lexists(p / METADATA)]
+            if len(inner) == 1:
+                return inner[0]
     return None
 
 
@@ -408,8 +417,10 @@ def _still_groups(times, poses, mode: str):
 
 # -- reading -------------------------------------------------------------------------
 
-def _scan(reader, bag: Path, topics: list[str], place: _Place):
-    """Pass 1: the tf samples and every image's stamp, per topic (in the bag's order)."""
+def _scan(reader, bag: Path, topics: list[str], infos: list[str | None], place: _Place,
+          infos_named: bool):
+    """Pass 1: the tf samples, every image's stamp per topic (in the bag's order) and the
+    first CameraInfo of each of ``infos`` (one a camera, None: none read)."""
     known = {}
     for c in reader.connections:
         if not isinstance(c.topic, str) or not isinstance(c.msgtype, str):
@@ -422,13 +433,27 @@ def _scan(reader, bag: Path, topics: list[str], place: _Place):
             what = f"of type {known[topic]}, not an image" if topic in known else "not found"
             raise CalibrationError(f"{shown(bag)}: image topic {shown(topic)!r} {what}; its"
                                    f" topics: {found}")
+    for topic in (t for t in infos if t is not None):
+        if known.get(topic) not in camera_info.TYPES and (infos_named or topic in known):
+            what = f"of type {known[topic]}" if topic in known else "not found"
+            raise CalibrationError(f"{shown(bag)}: camera info topic {shown(topic)}"
+                                   f" {what}, not sensor_msgs/CameraInfo; name it with"
+                                   " camera_info_topic in rwhe.json, or set \"camera_info\":"
+                                   " false")
+    info_topics = {t for t in infos if t is not None and known.get(t) in camera_info.TYPES}
     tf = TfBuffer(shown(bag))
     stamps: dict[str, list[float]] = {topic: [] for topic in topics}
+    found: dict[str, camera_info.Intrinsics | None] = {}
     wanted = [c for c in reader.connections
-              if (c.topic in TF_TOPICS and c.msgtype in TF_TYPES) or c.topic in topics]
+              if (c.topic in TF_TOPICS and c.msgtype in TF_TYPES) or c.topic in topics
+              or c.topic in info_topics]
     for conn, msg in _messages(reader, wanted, place):
         with _fields(place):
-            if conn.topic in topics:
+            if conn.topic in info_topics:
+                if conn.topic not in found:
+                    found[conn.topic] = camera_info.read(
+                        msg, conn.topic, f"{shown(bag)}: topic {shown(conn.topic)}")
+            elif conn.topic in topics:
                 stamps[conn.topic].append(_stamp(msg.header))
                 if len(stamps[conn.topic]) > limits.MAX_IMAGES:
                     raise CalibrationError(f"{shown(bag)}: more than {limits.MAX_IMAGES} images"
@@ -438,7 +463,7 @@ def _scan(reader, bag: Path, topics: list[str], place: _Place):
                 for transform in msg.transforms:
                     tf.add(transform, conn.topic == "/tf_static")
     tf.finish()
-    return tf, {topic: np.asarray(s, float) for topic, s in stamps.items()}
+    return tf, {topic: np.asarray(s, float) for topic, s in stamps.items()}, found
 
 
 def _decode_chosen(reader, topics, chosen: dict, out: Path, place: _Place) -> dict:
@@ -467,19 +492,23 @@ def read(folder: Path, **given) -> Problem:
     path = Path(folder)
     bag = _bag_path(path)
     root = path if path.is_dir() else path.parent
-    config = settings(root, given)
+    config = settings(_settings_folder(root, bag), given)
     missing = [k for k in ("base_frame", "hand_frame", "image_topic") if not config.get(k)]
     if missing:
         raise CalibrationError(f"{shown(bag)}: a bag needs {', '.join(missing)} (rwhe.json"
-                               " beside it, or --base-frame, --hand-frame, --image-topic)")
+                               " in or beside the bag, or --base-frame, --hand-frame,"
+                               " --image-topic)")
     _check_files(root, bag)
     topics = config["image_topic"]
     tolerance = config.get("tolerance", 0.02)
     base, hand = config["base_frame"], config["hand_frame"]
     board = board_of(bag.parent if not bag.is_dir() else bag, config, "ROS bag")
     place = _Place(bag)
+    infos = camera_info.topics(topics, config.get("camera_info_topic",
+                                                  config.get("camera_info", True)))
     with _open(bag, place) as reader:
-        tf, stamps = _scan(reader, bag, topics, place)
+        tf, stamps, intrinsics = _scan(reader, bag, topics, infos, place,
+                                       "camera_info_topic" in config)
     order = np.argsort(stamps[topics[0]], kind="stable")
     matched = []  # (stamp, message index on the lead topic, base_T_hand in mm)
     for k in order:
@@ -511,12 +540,31 @@ def read(folder: Path, **given) -> Problem:
     except BaseException:
         shutil.rmtree(out, ignore_errors=True)
         raise
-    cameras = [Camera(f"camera{d}") for d in range(len(topics))]
+    cameras, used = [], []
+    for d, topic in enumerate(topics):
+        got = intrinsics.get(infos[d])
+        cameras.append(Camera(f"camera{d}") if got is None else
+                       Camera(f"camera{d}", got.image_size, got.K, got.dist))
+        used.append(f"{topic}" + (f" (intrinsics from {got.topic})" if got else ""))
     stops = []
     for n, k in enumerate(keep):
         seen = {f"camera{d}": Observation(image=files[n, d]) for d in range(len(topics))
                 if (n, d) in files}
         stops.append(Stop(invert(matched[k][2]), seen))
     mount, mount_from = mount_of(config)
-    return Problem(board=board, cameras=cameras, stops=stops,
-                   mount=mount, mount_from=mount_from, units="mm", source=shown(bag))
+    reading = (f"tf {base} -> {hand}, images {', '.join(used)}: {len(stops)} stops of"
+               f" {len(stamps[topics[0]])} images"
+               + (" (where the hand stood still)" if config.get("stops", "still") == "still"
+                  else ""))
+    return Problem(board=board, cameras=cameras, stops=stops, mount=mount,
+                   mount_from=mount_from, units="mm", source=shown(bag), reading=reading)
+
+
+def _settings_folder(root: Path, bag: Path) -> Path:
+    """Where rwhe.json is: in the folder given, else inside the ROS 2 bag folder, else
+    beside it."""
+    for folder in dict.fromkeys([root, bag if bag.is_dir() else root,
+                                 bag.parent if bag.is_dir() else root]):
+        if os.path.lexists(folder / SETTINGS_FILE):
+            return folder
+    return root
