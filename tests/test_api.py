@@ -24,6 +24,7 @@ from rwhe_graph.graph import (
     pose_values,
 )
 from rwhe_graph.model.frames import EYE_IN_HAND
+from rwhe_graph.model.problem import Observation
 from rwhe_graph.sim.simulate import corner_problem
 
 
@@ -93,8 +94,12 @@ def test_isam2_grows_from_the_first_stop_with_start_priors():
     priors at a start every update is solvable."""
     problem = corner_problem(1, seed=4, n_stops=6)
     cal = [calibration_of(problem.cameras[0].K, problem.cameras[0].dist)]
-    X0, Zs0 = closed_form_start(loops_per_camera(loops_of(problem), 1))
-    isam = gtsam.ISAM2()
+    X, Zs = problem.mount.truth(problem.ground_truth)
+    nudge = gtsam.Pose3(gtsam.Rot3.Rodrigues(-0.04, 0.05, 0.03), np.array([-25.0, 30.0, 20.0]))
+    X0, Zs0 = X @ nudge.matrix(), [Z @ nudge.inverse().matrix() for Z in Zs]  # a rough guess
+    params = gtsam.ISAM2Params()
+    params.relinearizeSkip = 1
+    isam = gtsam.ISAM2(params)
     for i, stop in enumerate(problem.stops):
         graph = gtsam.NonlinearFactorGraph()
         if i == 0:
@@ -103,8 +108,7 @@ def test_isam2_grows_from_the_first_stop_with_start_priors():
                                                       problem.board.points[o.point_ids], i)
                                          for o in stop.observations.values()], cal, [0.3])
         isam.update(graph, pose_values(X0, Zs0) if i == 0 else gtsam.Values())
-    X, _ = problem.mount.truth(problem.ground_truth)
-    assert np.abs(isam.calculateEstimatePose3(KEYS.x).translation() - X[:3, 3]).max() < 5.0
+    assert np.abs(isam.calculateEstimatePose3(KEYS.x).translation() - X[:3, 3]).max() < 2.0
 
 
 def test_check_exits_0_on_warnings_and_1_with_strict(tmp_path):
@@ -134,3 +138,23 @@ def test_version_and_help_load_neither_gtsam_nor_opencv():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
+
+
+def test_user_corners_out_of_the_boards_order_are_refused_naming_the_helper():
+    problem = corner_problem(1, seed=3, n_stops=8)
+    board = problem.board
+
+    def given(order):
+        return problem.replace(stops=[Stop(s.hand_T_base, {"camera0": Observation(
+            corners=order(s.observations["camera0"].corners))}) for s in problem.stops])
+
+    for wrong in (lambda c: np.roll(c, 1, axis=0),
+                  lambda c: c.reshape(board.rows, board.cols, 2).transpose(1, 0, 2)
+                  .reshape(-1, 2)):  # column by column
+        with pytest.raises(CalibrationError, match="order_corners"):
+            calibrate(given(wrong), "rp1")
+    # the board's own order, and turned by 180 degrees (the origin check's business)
+    for right in (lambda c: c, lambda c: c[::-1]):
+        assert board.order_problem(right(problem.stops[0].observations["camera0"].corners),
+                                   np.arange(board.n_points)) is None
+    calibrate(given(lambda c: c), "rp1")

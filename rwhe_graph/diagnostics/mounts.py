@@ -38,10 +38,6 @@ FIX = ("say it: --mount eye-in-hand (cameras on the hand) or --mount eye-to-hand
        " fixed, board on the hand), or \"mount\" in rwhe.json")
 
 
-def _other(problem: Problem):
-    return EYE_TO_HAND if problem.mount == EYE_IN_HAND else EYE_IN_HAND
-
-
 def _medians(errors) -> tuple[float, float]:
     return (float(np.median([e[2] for e in errors])),
             float(np.median([e[3] for e in errors])))
@@ -77,7 +73,7 @@ def mount_finding(problem: Problem) -> tuple[Finding | None, Problem]:
     given = loop_errors(problem)
     if not given:
         return None, problem
-    mount, other = problem.mount, _other(problem)
+    mount, other = problem.mount, problem.mount.other
     if problem.poses_follow_mount:
         return Finding(CHECK, PROBLEM,
                        f"the dataset does not say its mount, and its robot poses turn"

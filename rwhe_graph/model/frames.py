@@ -88,6 +88,11 @@ class Mount:
 
     # -- conversions -------------------------------------------------------------
 
+    @property
+    def other(self) -> Mount:
+        """The other mount (what a dataset that does not say its own may be)."""
+        return next(m for m in MOUNTS.values() if m != self)
+
     def robot_pose(self, hand_T_base: np.ndarray) -> np.ndarray:
         """The paper's B_i from a stop's ``hand_T_base``."""
         return reframe(hand_T_base, ("hand", "base"), self.B)

@@ -168,6 +168,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
                 " of its images; check the board size in the dataset (inner corners, cols x"
                 " rows) and the images")
         t0 = time.perf_counter()
+        _check_corner_order(problem, cam.name, observations, with_corners)
         K, dist = cam.K, cam.dist
         if with_corners and K is None:
             if image_size is None:
@@ -223,6 +224,17 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
     stops = [Stop(s.hand_T_base, seen, s.joints) for s, seen in zip(problem.stops, observations)]
     return problem.replace(cameras=cameras, stops=stops), DetectionReport(reports, t_detect,
                                                                           t_intr)
+
+
+def _check_corner_order(problem, camera, observations, stops) -> None:
+    """Refuse corners a user gave in another order than the board's: a view in clutter
+    is one view that does not fit (rejected below), a convention is most of them."""
+    given = [observations[i][camera] for i in stops if observations[i][camera].image is None]
+    wrong = [w for w in (problem.board.order_problem(o.corners, o.point_ids) for o in given)
+             if w is not None]
+    if len(wrong) >= max(2, len(given) / 2):
+        raise CalibrationError(f"{problem.source}: camera {camera}: in {len(wrong)} of the"
+                               f" {len(given)} views given as corners, {wrong[0]}")
 
 
 def _view(obs, points):

@@ -11,11 +11,16 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
+import cv2
 import numpy as np
 
 #: Points whose spread across their best line is below this share of their spread along
 #: it count as collinear: PnP cannot fix the rotation about that line.
 COLLINEAR_RATIO = 0.05
+#: Corners a user gives are out of the board's order when the best homography from the
+#: board's points leaves this share of a square's width on each (RMS): lens distortion
+#: leaves a few hundredths, a shuffled, shifted or transposed order about one.
+ORDER_RESIDUAL = 0.25
 
 
 @dataclass(frozen=True)
@@ -94,6 +99,34 @@ class Target(ABC):
     def partial_views(self) -> bool:
         """Whether a view may show only some of the points (ChArUco, tag grids)."""
         return self.min_points < self.n_points
+
+    def order_problem(self, corners: np.ndarray, ids: np.ndarray) -> str | None:
+        """Why ``corners`` (k, 2) px cannot be the points ``ids`` in this order, or None.
+
+        A planar target's points and their images are related by a homography (up to lens
+        distortion); corners given in another order are not.  Turned by 180 degrees or
+        mirrored still fit: those are the board-origin and orientation checks' business.
+        """
+        xy = self.points[ids]
+        if len(ids) < 8 or np.ptp(xy[:, 2]) > 1e-9 * max(self.scale, 1e-12):
+            return None
+        H, _ = cv2.findHomography(xy[:, :2].astype(np.float64), corners.astype(np.float64), 0)
+        if H is None:
+            return None
+        fitted = cv2.perspectiveTransform(xy[None, :, :2].astype(np.float64), H)[0]
+        rms = float(np.sqrt(np.mean(np.sum((fitted - corners) ** 2, axis=1))))
+        # a square's width in pixels, from the spreads of the points and the corners
+        spread = np.sqrt(np.mean(np.sum((xy[:, :2] - xy[:, :2].mean(0)) ** 2, axis=1)))
+        square_px = self.scale * np.sqrt(np.mean(np.sum((corners - corners.mean(0)) ** 2,
+                                                        axis=1))) / max(spread, 1e-12)
+        if rms <= ORDER_RESIDUAL * square_px:
+            return None
+        return (f"the corners are not in the board's order: the best homography from the"
+                f" board's points leaves {rms:.3g} px RMS ({rms / square_px:.2g} squares);"
+                " row k of corners is the point point_ids[k] of board.points (without"
+                " point_ids, board.points[k]: row by row from corner 0), and OpenCV's"
+                " findChessboardCorners output goes through board.order_corners(corners,"
+                " gray) first")
 
     def check(self, detection: Detection) -> str | None:
         """Why a detection cannot give a pose (too few points, repeated or collinear), or
