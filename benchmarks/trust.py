@@ -303,7 +303,9 @@ def print_arm(rows):
         for m in sel[0]["results"] if sel else []:
             ok = [r["results"][m] for r in sel if "error" not in r["results"].get(m, {})]
             v = [_median(sel, m, p, i) for p in ("X", "Z") for i in (0, 1)]
-            inside = np.mean([max(res["nees"]) <= q95 for res in ok]) if ok else float("nan")
+            # a result without a covariance (shah) claims no sigma: not inside
+            inside = np.mean(["nees" in res and max(res["nees"]) <= q95 for res in ok]) \
+                if ok else float("nan")
             warned = np.mean([res["systematic_warning"] for res in ok]) if ok else float("nan")
             held = [res["held_out_px"] for res in ok if "held_out_px" in res]
             print(f"  {m:18s} " + " ".join(f"{x:8.4f}" for x in v)
@@ -316,9 +318,10 @@ def print_arm(rows):
         if ratio:
             print(f"  default / pose-only default, held-out RMS: median {np.median(ratio):.2f},"
                   f" range {min(ratio):.2f}-{max(ratio):.2f}")
-        covered = [max(r["results"]["pose-only default"]["nees"]) <= q95
-                   or r["results"]["pose-only default"]["systematic_warning"] for r in sel
-                   if "nees" in r["results"].get("pose-only default", {})]
+        pose_only = [r["results"]["pose-only default"] for r in sel
+                     if "error" not in r["results"].get("pose-only default", {"error": 1})]
+        covered = [("nees" in res and max(res["nees"]) <= q95) or res["systematic_warning"]
+                   for res in pose_only]
         if covered:
             print(f"  pose-only default: truth inside or warned 'systematic' in"
                   f" {np.mean(covered):.2f} of trials")

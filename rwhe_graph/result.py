@@ -7,7 +7,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -15,10 +14,9 @@ from .diagnostics.metrics import UNITS, Metrics, reprojection_residuals
 from .diagnostics.systematic import Structure
 from .estimation.estimates import Covariance, NoiseLevels, Outliers
 from .model.frames import Mount
-from .model.frames import mount as mount_named
 from .model.geometry import invert, rotation_angle_deg
 from .model.problem import Problem
-from .result_file import NamedFrames, SavedResult, read_result
+from .result_file import NamedFrames, SavedResult, read_result, summary
 from .selection import Selection
 from .vision.detect import DetectionReport
 
@@ -292,84 +290,6 @@ class Result(NamedFrames):
                 f" {len(self.problem.stops)} stops, rrmse {rmse} px, e_R2"
                 f" {self.metrics.e_R2_deg:.3g} deg, e_t {self.metrics.e_t:.3g}"
                 f" {self.problem.units}>")
-
-
-def _matrix_text(name: str, matrix) -> str:
-    rows = "\n".join("   " + " ".join(f"{v:12.6f}" for v in row) for row in np.asarray(matrix))
-    return f"{name}\n{rows}"
-
-
-def summary(doc: dict) -> str:
-    """The summary of a ``result.json`` document."""
-    start = f", start: {doc['start']}" if doc["start"] else ""
-    units = doc["units"]
-    said = f" from {doc['mount_from']}" if doc.get("mount_from") else ""
-    lines = [f"method {doc['method']} ({doc['mount']}{said}{start}), units {units}"]
-    if doc.get("reading"):
-        lines.append(f"read: {doc['reading']}")
-    chosen = doc.get("selection")
-    if chosen:
-        scores = ", ".join(f"{m} {c['total_rms_px']:.3g}" for m, c in chosen["candidates"].items()
-                           if c.get("total_rms_px") is not None)
-        lines.append(f"auto chose {chosen['method']}: {chosen['reason']}; held-out RMS px:"
-                     f" {scores}")
-    m = mount_named(doc["mount"])
-    lines.append(_matrix_text(f"{m.x_name} ({m.symbol(m.x_name)})", doc[m.x_name]))
-    for name, z in zip(doc["cameras"], doc[m.z_name]):
-        lines.append(_matrix_text(f"{m.z_name} ({m.symbol(m.z_name)}) {name}", z))
-    met = doc["metrics"]
-    estimated = met.get("rrmse_estimated_robot_px") or [None] * len(doc["cameras"])
-    for name, value, own in zip(doc["cameras"], met["rrmse_px"], estimated):
-        lines.append(f"reprojection RMSE {name}: "
-                     + ("n/a (no corners)" if value is None else f"{value:.4f} px")
-                     + ("" if own is None else f" through the robot's poses, {own:.4f} px"
-                        " through the poses the method estimated"))
-    left_out = met.get("rae_left_out") or 0
-    lines.append(f"e_R2 {met['e_R2_deg']:.4f} deg   e_t {met['e_t']:.4f} {units}   rae "
-                 + ("n/a" if met.get("rae") is None else f"{met['rae']:.4f} {units}")
-                 + (f" ({left_out} points could not be triangulated)" if left_out else "")
-                 + "   (loop rotation / translation errors, triangulation error)")
-    cov = doc.get("covariance")
-    if cov:
-        for name in cov["sigma"]:
-            s = np.asarray(cov["sigma"][name])
-            lines.append(f"1-sigma {name}: rotation {np.degrees(s[:3]).round(4).tolist()} deg,"
-                         f" translation {s[3:].round(4).tolist()} {units}")
-        if cov.get("basis"):
-            lines.append(f"(sigmas: {cov['basis']}; intrinsics {cov['intrinsics']})")
-    gt = met.get("ground_truth")
-    if gt:
-        lines.append(f"vs ground truth: X {gt['X']['angle_deg']:.4f} deg {gt['X']['e_t']:.4f}; "
-                     + "; ".join(f"Z{d} {z['angle_deg']:.4f} deg {z['e_t']:.4f}"
-                                 for d, z in enumerate(gt["Z"])) + f" ({units})")
-    for name, det in (doc.get("detection") or {}).items():
-        if det["missing_images"]:
-            lines.append(f"{name}: board not found in {len(det['missing_images'])} images: "
-                         + ", ".join(Path(p).name for p in det["missing_images"]))
-        for rejected in det.get("rejected", []):
-            lines.append(f"{name}: detection in {Path(rejected['image']).name} (stop"
-                         f" {rejected['stop']}) rejected: {rejected['reason']}")
-    noise = doc.get("noise")
-    if noise:
-        lines.append("noise (estimated): " if noise.get("robot_estimated") else "noise: ")
-        lines[-1] += (", ".join(f"{p:.3f} px" for p in noise["pixel_px"])
-                      + f"; robot {noise['robot_rotation_deg']:.4f} deg,"
-                      f" {noise['robot_translation']:.4f} {units} per axis")
-    out = doc.get("outliers") or {}
-    if out.get("stops") or out.get("images"):
-        verb = "dropped" if out.get("dropped") else "flagged"
-        lines.append(f"outliers {verb}: stops {out['stops']}, images "
-                     + ", ".join(f"{c}@{i}" for i, c in out["images"]))
-        for e in out.get("evidence", [])[:10]:
-            where = f"stop {e['stop']}" + (f" {e['camera']}" if e.get("camera") else "")
-            lines.append(f"  {where}: {e['test']}: {e['statistic']:.3g} > {e['bound']:.3g}"
-                         f" ({e['meaning']})")
-    for warning in doc.get("warnings", []):
-        lines.append(f"warning: {warning}")
-    t = doc["timing_s"]
-    lines.append(f"time: detection {t['detection']:.3f} s, intrinsics {t['intrinsics']:.3f} s,"
-                 f" solve {t['solve']:.4f} s, total {t['total']:.3f} s")
-    return "\n".join(lines)
 
 
 __all__ = ["Covariance", "OptimizerReport", "Result", "RobotCorrection", "SavedResult", "Timing",

@@ -18,6 +18,7 @@ from factors.lie import invert, skew
 
 from ...errors import CalibrationError
 from .. import checks
+from .identify import identifiable
 
 #: Millimetres per length unit, for the units a robot model or a dataset may be given in.
 MM_PER = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
@@ -398,7 +399,6 @@ class KinematicModel:
 
     def identifiability(self, Q, delta=None, **options):
         """Which deviations the stops ``Q`` (n, J) identify (see :func:`identifiable`)."""
-        from .identify import identifiable  # the analysis builds on this module
 
         base_T_hand, jacobian = self.forwards(Q, delta)
         return identifiable(jacobian, base_T_hand, self.names, **options)

@@ -10,11 +10,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import gtsam
 import numpy as np
 
 from factors.lie import invert
-
-from .chain import _adjoint
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,7 @@ def identifiable(jacobians, base_T_hands, names: Sequence[str], *, length_scale=
     rows = np.r_[[length_scale] * 3, [1.0] * 3]
     effect = (jacobians * rows[None, :, None]).reshape(6 * n, count)
     # Exp(beta) base_T_hand = base_T_hand Exp(Ad(hand_T_base) beta).
-    base_span = np.stack([_adjoint(invert(pose)) for pose in base_T_hands])
+    base_span = np.stack([gtsam.Pose3(invert(pose)).AdjointMap() for pose in base_T_hands])
     base_span = (base_span * rows[None, :, None]).reshape(6 * n, 6)
     tool_span = np.tile(np.diag(rows), (n, 1))
     frames = _orthonormal(np.hstack([base_span, tool_span]))
