@@ -27,12 +27,14 @@ KUKA = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "rwhe_kuka_
 
 
 def _best(fn, repeat):
-    times, result = [], None
+    best, result = float("inf"), None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), result
+        out = fn()
+        seconds = time.perf_counter() - t0
+        if seconds < best:  # the fastest run's own stages
+            best, result = seconds, out
+    return best, result
 
 
 def main():
