@@ -38,7 +38,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import gtsam
 import numpy as np
 
 from ..diagnostics.metrics import chain_camera_T_world, project
@@ -350,24 +349,11 @@ def log_uncertainty(rec, rr, result, paths: Paths):
     with 1-sigma per axis."""
     if result.covariance is None:
         return
-    mount = result.mount
     blocks = result.covariance.blocks
-    for entity, link, d in paths.links(result.problem.camera_names):
-        source = mount.link_source(link)
-        name = "X" if source == "X" else f"Z{d}" if source == "Z" else None
-        if name is None or name not in blocks:
-            continue
-        U = result.X if source == "X" else result.Z[d]
-        frames = mount.X if source == "X" else mount.Z
-        inverted = tuple(link) != tuple(frames)
-        cov = _origin_covariance(np.asarray(blocks[name]), U, inverted)
-        eigvals, eigvecs = np.linalg.eigh((cov + cov.T) / 2)
-        if np.linalg.det(eigvecs) < 0:
-            eigvecs[:, 0] = -eigvecs[:, 0]
-        q = gtsam.Rot3(eigvecs).toQuaternion()
+    for entity, _, name, block, U, inverted in viz_diagnostics.covariance_links(result, paths):
+        sigmas, q = viz_diagnostics.ellipsoid(_origin_covariance(block, U, inverted))
         rec.log(f"{entity}/uncertainty", rr.Ellipsoids3D(
-            half_sizes=[3 * np.sqrt(np.maximum(eigvals, 0.0))],
-            quaternions=[[q.x(), q.y(), q.z(), q.w()]], colors=[255, 200, 0],
+            half_sizes=[3 * sigmas], quaternions=[q], colors=[255, 200, 0],
             labels=[f"{name} 3-sigma"]), static=True)
     units = result.problem.units
     lines = ["1-sigma per axis (right perturbation): rotation deg about x y z, then"

@@ -136,11 +136,9 @@ def tip_covariances(rotation_covariance: np.ndarray, length: float) -> list[np.n
     return out
 
 
-def log_rotation_uncertainty(rec, rr, result, paths, size: float) -> None:
-    """At the tips of the axes of every frame X and each Z_d place, the 3-sigma ellipsoid of
-    where their rotation error moves the tip (flat: a rotation moves a tip across its axis)."""
-    if result.covariance is None:
-        return
+def covariance_links(result, paths):
+    """(entity, link, name, (6, 6) block, U, inverted) of every frame X or a Z_d places in
+    the recording: U the symbol's pose, ``inverted`` where the link is its inverse."""
     mount, blocks = result.mount, result.covariance.blocks
     for entity, link, d in paths.links(result.problem.camera_names):
         source = mount.link_source(link)
@@ -148,19 +146,34 @@ def log_rotation_uncertainty(rec, rr, result, paths, size: float) -> None:
         if name is None or name not in blocks:
             continue
         U = result.X if source == "X" else result.Z[d]
-        rotation = frame_rotation_covariance(np.asarray(blocks[name]), U, tuple(link) != tuple(
-            mount.X if source == "X" else mount.Z))
+        frames = mount.X if source == "X" else mount.Z
+        yield entity, link, name, np.asarray(blocks[name]), U, tuple(link) != tuple(frames)
+
+
+def ellipsoid(cov: np.ndarray) -> tuple[np.ndarray, list[float]]:
+    """(1-sigma half sizes (3,), the axes' rotation as x y z w) of a 3x3 covariance."""
+    values, vectors = np.linalg.eigh((cov + cov.T) / 2)
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 0] = -vectors[:, 0]
+    q = gtsam.Rot3(vectors).toQuaternion()
+    return np.sqrt(np.maximum(values, 0.0)), [q.x(), q.y(), q.z(), q.w()]
+
+
+def log_rotation_uncertainty(rec, rr, result, paths, size: float) -> None:
+    """At the tips of the axes of every frame X and each Z_d place, the 3-sigma ellipsoid of
+    where their rotation error moves the tip (flat: a rotation moves a tip across its axis)."""
+    if result.covariance is None:
+        return
+    for entity, link, name, block, U, inverted in covariance_links(result, paths):
+        rotation = frame_rotation_covariance(block, U, inverted)
         length = 2 * size if link[1] == "base" else size
         centres, half_sizes, quaternions = [], [], []
         for k, cov in enumerate(tip_covariances(rotation, length)):
-            values, vectors = np.linalg.eigh((cov + cov.T) / 2)
-            if np.linalg.det(vectors) < 0:
-                vectors[:, 0] = -vectors[:, 0]
-            q = gtsam.Rot3(vectors).toQuaternion()
+            sigmas, q = ellipsoid(cov)
             centres.append(length * np.eye(3)[k])
             # Along the axis the tip does not move: a thin disc, still drawn.
-            half_sizes.append(np.maximum(3 * np.sqrt(np.maximum(values, 0.0)), 1e-3 * length))
-            quaternions.append([q.x(), q.y(), q.z(), q.w()])
+            half_sizes.append(np.maximum(3 * sigmas, 1e-3 * length))
+            quaternions.append(q)
         sigma_deg = np.degrees(np.sqrt(np.maximum(np.diag(rotation), 0.0)))
         rec.log(f"{entity}/rotation_uncertainty", rr.Ellipsoids3D(
             centers=centres, half_sizes=half_sizes, quaternions=quaternions,
@@ -194,6 +207,6 @@ def views(camera_names):
                            for n in camera_names], name="coverage")]
 
 
-__all__ = ["HISTOGRAM_BINS", "log_coverage", "log_diagnostics", "log_estimated_robot",
-           "frame_rotation_covariance", "log_residual_histograms", "log_rotation_uncertainty",
+__all__ = ["HISTOGRAM_BINS", "covariance_links", "ellipsoid", "log_coverage", "log_diagnostics",
+           "log_estimated_robot", "frame_rotation_covariance", "log_residual_histograms", "log_rotation_uncertainty",
            "log_test_statistics", "tip_covariances", "views"]
