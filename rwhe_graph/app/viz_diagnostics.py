@@ -207,6 +207,6 @@ def views(camera_names):
                            for n in camera_names], name="coverage")]
 
 
-__all__ = ["HISTOGRAM_BINS", "covariance_links", "ellipsoid", "log_coverage", "log_diagnostics",
-           "log_estimated_robot", "frame_rotation_covariance", "log_residual_histograms", "log_rotation_uncertainty",
-           "log_test_statistics", "tip_covariances", "views"]
+__all__ = ["HISTOGRAM_BINS", "covariance_links", "ellipsoid", "frame_rotation_covariance",
+           "log_coverage", "log_diagnostics", "log_estimated_robot", "log_residual_histograms",
+           "log_rotation_uncertainty", "log_test_statistics", "tip_covariances", "views"]
