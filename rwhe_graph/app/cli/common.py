@@ -81,29 +81,32 @@ def viewer() -> str:
 
 def recording_sink(args):
     """The one place a recording goes, from --rerun/--save, --rerun-spawn, --connect/--url,
-    --serve, --stdout; None when none was asked for."""
-    from ..viz import Sink
-
+    --serve, --stdout; None when none was asked for (and nothing of rerun imported)."""
     files = {p for p in (args.rerun, getattr(args, "save", None)) if p}
     wanted = []
     if files:
         if len(files) > 1:
             raise CalibrationError(f"--rerun and --save name different files: {sorted(files)};"
                                    " give one")
-        wanted.append(Sink("file", Path(files.pop())))
+        wanted.append(("file", {"path": Path(files.pop())}))
     if args.rerun_spawn:
         viewer()
-        wanted.append(Sink("spawn"))
+        wanted.append(("spawn", {}))
     if getattr(args, "connect", False) or getattr(args, "url", None):
-        wanted.append(Sink("connect", url=args.url))
+        wanted.append(("connect", {"url": args.url}))
     if getattr(args, "serve", False):
-        wanted.append(Sink("serve"))
+        wanted.append(("serve", {}))
     if getattr(args, "stdout", False):
-        wanted.append(Sink("stdout"))
+        wanted.append(("stdout", {}))
     if len(wanted) > 1:
         raise CalibrationError("give one place for the recording: a file (--rerun/--save),"
                                " --rerun-spawn, --connect, --serve or --stdout")
-    return wanted[0] if wanted else None
+    if not wanted:
+        return None
+    from ..viz import Sink
+
+    kind, fields = wanted[0]
+    return Sink(kind, **fields)
 
 
 def preload_rerun():
@@ -206,17 +209,26 @@ def methods_epilog() -> str:
 
 
 def add_recording(parser, with_rerun_flags: bool, what: str) -> None:
-    """``--rerun`` and ``--rerun-spawn``; rerun's own flags only for the command being run,
-    as they need rerun imported."""
+    """``--rerun`` and ``--rerun-spawn``, and for the command being run rerun's own script
+    flags (the names ``rr.script_add_args`` gives them; rerun is imported only to record)."""
     group = parser.add_argument_group("recording (rerun)")
     group.add_argument("--rerun", metavar="RRD", help=f"write a rerun recording of {what} to"
                        " this .rrd file (the same as --save)")
     group.add_argument("--rerun-spawn", action="store_true",
                        help="open a rerun viewer and stream the recording to it")
-    if with_rerun_flags:
-        import rerun as rr
-
-        rr.script_add_args(group)
+    if with_rerun_flags:  # rerun's own script flags (rr.script_add_args), without importing it
+        group.add_argument("--headless", action="store_true",
+                           help="show no viewer (none opens without --rerun-spawn)")
+        group.add_argument("--connect", action="store_true",
+                           help="stream the recording to a running viewer (--url, or the"
+                           " default one)")
+        group.add_argument("--serve", action="store_true",
+                           help="host a gRPC and web server and open a web viewer on it")
+        group.add_argument("--url", default=None, help="the viewer to --connect to")
+        group.add_argument("--save", default=None, metavar="RRD",
+                           help="write the recording to this .rrd file (as --rerun)")
+        group.add_argument("--stdout", action="store_true",
+                           help="write the recording to standard output, for a viewer to read")
 
 
 def add_common_solve(parser) -> None:
