@@ -55,9 +55,9 @@ def _slug(text: str) -> str:
 
 
 def log_test_statistics(rec, rr, result) -> None:
-    """Each outlier test's statistic and bound at the stops the method reported one for
-    (its evidence: the flagged stops and images)."""
-    for e in result.outliers.evidence:
+    """Each outlier test's statistic and bound on the stop timeline: every stop's and
+    image's where the method tested them all (joint), else its evidence (the flags)."""
+    for e in result.outliers.tests or result.outliers.evidence:
         rec.set_time(STOP_TIMELINE, sequence=int(e.stop))
         base = f"plots/outlier_tests/{_slug(e.test)}/{e.camera or 'robot'}"
         rec.log(f"{base}/statistic", rr.Scalars(float(e.statistic)))

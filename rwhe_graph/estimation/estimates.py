@@ -198,6 +198,8 @@ class Outliers:
     evidence : one :class:`Evidence` per flag
     warning : what the tests said about the data as a whole (flags in bulk)
     note : how this result treats outliers, where it differs from the batch methods
+    tests : every test made, flagged or not (the joint method's: each stop's and image's
+        statistic and bound)
     """
 
     stops: tuple[int, ...] = ()
@@ -206,6 +208,7 @@ class Outliers:
     evidence: tuple[Evidence, ...] = field(default=())
     warning: str | None = None
     note: str | None = None
+    tests: tuple[Evidence, ...] = ()
 
     def to_dict(self) -> dict:
         doc = {"stops": [int(i) for i in self.stops],
@@ -215,6 +218,9 @@ class Outliers:
             doc["warning"] = self.warning
         if self.note is not None:
             doc["note"] = self.note
+        if self.tests:
+            doc["tests"] = [{k: v for k, v in t.to_dict().items() if k != "meaning"}
+                            for t in self.tests]
         return doc
 
 

@@ -218,7 +218,8 @@ class _JointSolve:
         names = self.inp.problem.camera_names
         return Outliers(tuple(sorted(flags.stops)),
                         tuple(sorted((i, names[d]) for i, d in flags.images)),
-                        bool(drop), tuple(flags.evidence), flags.warning)
+                        bool(drop), tuple(flags.evidence), flags.warning,
+                        tests=tuple(flags.tests))
 
 
 def _robot_noise(value):

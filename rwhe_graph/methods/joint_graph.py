@@ -30,12 +30,14 @@ from .base import MethodInput
 @dataclass
 class Flags:
     """What did not fit: stops (robot pose against the images), images (stop, camera
-    index), the evidence, and a warning when the tests failed in bulk."""
+    index), the evidence, a warning when the tests failed in bulk, and every test made
+    (flagged or not)."""
 
     stops: set = field(default_factory=set)
     images: set = field(default_factory=set)
     evidence: list[Evidence] = field(default_factory=list)
     warning: str | None = None
+    tests: list[Evidence] = field(default_factory=list)
 
     def same(self, other: Flags) -> bool:
         return (self.stops, self.images) == (other.stops, other.images)

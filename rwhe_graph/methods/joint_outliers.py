@@ -62,27 +62,32 @@ def flag_outliers(joint: JointGraph, noise: NoiseLevels, values, flags: Flags,
                               + [i not in flags.stops for i in priors])
     for k, i in enumerate(priors):
         T = statistics[len(kept) + k]
-        if T is not None and T > PRIOR_BOUND:
+        if T is None:
+            continue
+        test = Evidence(i, "the robot's pose against the images", T, PRIOR_BOUND,
+                        "standardised prior residual, chi-square(6) for a good stop")
+        out.tests.append(test)
+        if T > PRIOR_BOUND:
             out.stops.add(i)
-            out.evidence.append(Evidence(i, "the robot's pose against the images", T,
-                                         PRIOR_BOUND, "standardised prior residual,"
-                                         " chi-square(6) for a good stop"))
+            out.evidence.append(test)
     for k, im in enumerate(kept):
         dof = 2 * len(im.corners)
         bound = chi2_isf(tail, dof)
         T = statistics[k]
+        if T is None:
+            continue
         # Significant is not enough: at an estimated 0.03 px, rendering and detection bias
         # make clean images "fail" at 0.05-0.1 px (datasets/sample); a wrong board misses
         # by pixels.
         # (T can come out slightly negative where the data barely see the image.)
-        rms_px = noise.pixel[im.camera] * np.sqrt(max(T, 0.0) / dof) if T is not None else 0.0
-        if T is not None and T > bound and rms_px > MIN_OUTLIER_RMS_PX \
-                and im.stop not in out.stops:
+        rms_px = noise.pixel[im.camera] * np.sqrt(max(T, 0.0) / dof)
+        test = Evidence(im.stop, "the image against the rest", T, bound,
+                        f"standardised reprojection residual, chi-square({dof}) for a good"
+                        " image", names[im.camera])
+        out.tests.append(test)
+        if T > bound and rms_px > MIN_OUTLIER_RMS_PX and im.stop not in out.stops:
             out.images.add((im.stop, im.camera))
-            out.evidence.append(Evidence(im.stop, "the image against the rest", T, bound,
-                                         f"standardised reprojection residual,"
-                                         f" chi-square({dof}) for a good image",
-                                         names[im.camera]))
+            out.evidence.append(test)
     too_many = [what for what, flagged, total in (("stops", len(out.stops), len(priors)),
                                                   ("images", len(out.images), len(kept)))
                 if flagged > MAX_FLAGGED_SHARE * max(total, 1)]

@@ -197,7 +197,8 @@ def test_estimated_poses_statistics_histograms_coverage_and_rotation_cones(tmp_p
         assert _rows(chunks, f"/plots/robot_correction/{part}", "Scalars:scalars") == n
     tested = sum(_rows(chunks, path, "Scalars:scalars") for path in chunks
                  if path.startswith("/plots/outlier_tests/") and path.endswith("/statistic"))
-    assert tested == len(result.outliers.evidence) >= 2
+    # every stop's and image's test on the stop timeline, not only the flagged ones
+    assert tested == len(result.outliers.tests) > len(result.outliers.evidence) >= 2
     for cam in result.problem.camera_names:
         for key in ("residuals_px", "residuals_estimated_px"):
             assert _rows(chunks, f"/histograms/{key}/{cam}", "BarChart:values") == 1

@@ -57,6 +57,12 @@ def test_wrong_robot_poses_are_flagged_and_left_out():
         assert a.angle_deg < 2 * b.angle_deg + 0.05 and a.e_t < 2 * b.e_t + 0.5
     doc = result.to_json()
     assert doc["outliers"]["stops"] == bad and "noise" in doc
+    # every stop's and image's test, flagged or not (the recording plots them per stop)
+    stops = {t.stop for t in result.outliers.tests if t.camera is None}
+    images = {t.stop for t in result.outliers.tests if t.camera is not None}
+    assert stops == set(range(len(problem.stops))) and len(images) >= len(problem.stops) - 2
+    assert set(bad) <= {t.stop for t in result.outliers.tests if t.statistic > t.bound}
+    assert len(doc["outliers"]["tests"]) == len(result.outliers.tests)
 
 
 @pytest.mark.parametrize("mount", ["eye-in-hand", "eye-to-hand"])
