@@ -140,6 +140,22 @@ def test_version_and_help_load_neither_gtsam_nor_opencv():
     assert proc.returncode == 0 and proc.stdout.strip().splitlines()[-1] == "[]", proc.stdout
 
 
+def test_calibrate_imports_rerun_only_to_record(tmp_path):
+    """calibrate's parser once imported rerun (0.7 s) for its script flags, recording or
+    not."""
+    from rwhe_graph.io.readers import native
+    from rwhe_graph.sim.simulate import shah_protocol
+
+    native.write(shah_protocol(n_stops=8, translation_scale=1000, seed=2), tmp_path / "d")
+    code = ("import sys; from rwhe_graph.app.cli import main\n"
+            f"main(['calibrate', {str(tmp_path / 'd')!r}, '-q'])\n"
+            "print('rerun' in sys.modules, 'rwhe_graph.app.viz' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "False False", proc.stdout
+
+
 def test_user_corners_out_of_the_boards_order_are_refused_naming_the_helper():
     problem = corner_problem(1, seed=3, n_stops=8)
     board = problem.board
