@@ -97,3 +97,56 @@ def test_camera_info_topic_beside_the_image_topic():
     assert camera_info.topic_for("/cam/image_raw") == "/cam/camera_info"
     assert camera_info.topic_for("/cam/image_raw/compressed") == "/cam/camera_info"
     assert camera_info.topic_for("/image") == "/camera_info"
+
+
+def _with_joint_states(problem, names, frames_per_stop):
+    """JointState beside every image, the stop's readings under ``names``."""
+    def edit(types, messages):
+        images = sorted(m[2] for m in messages if m[0] == "/cam/image")
+        out = list(messages)
+        for k, stamp in enumerate(images):
+            q = problem.stops[k // frames_per_stop].joints
+            header = types["std_msgs/msg/Header"](
+                stamp=types["builtin_interfaces/msg/Time"](sec=stamp // 10**9,
+                                                           nanosec=stamp % 10**9),
+                frame_id="")
+            out.append(("/joint_states", "sensor_msgs/msg/JointState", stamp + 2_000_000,
+                        types["sensor_msgs/msg/JointState"](
+                            header=header, name=list(names), position=np.asarray(q, float),
+                            velocity=np.zeros(0), effort=np.zeros(0))))
+        return out
+    return edit
+
+
+@pytest.fixture(scope="module")
+def arm_set(tmp_path_factory):
+    from rwhe_graph.sim.arm import ArmConfig
+    from rwhe_graph.sim.simulate import RenderConfig, write_rendered
+
+    folder = tmp_path_factory.mktemp("arm")
+    write_rendered(RenderConfig(n_stops=10, image_size=(480, 360), arm=ArmConfig(), seed=5),
+                   folder)
+    return load_dataset(folder), json.loads((folder / "dataset.json").read_text())["robot"]
+
+
+def test_joint_states_give_each_stop_its_readings(arm_set, tmp_path):
+    """Issue 22: joints from bags (sensor_msgs/JointState), by name in the model's order or
+    by joint_names; the tf poses checked against the model's kinematics."""
+    problem, robot = arm_set
+    controller = [f"ur_{n}" for n in problem.robot.joint_names]
+    write_bag(tmp_path / "b", problem, ros1=False, frames_per_stop=4,
+              edit=_with_joint_states(problem, controller, 4))
+    settings = {"board": BOARD, "base_frame": "base", "hand_frame": "tool0",
+                "image_topic": "/cam/image", "robot": robot}
+    with pytest.raises(Exception, match="joint_names"):  # the controller's names differ
+        load_dataset(tmp_path / "b", **settings)
+    read = load_dataset(tmp_path / "b", **settings, joint_names=controller)
+    assert read.has_joints and len(read.stops) == len(problem.stops)
+    for mine, theirs in zip(read.stops, problem.stops):
+        np.testing.assert_allclose(mine.joints, theirs.joints)
+    assert "joints from /joint_states" in read.reading
+    # readings that do not move the hand where tf says are refused
+    shuffled = _with_joint_states(problem, controller[1:] + controller[:1], 4)
+    write_bag(tmp_path / "c", problem, ros1=False, frames_per_stop=4, edit=shuffled)
+    with pytest.raises(Exception, match="disagree"):
+        load_dataset(tmp_path / "c", **settings, joint_names=controller)

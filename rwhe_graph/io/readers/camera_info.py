@@ -56,6 +56,18 @@ def topics(image_topics: list[str], given) -> list[str | None]:
     return [topic_for(t) for t in image_topics]
 
 
+def check_topics(known: dict, infos: list[str | None], named: bool, bag: str) -> None:
+    """Refuse a CameraInfo topic of another type, or a named one the bag lacks (the
+    default topic beside an image topic may be absent: the intrinsics are then
+    calibrated)."""
+    for topic in (t for t in infos if t is not None):
+        if known.get(topic) not in TYPES and (named or topic in known):
+            what = f"of type {known[topic]}" if topic in known else "not found"
+            raise CalibrationError(f"{bag}: camera info topic {shown(topic)} {what}, not"
+                                   " sensor_msgs/CameraInfo; name it with camera_info_topic"
+                                   " in rwhe.json, or set \"camera_info\": false")
+
+
 def _field(msg, *names):
     for name in names:
         if hasattr(msg, name):

@@ -392,6 +392,10 @@ SETTING_CHECKS = {
     # bags: the CameraInfo topics (one a camera), or false to read none
     "camera_info_topic": _topics,
     "camera_info": checks.flag,
+    # bags with a robot model: the JointState topic, and its names of the model's joints
+    "joint_topic": lambda v, w: checks.text(v, w, 512),
+    "joint_names": lambda v, w: [checks.text(n, _at(w, k), 512) for k, n in enumerate(
+        checks.items(v, w, limits.MAX_JOINTS, 1, "joint names"))],
     # dataset.json's "robot" entry; the layout that reads it builds the model.
     "robot": checks.obj,
 }

@@ -51,7 +51,8 @@ from ...model.checks import Where, shown
 from ...model.geometry import invert, rotation_angle_deg
 from ...model.problem import Camera, Observation, Problem, Stop
 from .. import images
-from . import camera_info
+from . import camera_info, joint_states
+from . import robot as robot_io
 from .common import (
     SETTINGS_FILE,
     board_of,
@@ -418,9 +419,10 @@ def _still_groups(times, poses, mode: str):
 # -- reading -------------------------------------------------------------------------
 
 def _scan(reader, bag: Path, topics: list[str], infos: list[str | None], place: _Place,
-          infos_named: bool):
-    """Pass 1: the tf samples, every image's stamp per topic (in the bag's order) and the
-    first CameraInfo of each of ``infos`` (one a camera, None: none read)."""
+          infos_named: bool, joints: joint_states.JointSamples | None):
+    """Pass 1: the tf samples, every image's stamp per topic (in the bag's order), the
+    first CameraInfo of each of ``infos`` (one a camera, None: none read) and, into
+    ``joints``, the joint states."""
     known = {}
     for c in reader.connections:
         if not isinstance(c.topic, str) or not isinstance(c.msgtype, str):
@@ -433,23 +435,26 @@ def _scan(reader, bag: Path, topics: list[str], infos: list[str | None], place: 
             what = f"of type {known[topic]}, not an image" if topic in known else "not found"
             raise CalibrationError(f"{shown(bag)}: image topic {shown(topic)!r} {what}; its"
                                    f" topics: {found}")
-    for topic in (t for t in infos if t is not None):
-        if known.get(topic) not in camera_info.TYPES and (infos_named or topic in known):
-            what = f"of type {known[topic]}" if topic in known else "not found"
-            raise CalibrationError(f"{shown(bag)}: camera info topic {shown(topic)}"
-                                   f" {what}, not sensor_msgs/CameraInfo; name it with"
-                                   " camera_info_topic in rwhe.json, or set \"camera_info\":"
-                                   " false")
+    camera_info.check_topics(known, infos, infos_named, shown(bag))
     info_topics = {t for t in infos if t is not None and known.get(t) in camera_info.TYPES}
+    if joints is not None and known.get(joints.topic) not in joint_states.TYPES:
+        what = f"is of type {known[joints.topic]}" if joints.topic in known else "is not found"
+        raise CalibrationError(f"{shown(bag)}: the robot model's joint readings: topic"
+                               f" {shown(joints.topic)} {what}, not sensor_msgs/JointState;"
+                               " name it with joint_topic in rwhe.json (or give no robot"
+                               " model)")
+    joint_topic = joints.topic if joints is not None else None
     tf = TfBuffer(shown(bag))
     stamps: dict[str, list[float]] = {topic: [] for topic in topics}
     found: dict[str, camera_info.Intrinsics | None] = {}
     wanted = [c for c in reader.connections
               if (c.topic in TF_TOPICS and c.msgtype in TF_TYPES) or c.topic in topics
-              or c.topic in info_topics]
+              or c.topic in info_topics or c.topic == joint_topic]
     for conn, msg in _messages(reader, wanted, place):
         with _fields(place):
-            if conn.topic in info_topics:
+            if conn.topic == joint_topic:
+                joints.add(_stamp(msg.header), msg.name, msg.position)
+            elif conn.topic in info_topics:
                 if conn.topic not in found:
                     found[conn.topic] = camera_info.read(
                         msg, conn.topic, f"{shown(bag)}: topic {shown(conn.topic)}")
@@ -463,6 +468,8 @@ def _scan(reader, bag: Path, topics: list[str], infos: list[str | None], place: 
                 for transform in msg.transforms:
                     tf.add(transform, conn.topic == "/tf_static")
     tf.finish()
+    if joints is not None:
+        joints.finish()
     return tf, {topic: np.asarray(s, float) for topic, s in stamps.items()}, found
 
 
@@ -492,7 +499,8 @@ def read(folder: Path, **given) -> Problem:
     path = Path(folder)
     bag = _bag_path(path)
     root = path if path.is_dir() else path.parent
-    config = settings(_settings_folder(root, bag), given)
+    config_folder = _settings_folder(root, bag)
+    config = settings(config_folder, given, robot=True)
     missing = [k for k in ("base_frame", "hand_frame", "image_topic") if not config.get(k)]
     if missing:
         raise CalibrationError(f"{shown(bag)}: a bag needs {', '.join(missing)} (rwhe.json"
@@ -506,9 +514,19 @@ def read(folder: Path, **given) -> Problem:
     place = _Place(bag)
     infos = camera_info.topics(topics, config.get("camera_info_topic",
                                                   config.get("camera_info", True)))
+    robot = joints = None
+    if "robot" in config:
+        robot = robot_io.read_robot(config["robot"], config_folder, "mm", config.where("robot"),
+                                    shown(bag))
+        joints = joint_states.JointSamples(shown(bag), config.get(
+            "joint_topic", joint_states.DEFAULT_TOPIC), config.get("joint_names",
+                                                                   robot.joint_names))
+        if len(joints.wanted) != robot.n_joints:
+            checks.fail(config.where("joint_names"), f"{len(joints.wanted)} joint names for"
+                        f" a robot model of {robot.n_joints} joints")
     with _open(bag, place) as reader:
         tf, stamps, intrinsics = _scan(reader, bag, topics, infos, place,
-                                       "camera_info_topic" in config)
+                                       "camera_info_topic" in config, joints)
     order = np.argsort(stamps[topics[0]], kind="stable")
     matched = []  # (stamp, message index on the lead topic, base_T_hand in mm)
     for k in order:
@@ -546,18 +564,25 @@ def read(folder: Path, **given) -> Problem:
         cameras.append(Camera(f"camera{d}") if got is None else
                        Camera(f"camera{d}", got.image_size, got.K, got.dist))
         used.append(f"{topic}" + (f" (intrinsics from {got.topic})" if got else ""))
+    readings = [None] * len(keep) if joints is None else \
+        joints.at_stops([matched[k][0] for k in keep], tolerance)
+    poses = robot_io.stop_poses([invert(matched[k][2]) for k in keep], readings, robot,
+                                lambda n: f"{shown(bag)}: stop {n}", f"tf {base} -> {hand}")
     stops = []
-    for n, k in enumerate(keep):
+    for n in range(len(keep)):
         seen = {f"camera{d}": Observation(image=files[n, d]) for d in range(len(topics))
                 if (n, d) in files}
-        stops.append(Stop(invert(matched[k][2]), seen))
+        stops.append(Stop(poses[n], seen, readings[n]))
     mount, mount_from = mount_of(config)
-    reading = (f"tf {base} -> {hand}, images {', '.join(used)}: {len(stops)} stops of"
+    reading = (f"tf {base} -> {hand}, images {', '.join(used)}"
+               + (f", joints from {joints.topic}" if joints is not None else "")
+               + f": {len(stops)} stops of"
                f" {len(stamps[topics[0]])} images"
                + (" (where the hand stood still)" if config.get("stops", "still") == "still"
                   else ""))
     return Problem(board=board, cameras=cameras, stops=stops, mount=mount,
-                   mount_from=mount_from, units="mm", source=shown(bag), reading=reading)
+                   mount_from=mount_from, units="mm", source=shown(bag), reading=reading,
+                   robot=robot)
 
 
 def _settings_folder(root: Path, bag: Path) -> Path:
