@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -224,6 +225,15 @@ class Result(NamedFrames):
         return out
 
     # -- output ----------------------------------------------------------------------
+
+    @staticmethod
+    def from_json(doc: dict | str | os.PathLike, source: str = "result.json") -> SavedResult:
+        """A result.json read back (a document, or a file's path): a :class:`SavedResult`
+        (the answer alone, in the same names: a Result also holds the problem it was
+        solved on, which the file does not)."""
+        if isinstance(doc, dict):
+            return SavedResult.from_json(doc, source)
+        return read_result(doc)
 
     def to_json(self) -> dict:
         """The ``result.json`` document (nested lists, row-major, dataset units)."""

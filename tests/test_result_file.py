@@ -156,3 +156,16 @@ def test_read_result_refuses_what_it_cannot_use(tmp_path):
     (tmp_path / "x.json").write_text("{")
     with pytest.raises(CalibrationError, match="not JSON"):
         read_result(tmp_path / "x.json")
+
+
+def test_result_from_json_reads_a_document_or_a_file(tmp_path):
+    """Issue 21: there was no Result.from_json."""
+    from rwhe_graph import Result
+    from rwhe_graph.sim.simulate import shah_protocol
+
+    result = calibrate(shah_protocol(n_stops=10, translation_scale=1000, seed=3), "shah")
+    path = tmp_path / "result.json"
+    path.write_text(json_text(result.to_json()))
+    for saved in (Result.from_json(result.to_json()), Result.from_json(path)):
+        np.testing.assert_allclose(saved.world_T_base, result.world_T_base)
+        assert saved.method == "shah"
