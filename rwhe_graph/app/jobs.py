@@ -11,23 +11,30 @@ Where the jobs run (:func:`runner`):
   workers must import ``rwhe_graph`` and read the same paths);
 - one worker: in this process, one job after another;
 - otherwise a ``LocalCluster`` (one process per worker, one thread each, no dashboard,
-  listening on 127.0.0.1 only) when Dask is installed (``pip install 'rwhe-graph[dask]'``),
-  else a local process pool.
+  listening on 127.0.0.1 only) when Dask is installed (``pip install 'rwhe-graph[dask]'``)
+  and the limit of open files allows one, else a local process pool.
+
+A pool or a cluster that cannot start, or loses a worker, ends the run with one
+CalibrationError (:class:`~rwhe_graph.io.workers.Pool`), never a hang.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import uuid
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from ..errors import CalibrationError
-from ..io.signals import deferred_signals
-from ..io.workers import default_jobs, worker_context
+from ..io import oserrors
+from ..io.workers import Pool, default_jobs, worker_context
 
 BACKENDS = ("serial", "processes", "dask")
+#: Open files a local Dask cluster needs, and per worker (see _files_needed); with fewer
+#: the jobs run in a process pool instead, which gives the same rows.
+DASK_FILES = 64
+DASK_FILES_PER_WORKER = 64
 
 
 @dataclass(frozen=True)
@@ -92,11 +99,12 @@ class Runner:
                 f.cancel()
 
     def _map_pool(self, fn, jobs, progress):
-        with deferred_signals():  # the workers fork inside submit (as for detection)
-            futures = {self.pool.submit(fn, job): k for k, job in enumerate(jobs)}
+        # The workers fork inside submit_all; a pool that cannot start them, or loses one,
+        # ends the run with one CalibrationError (io/workers.py).
+        futures = self.pool.submit_all(fn, [(job,) for job in jobs])
         outcomes: list = [None] * len(jobs)
         try:
-            for done, future in enumerate(as_completed(futures), 1):
+            for done, future in enumerate(self.pool.completed(futures), 1):
                 exc = future.exception()
                 outcomes[futures[future]] = Failed(error_line(exc)) if exc else future.result()
                 if progress:
@@ -105,6 +113,18 @@ class Runner:
             for f in futures:
                 f.cancel()
         return outcomes
+
+
+def _files_needed(workers: int) -> int:
+    """Open files a local Dask cluster takes (its scheduler's and each worker's and nanny's
+    sockets, pipes and semaphores): below this it failed to start, or hung (ulimit -n 40,
+    two workers)."""
+    return DASK_FILES + DASK_FILES_PER_WORKER * workers
+
+
+def _files_enough(workers: int) -> bool:
+    files = oserrors.limit("NOFILE")
+    return files is None or files >= _files_needed(workers)
 
 
 def _no_dask(flag: str) -> CalibrationError:
@@ -155,27 +175,37 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
             client.close()
         return
     if backend is None:
-        backend = "serial" if workers == 1 else "dask" if dask_available() else "processes"
+        backend = "serial" if workers == 1 else "dask" if dask_available() and \
+            _files_enough(workers) else "processes"
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
     if backend == "serial":
         yield Runner("serial")
     elif backend == "processes":
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=worker_context(
-            preload=["rwhe_graph.pipeline"]))
-        try:
+        # Interrupted or failed (a signal raised right after submit too): the workers are
+        # stopped and the jobs not started dropped rather than run to the end.
+        with Pool(workers, worker_context(preload=["rwhe_graph.pipeline"]),
+                  "run the jobs") as pool:
             yield Runner("processes", workers, pool=pool)
-        finally:  # interrupted or failed (a signal raised right after submit too): the
-            # jobs not started are dropped rather than run to the end
-            pool.shutdown(wait=True, cancel_futures=True)
     else:
         if not dask_available():
             raise _no_dask("the dask backend")
+        if not _files_enough(workers):
+            raise CalibrationError(f"a local Dask cluster of {workers} workers needs"
+                                   f" {_files_needed(workers)} open files; "
+                                   + oserrors.fix(errno.EMFILE))
         from distributed import Client, LocalCluster
 
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        try:
+            # Its own logs (tracebacks of a nanny that failed) would come before the one
+            # error line: the error says what failed.
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address=None,
+                                   silence_logs=logging.CRITICAL)
+        except Exception as exc:
+            raise CalibrationError(f"cannot start a local Dask cluster of {workers} workers"
+                                   f" ({error_line(exc)}); pass --jobs 1, or free memory and"
+                                   " processes") from None
         try:
             with Client(cluster, set_as_default=False) as client:
                 yield Runner("dask", workers, client=client)

@@ -50,7 +50,13 @@ def captured_stderr():
         except (OSError, ValueError, AttributeError):
             yield box
             return
-        with tempfile.TemporaryFile() as tmp:
+        try:
+            tmp = tempfile.TemporaryFile()
+        except OSError:  # no descriptor left: decode uncaptured, the next open says why
+            os.close(saved)
+            yield box
+            return
+        with tmp:
             os.dup2(tmp.fileno(), 2)
             try:
                 yield box

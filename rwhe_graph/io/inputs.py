@@ -24,6 +24,7 @@ from pathlib import Path
 from ..errors import CalibrationError
 from ..model import limits
 from ..model.checks import shown
+from . import oserrors
 
 _ALLOW_OUTSIDE: contextvars.ContextVar[bool] = contextvars.ContextVar("allow_outside",
                                                                       default=False)
@@ -67,7 +68,7 @@ def regular_file(path, limit: int | None = None, what: str = "file") -> os.stat_
     except ValueError:
         raise CalibrationError(f"{shown(path)}: file name has a NUL character") from None
     except OSError as exc:
-        raise CalibrationError(f"{shown(path)}: cannot read ({exc.strerror})") from None
+        raise oserrors.error(exc, path, "read") from None
     if not stat.S_ISREG(st.st_mode):
         raise CalibrationError(f"{shown(path)}: is {file_kind(st.st_mode)}, not a regular"
                                f" {what}")
@@ -85,7 +86,7 @@ def read_bytes(path, limit: int, what: str = "file") -> bytes:
     try:
         fd = os.open(path, flags)
     except OSError as exc:
-        raise CalibrationError(f"{shown(path)}: cannot read ({exc.strerror})") from None
+        raise oserrors.error(exc, path, "read") from None
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):  # replaced between stat and open
@@ -99,7 +100,7 @@ def read_bytes(path, limit: int, what: str = "file") -> bytes:
             chunks.append(chunk)
             size += len(chunk)
     except OSError as exc:
-        raise CalibrationError(f"{shown(path)}: cannot read ({exc.strerror})") from None
+        raise oserrors.error(exc, path, "read") from None
     finally:
         os.close(fd)
     if size > limit:

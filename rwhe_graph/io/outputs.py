@@ -35,6 +35,7 @@ from pathlib import Path
 
 from ..errors import CalibrationError
 from ..model.checks import shown
+from . import oserrors
 from .inputs import file_kind
 from .signals import SIGNALS, deferred_signals, on_signal
 
@@ -150,10 +151,27 @@ class Output:
         self.flag, self.path, self.temporary = flag, path, temporary
 
     def write_bytes(self, data: bytes) -> None:
-        with open(self.temporary, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        """Write the temporary whole (a full disk or a file-size limit is a
+        CalibrationError naming the output and the fix)."""
+        try:
+            with open(self.temporary, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise oserrors.error(exc, f"{self.flag} {shown(self.path)}") from None
+
+    def write_chunks(self, chunks) -> None:
+        """:meth:`write_bytes` of an iterable of byte strings (a recording read as it is
+        made), never holding them all."""
+        try:
+            with open(self.temporary, "wb") as fh:
+                for chunk in chunks:
+                    fh.write(chunk)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise oserrors.error(exc, f"{self.flag} {shown(self.path)}") from None
 
     def write_text(self, text: str) -> None:
         self.write_bytes(text.encode("utf-8"))
@@ -223,8 +241,7 @@ class OutputPlan:
         try:
             path.mkdir(parents=True)
         except OSError as exc:
-            raise CalibrationError(f"{flag} {shown(path)}: cannot create the folder"
-                                   f" ({exc.strerror})") from None
+            raise oserrors.error(exc, f"{flag} {shown(path)}", "create the folder") from None
         self._created += missing
 
     def file(self, flag: str, path) -> Output:
@@ -253,8 +270,8 @@ class OutputPlan:
                          getattr(os, "O_CLOEXEC", 0), 0o666)
             os.close(fd)
         except OSError as exc:
-            raise CalibrationError(f"{flag} {shown(path)}: cannot write in {shown(parent)}"
-                                   f" ({exc.strerror})") from None
+            raise oserrors.error(exc, f"{flag} {shown(path)}", f"write in {shown(parent)}"
+                                 ) from None
         return self._planned(flag, final, temporary)
 
     def new_folder(self, flag: str, path) -> Output:
@@ -276,8 +293,8 @@ class OutputPlan:
         try:
             temporary.mkdir()
         except OSError as exc:
-            raise CalibrationError(f"{flag} {shown(path)}: cannot write in {shown(parent)}"
-                                   f" ({exc.strerror})") from None
+            raise oserrors.error(exc, f"{flag} {shown(path)}", f"write in {shown(parent)}"
+                                 ) from None
         return self._planned(flag, final, temporary)
 
     def _sweep_once(self, folder: Path) -> None:
@@ -404,8 +421,8 @@ class OutputPlan:
             self._published = True
             LIVE.difference_update([o.temporary for o in self.outputs] + journals)
         except OSError as exc:
-            raise CalibrationError(f"cannot publish the outputs ({exc.strerror}: "
-                                   f"{shown(exc.filename or '')})") from None
+            raise CalibrationError("cannot publish the outputs: " + oserrors.describe(exc)
+                                   ) from None
 
 
 def _absolute(path) -> Path:

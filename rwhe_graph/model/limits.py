@@ -44,6 +44,19 @@ MAX_IMAGE_SIDE = 65_535
 MAX_IMAGE_PIXELS = 100_000_000
 #: Images in one camera folder of the paper's layout (stops + internal images).
 MAX_IMAGES = MAX_STOPS
+#: What one image may decode to, bytes: width x height x channels x bytes per sample as
+#: its header says (io/images.py reads the header of every format it decodes).  Decoding
+#: one image then takes at most about 2.5 times this (the decoder's buffer, the grey
+#: copy, the codec's own), tests/io/test_resources.py measures it: 12 megapixels of
+#: 16-bit RGBA (96 MiB) pass, a 10000 x 10000 one (763 MiB) is refused.
+MAX_DECODED_BYTES = 256 * 2**20
+#: The smallest address-space limit (ulimit -v) rwhe starts under: below it gtsam,
+#: OpenCV, OpenBLAS and rerun fail while loading (or crash) where no handler can speak.
+MIN_ADDRESS_SPACE = 1_280 * 2**20
+#: The smallest limit of open files (ulimit -n) rwhe starts under (rerun's runtime
+#: aborts below 9, Python's tempfile fails below 12); worker processes need more, and
+#: a pool that cannot get them says so (io/workers.py).
+MIN_OPEN_FILES = 16
 
 #: Other tools' layouts (readers/visp.py, easy_handeye.py, rosbag.py, common.py): a YAML
 #: file (ViSP's pose files, easy_handeye's samples, a ROS 2 bag's metadata.yaml), its

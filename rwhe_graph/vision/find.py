@@ -8,7 +8,6 @@ thread: the pool, not OpenCV, uses the cores.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,8 +15,7 @@ import cv2
 
 from ..errors import CalibrationError
 from ..io import images
-from ..io.signals import deferred_signals
-from ..io.workers import default_jobs, worker_context
+from ..io.workers import Pool, default_jobs, worker_context
 from ..model.checks import shown
 from ..model.targets import Detection, Target
 
@@ -96,27 +94,25 @@ def find_in_images(target: Target, paths: list[Path], jobs: int | None = None,
     # A fork server's children start from a process that never ran OpenCV's pool.
     setup = {} if context.get_start_method() == "fork" else \
         {"initializer": cv2.setNumThreads, "initargs": (1,)}
-    pool = None
     try:
         # A few images a task: one task costs ~1 ms of pickling and queueing, an image
         # 15-130 ms; small enough chunks keep both workers busy to the end.
         size = max(1, total // (8 * jobs))
         chunks = [list(range(k, min(k + size, total))) for k in range(0, total, size)]
-        # The workers fork inside submit: a Ctrl-C or SIGTERM there is raised after it.
-        with deferred_signals():
-            pool = ProcessPoolExecutor(min(jobs, len(chunks)), mp_context=context, **setup)
-            futures = {pool.submit(_find_chunk, target, [paths[k] for k in chunk]): chunk
-                       for chunk in chunks}
-        done = 0
-        for future in as_completed(futures):
-            for k, found in zip(futures[future], future.result()):
-                results[k] = found
-            done += len(futures[future])
-            if progress:
-                progress(done, total)
+        # A pool that cannot start its workers, or loses one, is one CalibrationError;
+        # interrupted, its workers are stopped and the tasks not started dropped.
+        with Pool(min(jobs, len(chunks)), context, "search the images", **setup) as pool:
+            futures = pool.submit_all(_find_chunk, [(target, [paths[k] for k in chunk])
+                                                    for chunk in chunks])
+            done = 0
+            for future in pool.completed(futures):
+                chunk = chunks[futures[future]]
+                for k, found in zip(chunk, future.result()):
+                    results[k] = found
+                done += len(chunk)
+                if progress:
+                    progress(done, total)
     finally:
-        if pool is not None:  # interrupted: the tasks not started are dropped
-            pool.shutdown(wait=True, cancel_futures=True)
         cv2.setNumThreads(threads)
     return results
 

@@ -213,7 +213,7 @@ def test_an_interrupted_process_pool_drops_the_jobs_not_started():
 
     with pytest.raises(KeyboardInterrupt):
         with runner(workers=2, backend="processes") as run:
-            futures = [run.pool.submit(time.sleep, 0.3) for _ in range(20)]
+            futures = list(run.pool.submit_all(time.sleep, [(0.3,)] * 20))
             raise KeyboardInterrupt
     assert all(f.done() for f in futures)
     assert sum(f.cancelled() for f in futures) >= 10

@@ -3,8 +3,14 @@
 import numpy as np
 import pytest
 
-from rwhe_graph.diagnostics.heldout import (MIN_TRAINING, Fit, cross_validate, folds_of,
-                                            predict, training_problem)
+from rwhe_graph.diagnostics.heldout import (
+    MIN_TRAINING,
+    Fit,
+    cross_validate,
+    folds_of,
+    predict,
+    training_problem,
+)
 from rwhe_graph.errors import CalibrationError
 from rwhe_graph.selection import fold_fit
 from rwhe_graph.sim.simulate import corner_problem

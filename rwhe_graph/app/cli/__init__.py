@@ -1,125 +1,118 @@
 """The ``rwhe`` command.  Known errors become one line on stderr and exit status 2.
 
-One module per command (``calibrate``, ``validate``, ``calibrate_many``, ``suggest``, ``view``,
-``compare``, ``experiment``, ``simulate``, ``check``, ``convert``), each with
-``add_parser(sub, recording_flags)`` and ``run(args)``, glue over a library call; what
-several share is in :mod:`.common`.  Start-up: these modules import only the standard
-library and :mod:`rwhe_graph.errors` at their top, and each ``run`` imports the library
-it calls, so a command loads only what it runs; rerun is imported only to record (or to
-add its flags to the command being run).  The parser itself takes its choices and help
-from the registries (``--method`` from :data:`rwhe_graph.methods.METHODS`, the lens
-models), which load gtsam and OpenCV.
-
-Outputs: ``-o/--output FILE`` where a command writes one file, ``--output-dir DIR`` where
-it writes several; recordings go where rerun's own flags (``--save``, ``--connect``,
-``--serve``, ``--stdout``) or ``--rerun FILE`` / ``--rerun-spawn`` say.
+:func:`main` is the entry point and guards everything, the imports and the parser's
+build included (they load gtsam, OpenCV and rerun: seconds, and most of the memory):
+Ctrl-C at any moment ends with ``rwhe: error: interrupted`` and exit status 130, a
+failed import or allocation with one line that says which limit to raise, never a
+traceback.  This module imports only the standard library and light modules of
+rwhe_graph at its top, so that the guard is in place within milliseconds of the start.
+The parser and the run of a command: :mod:`.dispatch`.
 """
 
 from __future__ import annotations
 
-import argparse
+import os
+import signal
 import sys
-import warnings
 
 from ...errors import CalibrationError
-from . import (
-    calibrate,
-    calibrate_many,
-    check,
-    compare,
-    convert,
-    experiment,
-    simulate,
-    suggest,
-    validate,
-    view,
-)
-
-#: The subcommands, in the order ``rwhe --help`` lists them.
-COMMANDS = (calibrate, validate, calibrate_many, suggest, view, compare, experiment, simulate,
-            check, convert)
-#: Subcommands that can write a rerun recording.
-RECORDING_COMMANDS = tuple(c.NAME for c in COMMANDS if c.RECORDING)
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with the one-line error of every other failure (exit status 2)."""
-
-    def error(self, message):
-        self.exit(2, f"rwhe: error: {message} (see {self.prog} --help)\n")
-
-
-def build_parser(recording_flags_for: str | None = None) -> argparse.ArgumentParser:
-    """The ``rwhe`` parser; rerun's own flags are added to ``recording_flags_for`` only,
-    so that other commands need not import rerun."""
-    from ... import __version__
-
-    parser = _Parser(prog="rwhe", description="Robot-world hand-eye(s) calibration"
-                                     " on a gtsam factor graph (Tabb & Ahmad Yousef 2017).")
-    parser.add_argument("--version", action="version", version=f"rwhe {__version__}")
-    parser.add_argument("--debug", action="store_true",
-                        help="show the traceback of an unexpected error")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for command in COMMANDS:
-        command.add_parser(sub, recording_flags_for == command.NAME)
-    return parser
-
-
-def _command_of(argv: list[str]) -> str | None:
-    return next((a for a in argv if not a.startswith("-")), None)
+from ...io import oserrors
+from ...model import limits
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``rwhe ARGV``; returns the exit status (0, 1 for findings, 2 for errors, 130
+    when interrupted)."""
+    entry = argv is None  # the process's own command (not a test calling main)
     argv = sys.argv[1:] if argv is None else list(argv)
-    for stream in (sys.stdout, sys.stderr):  # names the OS gave as bytes print as \xff
-        if hasattr(stream, "reconfigure"):
-            stream.reconfigure(errors="backslashreplace")
-    command = _command_of(argv)
-    args = build_parser(command if command in RECORDING_COMMANDS else None).parse_args(argv)
-    from ...io.signals import Terminated
-
-    # Library warnings (numpy's RuntimeWarnings, OpenCV's log) must not come before the
-    # one error line: they are kept, and shown after it with --debug.
-    _quiet_opencv()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            return args.func(args)
-        except CalibrationError as exc:
-            _fail(str(exc))
-            return 2
-        except KeyboardInterrupt:
-            _fail("interrupted")
-            return 130
-        except Terminated as exc:
-            _fail(f"terminated by signal {exc.signum}")
-            return 128 + exc.signum
-        except Exception as exc:  # one line, not a traceback (unless asked)
-            if args.debug:
-                raise
-            _fail(f"internal error ({type(exc).__name__}: {exc}); run with --debug for the"
-                  " traceback and report it")
-            return 2
-        finally:
-            if args.debug:
-                for w in caught:
-                    print(f"rwhe: warning: {w.category.__name__}: {w.message} ({w.filename}:"
-                          f"{w.lineno})", file=sys.stderr)
-
-
-def _fail(message: str) -> None:
-    print("rwhe: error: " + " ".join(message.split()), file=sys.stderr)
-
-
-def _quiet_opencv() -> None:
-    """OpenCV's own warnings (on stderr, from C++) only for errors; ours say what failed."""
+    given = sys.stdout
+    code = 2
     try:
-        import cv2
+        for stream in (sys.stdout, sys.stderr):  # names the OS gave as bytes print as \xff
+            if hasattr(stream, "reconfigure"):
+                stream.reconfigure(errors="backslashreplace")
+        # A full disk or a closed pipe on stdout is one line naming stdout.
+        sys.stdout = oserrors.Stream(given, "stdout")
+        _check_limits()
+        from .dispatch import run
 
-        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
-    except (ImportError, AttributeError):
+        code = run(argv)
+    except KeyboardInterrupt:
+        code = _fail("interrupted", 130)
+    except CalibrationError as exc:  # raised before the command ran (--help to /dev/full)
+        code = _fail(str(exc), 2, isinstance(exc, oserrors.StreamError))
+    except MemoryError:
+        code = _fail(f"out of memory while starting; {oserrors.memory_fix()}", 2)
+    except ImportError as exc:
+        code = _fail(_import_failure(exc), 2)
+    except OSError as exc:
+        code = _fail(oserrors.describe(exc, action=None), 2)
+    finally:
+        if isinstance(sys.stdout, oserrors.Stream):
+            sys.stdout = given
+        if entry:
+            _late_interrupts()
+    return code
+
+
+def _check_limits() -> None:
+    """Below :data:`~rwhe_graph.model.limits.MIN_ADDRESS_SPACE` or MIN_OPEN_FILES the
+    libraries fail while loading (OpenBLAS exits, OpenCV crashes, rerun's runtime aborts)
+    in ways no handler sees: refuse first."""
+    space = oserrors.limit("AS")
+    if space is not None and space < limits.MIN_ADDRESS_SPACE:
+        raise CalibrationError(
+            f"the address-space limit (ulimit -v) is {space // 1024} KiB; rwhe needs at least"
+            f" {limits.MIN_ADDRESS_SPACE // 1024} KiB to load its libraries: raise it (ulimit"
+            " -v unlimited)")
+    files = oserrors.limit("NOFILE")
+    if files is not None and files < limits.MIN_OPEN_FILES:
+        raise CalibrationError(
+            f"the limit of open files (ulimit -n) is {files}; rwhe needs at least"
+            f" {limits.MIN_OPEN_FILES}: raise it (ulimit -n 4096)")
+
+
+def _import_failure(exc: ImportError) -> str:
+    """A library that could not be loaded: out of address space, or not installed."""
+    name = exc.name or "a library"
+    reason = " ".join(str(exc).split())
+    if "failed to map" in reason or "cannot allocate" in reason.lower():
+        return f"cannot load {name} ({reason}); {oserrors.memory_fix()}"
+    return (f"cannot load {name} ({reason}); reinstall rwhe-graph (pip install --force-reinstall"
+            " rwhe-graph)")
+
+
+def _fail(message: str, code: int, stdout_failed: bool = False) -> int:
+    if stdout_failed:
+        oserrors.silence_stdout()
+    try:
+        print("rwhe: error: " + " ".join(message.split()), file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+    return code
+
+
+def _late_interrupts() -> None:
+    """After the run, while the interpreter exits (its at-exit hooks join worker processes
+    and threads): Ctrl-C ends it at once with the one line and 130, not a traceback of
+    those hooks."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    try:
+        signal.signal(signal.SIGINT, _interrupted_at_exit)
+    except (ValueError, OSError):
         pass
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+def _interrupted_at_exit(signum, frame) -> None:
+    _fail("interrupted", 130)
+    try:
+        sys.stdout.flush()
+    except (OSError, ValueError):
+        pass
+    os._exit(130)
+
+
+__all__ = ["main"]
