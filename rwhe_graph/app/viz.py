@@ -39,6 +39,7 @@ import gtsam
 import numpy as np
 
 from ..diagnostics.metrics import chain_camera_T_world, project
+from ..io import recording_bytes
 from ..io.images import read_encoded
 from ..io.outputs import OutputPlan
 from ..model.frames import mount as mount_named
@@ -272,13 +273,8 @@ class Sink:
 
 def _write(rec, output, default_blueprint, log_fn):
     """Log into the temporary of a planned output (:class:`~.outputs.Output`); its plan
-    publishes it."""
-    try:
-        rec.save(str(output.temporary), default_blueprint=default_blueprint)
-        log_fn()
-        rec.flush()
-    finally:
-        rec.disconnect()
+    publishes it.  rwhe writes the bytes, not rerun's file sink (io/recording_bytes.py)."""
+    recording_bytes.to_output(rec, default_blueprint, log_fn, output)
 
 
 def _emit(rec, target, default_blueprint, log_fn):
@@ -296,8 +292,9 @@ def _emit(rec, target, default_blueprint, log_fn):
         rec.spawn(default_blueprint=default_blueprint)
     elif sink.kind == "connect":
         rec.connect_grpc(sink.url, default_blueprint=default_blueprint)
-    elif sink.kind == "stdout":
-        rec.stdout(default_blueprint=default_blueprint)
+    elif sink.kind == "stdout":  # written by rwhe, as files are
+        recording_bytes.to_stdout(rec, default_blueprint, log_fn)
+        return
     elif sink.kind == "serve":
         rr = _rr()
         url = rec.serve_grpc(default_blueprint=default_blueprint)

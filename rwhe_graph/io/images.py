@@ -2,32 +2,37 @@
 
 ``cv2.imread`` takes a file name (it crashes on a str with surrogate escapes, and would
 open a FIFO); here the bytes come from :func:`.inputs.read_bytes` and
-``cv2.imdecode`` decodes them.  Before that, the header gives the size (PNG, JPEG, BMP,
-PNM) so that no decoder allocates more than :data:`.limits.MAX_IMAGE_PIXELS`, and a
-PNG's chunks (CRCs, IEND) or a JPEG's end marker are checked: a truncated or damaged
-file becomes one clear error instead of libpng's warnings on stderr.  What a decoder
-still prints on stderr is captured and folded into the message when decoding fails.
+``cv2.imdecode`` decodes them.  Before that, the header (:mod:`.image_headers`, every
+format this OpenCV decodes; others are refused) gives the size and what the decoder
+will hold, so that no decoder allocates more than :data:`.limits.MAX_DECODED_BYTES`
+(nor more than :data:`.limits.MAX_IMAGE_PIXELS` pixels), and a PNG's chunks (CRCs,
+IEND) or a JPEG's end marker are checked: a truncated or damaged file becomes one
+clear error instead of libpng's warnings on stderr.  What a decoder still prints on
+stderr is captured and folded into the message when decoding fails.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import struct
 import sys
 import tempfile
 import threading
-import zlib
+
+from ..model import limits
+
+# OpenCV's own bound on the pixels it decodes, read at its first decode: a second line
+# behind the header checks (it counts pixels, not bytes).
+os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(limits.MAX_IMAGE_PIXELS))
 
 import cv2
 import numpy as np
 
 from ..errors import CalibrationError
-from ..model import limits
 from ..model.checks import shown
+from .image_headers import Header, read_header
 from .inputs import read_bytes
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _STDERR_LOCK = threading.Lock()
 
 
@@ -67,87 +72,11 @@ def captured_stderr():
                 box.text = " ".join(tmp.read(2000).decode("utf-8", "replace").split())
 
 
-def header_size(data: bytes, where: str) -> tuple[str, tuple[int, int] | None]:
-    """(format, (width, height) or None) from the file's header; CalibrationError when the
-    header says the file is damaged or truncated."""
-    if data.startswith(PNG_SIGNATURE):
-        return "PNG", _png_size(data, where)
-    if data.startswith(b"\xff\xd8"):
-        return "JPEG", _jpeg_size(data, where)
-    if data.startswith(b"BM") and len(data) >= 26:
-        width, height = struct.unpack_from("<ii", data, 18)
-        return "BMP", (abs(width), abs(height))
-    if len(data) >= 2 and data[:1] == b"P" and data[1:2] in b"123456":
-        return "PNM", _pnm_size(data)
-    if data[:4] in (b"II*\x00", b"MM\x00*"):
-        return "TIFF", None
-    return "unknown", None
-
-
-def _png_size(data: bytes, where: str) -> tuple[int, int]:
-    pos, size, seen = len(PNG_SIGNATURE), None, set()
-    while True:
-        if pos + 12 > len(data):
-            raise CalibrationError(f"{where}: PNG file is truncated (no IEND chunk); the file"
-                                   " is incomplete, copy it again")
-        length, kind = struct.unpack_from(">I4s", data, pos)
-        end = pos + 12 + length
-        if end > len(data):
-            raise CalibrationError(f"{where}: PNG file is truncated inside its"
-                                   f" {kind.decode('latin-1')!r} chunk; copy it again")
-        crc = struct.unpack_from(">I", data, end - 4)[0]
-        if zlib.crc32(data[pos + 4:end - 4]) != crc:
-            raise CalibrationError(f"{where}: PNG file is damaged (bad checksum in its"
-                                   f" {kind.decode('latin-1')!r} chunk)")
-        if size is None:
-            if kind != b"IHDR" or length != 13:
-                raise CalibrationError(f"{where}: PNG file is damaged (no IHDR header)")
-            size = struct.unpack_from(">II", data, pos + 8)
-        seen.add(kind)
-        if kind == b"IEND":
-            break
-        pos = end
-    if b"IDAT" not in seen:
-        raise CalibrationError(f"{where}: PNG file has no image data (IDAT)")
-    return size
-
-
-def _jpeg_size(data: bytes, where: str) -> tuple[int, int] | None:
-    pos, size = 2, None
-    while pos + 4 <= len(data):
-        if data[pos] != 0xFF:
-            break
-        marker = data[pos + 1]
-        if marker == 0xFF:
-            pos += 1
-            continue
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-            pos += 2
-            continue
-        length = struct.unpack_from(">H", data, pos + 2)[0]
-        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE,
-                      0xCF) and pos + 9 <= len(data):
-            height, width = struct.unpack_from(">HH", data, pos + 5)
-            size = (width, height)
-        if marker == 0xDA:  # start of scan: entropy-coded data follows
-            break
-        pos += 2 + length
-    if data.rfind(b"\xff\xd9") <= pos:
-        raise CalibrationError(f"{where}: JPEG file is truncated (no end-of-image marker);"
-                               " copy it again")
-    return size
-
-
-def _pnm_size(data: bytes) -> tuple[int, int] | None:
-    tokens = []
-    for line in data[2:4096].split(b"\n"):
-        tokens += line.split(b"#")[0].split()
-        if len(tokens) >= 2:
-            break
-    try:
-        return int(tokens[0]), int(tokens[1])
-    except (IndexError, ValueError):
-        return None
+def header_size(data: bytes, where: str) -> tuple[str, tuple[int, int]]:
+    """(format, (width, height)) from the file's header (:func:`.image_headers.read_header`:
+    CalibrationError when the header is damaged or the format not one read)."""
+    header = read_header(data, where)
+    return header.format, (header.width, header.height)
 
 
 def check_size(size: tuple[int, int], where: str) -> None:
@@ -161,11 +90,24 @@ def check_size(size: tuple[int, int], where: str) -> None:
                                f" {limits.MAX_IMAGE_SIDE} a side are accepted")
 
 
+def check_header(header: Header, where: str) -> None:
+    """The header's size, and what the decoder would hold, within the limits."""
+    check_size((header.width, header.height), where)
+    if header.decoded_bytes > limits.MAX_DECODED_BYTES:
+        raise CalibrationError(
+            f"{where}: {header.format} image of {header.width}x{header.height} pixels"
+            f" decodes to {header.decoded_bytes / 2**20:.0f} MiB ({header.channels} x"
+            f" {header.sample_bytes} bytes a pixel as the decoder holds it); at most"
+            f" {limits.MAX_DECODED_BYTES / 2**20:.0f} MiB are accepted: save it smaller, as"
+            " 8-bit grey or colour (PNG or JPEG)")
+
+
 def decode_gray(data: bytes, where: str) -> np.ndarray:
-    """(H, W) uint8 grey image from a file's bytes; CalibrationError when it is not one."""
-    fmt, size = header_size(data, where)
-    if size is not None:
-        check_size(size, where)
+    """(H, W) uint8 grey image from a file's bytes; CalibrationError when it is not one,
+    or when its header declares more than the limits (checked before decoding)."""
+    header = read_header(data, where)
+    check_header(header, where)
+    fmt = header.format
     with captured_stderr() as captured:
         try:
             gray = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
@@ -173,10 +115,22 @@ def decode_gray(data: bytes, where: str) -> np.ndarray:
             gray, captured.text = None, str(exc).strip().splitlines()[-1]
     if gray is None:
         said = f": {captured.text}" if captured.text else ""
-        what = "not an image OpenCV can read" if fmt == "unknown" else f"cannot decode the {fmt}"
-        raise CalibrationError(f"{where}: {what}{said}")
+        raise CalibrationError(f"{where}: cannot decode the {fmt}{said}")
     check_size((gray.shape[1], gray.shape[0]), where)
-    return gray
+    return _grey_bytes(gray)
+
+
+def _grey_bytes(image: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 whatever the decoder gave (OpenCV's PFM decoder returns colour,
+    whatever the flag asks)."""
+    if image.ndim == 3:
+        code = cv2.COLOR_BGRA2GRAY if image.shape[2] == 4 else cv2.COLOR_BGR2GRAY
+        image = cv2.cvtColor(image, code) if image.shape[2] in (3, 4) else image[..., 0]
+    if image.dtype == np.uint16:
+        image = (image >> 8).astype(np.uint8)
+    elif image.dtype != np.uint8:
+        image = (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    return np.ascontiguousarray(image)
 
 
 def read_gray(path) -> np.ndarray:
@@ -191,5 +145,6 @@ def read_encoded(path) -> tuple[bytes, str | None]:
     """(bytes, media type) of an image file for a recording, with the checks of
     :func:`read_gray`; the media type is None for formats a viewer may not show."""
     data = read_bytes(path, limits.MAX_IMAGE_BYTES, "image file")
-    fmt, _ = header_size(data, shown(path))
-    return data, MEDIA_TYPES.get(fmt)
+    header = read_header(data, shown(path))
+    check_header(header, shown(path))  # a viewer decodes it: no bomb in a recording
+    return data, MEDIA_TYPES.get(header.format)
