@@ -169,7 +169,8 @@ class Result:
         doc["metrics"] = self.metrics.to_dict()
         if self.covariance is not None:
             doc["covariance"] = self.covariance.to_dict()
-        doc["warnings"] = list(self.warnings)
+        # ground_truth.json's unknown (null) entries were skipped: each with its note
+        doc["warnings"] = list(self.warnings) + list((p.ground_truth or {}).get("_skipped", []))
         doc["outliers"] = self.outliers.to_dict()
         if self.noise is not None:
             doc["noise"] = self.noise.to_dict()

@@ -101,17 +101,14 @@ class Runner:
     def _map_pool(self, fn, jobs, progress):
         # The workers fork inside submit_all; a pool that cannot start them, or loses one,
         # ends the run with one CalibrationError (io/workers.py).
+        # Interrupted, the pool stops its workers (the jobs not done are dropped).
         futures = self.pool.submit_all(fn, [(job,) for job in jobs])
         outcomes: list = [None] * len(jobs)
-        try:
-            for done, future in enumerate(self.pool.completed(futures), 1):
-                exc = future.exception()
-                outcomes[futures[future]] = Failed(error_line(exc)) if exc else future.result()
-                if progress:
-                    progress(done, len(jobs))
-        finally:
-            for f in futures:
-                f.cancel()
+        for done, future in enumerate(self.pool.completed(futures), 1):
+            exc = future.exception()
+            outcomes[futures[future]] = Failed(error_line(exc)) if exc else future.result()
+            if progress:
+                progress(done, len(jobs))
         return outcomes
 
 

@@ -9,6 +9,8 @@ checks, which test the loops with it, and then starts from it.
 
 from __future__ import annotations
 
+import re
+
 import cv2
 import numpy as np
 
@@ -36,7 +38,15 @@ def opencv_robot_world_hand_eye(camera_T_worlds, hand_T_bases,
     t_a = [np.ascontiguousarray(a[:3, 3:4]) for a in A]
     r_b = [np.ascontiguousarray(b[:3, :3]) for b in B]
     t_b = [np.ascontiguousarray(b[:3, 3:4]) for b in B]
-    r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
+    try:
+        r_x, t_x, r_z, t_z = cv2.calibrateRobotWorldHandEye(r_a, t_a, r_b, t_b, method=method)
+    except cv2.error as exc:  # "determinant(R) is null" on board poses that do not change
+        text = str(exc).strip().splitlines()[-1]
+        reason = re.sub(r"^.*error: \(-?\d+:[^)]*\)\s*", "", text).split(" in function")[0]
+        raise CalibrationError(
+            f"the closed form (OpenCV's calibrateRobotWorldHandEye) failed ({reason}): the"
+            " board poses do not change as the robot's do; check that each stop has its own"
+            " image (or camera_T_world) and its own robot pose") from None
     return make_pose(r_x, t_x), make_pose(r_z, t_z)
 
 

@@ -33,6 +33,10 @@ ACCEPTED = ("PNG, JPEG, JPEG 2000, BMP, TIFF, WebP, PNM/PAM/PFM, Radiance HDR, S
             " and GIF")
 
 
+class UnreadFormat(CalibrationError):
+    """The bytes are no image format whose header is read here."""
+
+
 @dataclass(frozen=True)
 class Header:
     """What the decoder will hold: ``width`` x ``height`` pixels of ``channels`` samples
@@ -57,13 +61,12 @@ def read_header(data: bytes, where: str) -> Header:
             return reader(data, where)
     for magic, name in REFUSED:
         if data.startswith(magic):
-            raise CalibrationError(f"{where}: {name} images are not read (their header is"
-                                   f" not checked before decoding); convert it to PNG")
-    if data[4:12] in (b"ftypavif", b"ftypavis", b"ftypheic", b"ftypmif1"):
-        raise CalibrationError(f"{where}: AVIF / HEIF images are not read (their header is not"
+            raise UnreadFormat(f"{where}: {name} images are not read (their header is not"
                                " checked before decoding); convert it to PNG")
-    raise CalibrationError(f"{where}: not an image file rwhe reads (the formats are"
-                           f" {ACCEPTED})")
+    if data[4:12] in (b"ftypavif", b"ftypavis", b"ftypheic", b"ftypmif1"):
+        raise UnreadFormat(f"{where}: AVIF / HEIF images are not read (their header is not"
+                           " checked before decoding); convert it to PNG")
+    raise UnreadFormat(f"{where}: not an image file rwhe reads (the formats are {ACCEPTED})")
 
 
 def _damaged(where: str, what: str) -> CalibrationError:
@@ -362,4 +365,4 @@ _READERS = (
     (lambda d: d[:6] in (b"GIF87a", b"GIF89a"), _gif),
 )
 
-__all__ = ["ACCEPTED", "Header", "read_header"]
+__all__ = ["ACCEPTED", "Header", "UnreadFormat", "read_header"]

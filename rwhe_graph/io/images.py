@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..model.checks import shown
-from .image_headers import Header, read_header
+from .image_headers import Header, UnreadFormat, read_header
 from .inputs import read_bytes
 
 _STDERR_LOCK = threading.Lock()
@@ -145,6 +145,12 @@ def read_encoded(path) -> tuple[bytes, str | None]:
     """(bytes, media type) of an image file for a recording, with the checks of
     :func:`read_gray`; the media type is None for formats a viewer may not show."""
     data = read_bytes(path, limits.MAX_IMAGE_BYTES, "image file")
-    header = read_header(data, shown(path))
-    check_header(header, shown(path))  # a viewer decodes it: no bomb in a recording
+    try:
+        header = read_header(data, shown(path))  # a damaged header is an error here too
+    except UnreadFormat:
+        return data, None
+    try:
+        check_header(header, shown(path))
+    except CalibrationError:  # a viewer would decode it: no bomb goes into a recording
+        return data, None
     return data, MEDIA_TYPES.get(header.format)

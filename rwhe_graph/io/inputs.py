@@ -110,8 +110,14 @@ def read_bytes(path, limit: int, what: str = "file") -> bytes:
 
 
 def read_text(path, limit: int = limits.MAX_TEXT_BYTES, what: str = "text file") -> str:
-    """A UTF-8 text file (a byte-order mark is allowed), bounded."""
+    """A UTF-8 text file (a byte-order mark is allowed) without NUL bytes, bounded."""
     data = read_bytes(path, limit, what)
+    nul = data.find(b"\x00")
+    if nul >= 0:  # a text format holds none; one read as text ends a line or a number
+        line = data.count(b"\n", 0, nul) + 1
+        raise CalibrationError(f"{shown(path)}: a NUL byte at offset {nul}, line {line}; a"
+                               " text file holds none: the file is damaged (or not text),"
+                               " copy it again")
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -215,15 +215,18 @@ class OutputPlan:
         for out in self.outputs:
             self._check_not_input(out.flag, out.path)
 
-    def folder(self, flag: str, path, create: bool = False) -> Path:
-        """An output folder (``--output-dir``): it must be a folder; a missing one is made
-        when ``create`` (and removed again if the run fails), or refused."""
+    def folder(self, flag: str, path, create: bool = False, dataset_ok: bool = False) -> Path:
+        """An output folder (``--output-dir``): it must be a folder, and hold no dataset
+        (unless ``dataset_ok``: ``convert --force`` over a converted set); a missing one is
+        made when ``create`` (and removed again if the run fails), or refused."""
         path = _absolute(path)
         if os.path.lexists(path):
             if not path.is_dir():
                 what = file_kind(os.stat(path).st_mode) if path.exists() else \
                     "a broken symbolic link"
                 raise CalibrationError(f"{flag} {shown(path)}: is {what}, not a folder")
+            if not dataset_ok:
+                _refuse_dataset(flag, path)
             return path.resolve()
         if not create:
             raise CalibrationError(f"{flag} {shown(path)}: folder does not exist; create it"
@@ -423,6 +426,18 @@ class OutputPlan:
         except OSError as exc:
             raise CalibrationError("cannot publish the outputs: " + oserrors.describe(exc)
                                    ) from None
+
+
+def _refuse_dataset(flag: str, folder: Path) -> None:
+    """A folder that holds a dataset is no output folder: outputs there would change it
+    (calibrate-many once wrote its summaries into one of its own datasets, and left that
+    dataset out)."""
+    from .readers import layout_of  # the readers write through this module
+
+    layout = layout_of(folder)
+    if layout is not None:
+        raise CalibrationError(f"{flag} {shown(folder)}: holds a dataset (the {layout} layout);"
+                               " writing there would change it: write the outputs elsewhere")
 
 
 def _absolute(path) -> Path:

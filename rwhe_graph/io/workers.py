@@ -73,7 +73,6 @@ class Pool:
     def __init__(self, workers: int, context, what: str, initializer=None, initargs=()):
         self.workers, self.what = workers, what
         self._processes: list = []
-        self._futures: list = []
         try:  # its queues and locks take file descriptors too
             self._executor = ProcessPoolExecutor(workers, mp_context=context,
                                                  initializer=_worker_start,
@@ -94,7 +93,6 @@ class Pool:
         except BrokenProcessPool:
             raise self._lost() from None
         finally:
-            self._futures += futures
             self._processes = list((getattr(self._executor, "_processes", None) or {}).values())
         return futures
 
@@ -132,8 +130,8 @@ class Pool:
         """Normally, wait for the workers to finish; after an error (or Ctrl-C), stop them
         first: what is not done is not wanted."""
         if exc_type is not None:
-            for future in self._futures:  # those not started yet; then the running ones
-                future.cancel()
+            # Not cancelled one by one: the executor then fails its pending futures as
+            # broken, and setting a cancelled one raised in its thread (a traceback).
             self.stop()
         self._executor.shutdown(wait=True, cancel_futures=True)
 

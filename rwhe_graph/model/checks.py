@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import os
+import unicodedata
 from pathlib import Path
 
 import numpy as np
@@ -47,12 +48,16 @@ class Where:
 
 def shown(value) -> str:
     """A path or a name as printable text: bytes the file system gave that are not UTF-8
-    appear as ``\\xff`` escapes instead of breaking the output."""
+    appear as ``\\xff`` escapes instead of breaking the output, and a lone surrogate
+    (from a ``\\ud800`` escape in a document) as its escape."""
     if isinstance(value, bytes):
         raw = value
     else:
-        raw = os.fsencode(str(value)) if isinstance(value, (str, os.PathLike)) else \
-            str(value).encode("utf-8", "surrogateescape")
+        text = os.fspath(value) if isinstance(value, os.PathLike) else str(value)
+        try:
+            raw = text.encode("utf-8", "surrogateescape")
+        except UnicodeEncodeError:  # a surrogate no file name holds
+            raw = text.encode("utf-8", "backslashreplace")
     text = raw.decode("utf-8", "backslashreplace")
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
@@ -110,17 +115,74 @@ def items(value, where, max_len: int, min_len: int = 0, what: str = "entries") -
 
 
 def text(value, where, max_len: int = limits.MAX_NAME_LENGTH, name_like: bool = False) -> str:
-    """A non-empty printable string; ``name_like``: no ``/`` either (a name becomes a
-    key, a column and a recording's entity path)."""
+    """A non-empty printable string; ``name_like``: a name (a camera's: it becomes a key,
+    a column, a recording's entity path and a folder), returned in Unicode's NFC form so
+    that two spellings of one name (é as one code point or as e and an accent) are one
+    name, and a single path part: no ``/``, not ``.`` or ``..``."""
     if not isinstance(value, str):
         fail(where, f"expected a string, got {kind(value)}")
     if not value or len(value) > max_len:
         fail(where, f"expected 1..{max_len} characters, got {len(value)}")
     if not value.isprintable():
         fail(where, f"{shown(value)!r} has control or invalid characters; use printable text")
-    if name_like and "/" in value:
-        fail(where, f"{value!r} has a /; a name cannot contain one")
+    if name_like:
+        value = unicodedata.normalize("NFC", value)
+        if "/" in value:
+            fail(where, f"{value!r} has a /; a name cannot contain one")
+        if value in (".", ".."):
+            fail(where, f"{value!r} is not a name (it becomes a folder: {value!r} would"
+                 " write outside the dataset); give the camera a name")
     return value
+
+
+def name(value) -> str:
+    """A name as :func:`text` compares it (NFC), for keys that refer to a name."""
+    return unicodedata.normalize("NFC", value) if isinstance(value, str) else value
+
+
+#: Millimetres per length unit: the units a dataset, a pose file or a robot model may be
+#: in.  One list (the readers, the data model and the robot models use it): a unit in
+#: free text ("furlongs") is refused, not taken as a label.
+MM_PER = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
+
+
+def length_unit(value, where) -> str:
+    """One of :data:`MM_PER`'s units."""
+    if not isinstance(value, str) or value not in MM_PER:
+        given = repr(shown(value)) if isinstance(value, str) else kind(value)
+        fail(where, f"unknown length unit {given}; use one of {', '.join(MM_PER)}")
+    return value
+
+
+def document_text(doc, where) -> None:
+    """Every string of a parsed document (keys too) valid text: no NUL character and no
+    lone surrogate (``"\\ud800"`` parses as one; it breaks every encoder later).  The
+    surrogates U+DC80..U+DCFF pass: they stand for the bytes of a file name that is not
+    UTF-8 (as Python gives it, and as native.write writes it)."""
+    stack = [(doc, ())]
+    while stack:
+        node, path = stack.pop()
+        if isinstance(node, dict):
+            for key, child in node.items():
+                _valid_text(key, where, path, "key")
+                stack.append((child, (*path, key)))
+        elif isinstance(node, list):
+            stack.extend((child, (*path, k)) for k, child in enumerate(node))
+        else:
+            _valid_text(node, where, path, "value")
+
+
+def _valid_text(value, where, path, what) -> None:
+    if not isinstance(value, str):
+        return
+    here = Where(where.file, (*where.keys, *path)) if isinstance(where, Where) else \
+        Where(where, path)
+    if "\x00" in value:
+        fail(here, f"a {what} with a NUL character ({shown(value[:40])!r}); remove it")
+    for c in value:
+        if "\ud800" <= c <= "\udfff" and not "\udc80" <= c <= "\udcff":
+            fail(here, f"a {what} with a lone surrogate ({shown(value[:40])!r}), which is not"
+                 " text: write the character itself (UTF-8), or a pair of surrogates")
 
 
 def real(value, where, lo: float = -math.inf, hi: float = math.inf, *, open_lo: bool = False,
@@ -161,6 +223,9 @@ def array(value, where, shape: tuple, what: str, bound: float = math.inf) -> np.
     else:
         if not isinstance(value, (list, tuple)):
             fail(where, f"expected {what}, got {kind(value)}")
+        if _has_boolean(value):  # np.asarray([True, 0.5]) is [1.0, 0.5]
+            fail(where, f"expected {what}: every entry a number (got a boolean, true or"
+                 " false)")
         try:
             arr = np.asarray(value)
         except (ValueError, TypeError, OverflowError):
@@ -177,6 +242,17 @@ def array(value, where, shape: tuple, what: str, bound: float = math.inf) -> np.
         fail(where, f"{what} has an entry of {np.abs(arr).max():.3g}; entries must be at most"
              f" {bound:g} in size")
     return arr
+
+
+def _has_boolean(value) -> bool:
+    stack = [value]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, (bool, np.bool_)):
+            return True
+        if isinstance(node, (list, tuple)):
+            stack.extend(node)
+    return False
 
 
 def _entry_kind(arr: np.ndarray) -> str:

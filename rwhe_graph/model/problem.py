@@ -147,6 +147,7 @@ class Problem:
             object.__setattr__(self, "mount", mount_named(self.mount))
         except CalibrationError as exc:
             raise CalibrationError(f"{where}: {exc}") from None
+        checks.length_unit(self.units, f"{where}: units")
         if not isinstance(self.board, Target):
             raise CalibrationError(f"{where}: board must be a calibration target, got"
                                    f" {type(self.board).__name__}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -162,6 +163,7 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
                         if cam.name in seen and seen[cam.name].corners is not None]
         with_pose = [i for i, seen in enumerate(observations)
                      if cam.name in seen and seen[cam.name].camera_T_world is not None]
+        _distinct_views(problem, cam.name, observations, with_corners)
         if not with_corners and not with_pose:
             raise CalibrationError(
                 f"{problem.source}: camera {cam.name}: the {target.describe()} was found in none"
@@ -223,6 +225,28 @@ def detect(problem: Problem, distortion: str = "k1k2p1p2", progress=None,
     stops = [Stop(s.hand_T_base, seen) for s, seen in zip(problem.stops, observations)]
     return problem.replace(cameras=cameras, stops=stops), DetectionReport(reports, t_detect,
                                                                           t_intr)
+
+
+def _distinct_views(problem, camera: str, observations, stops: list[int]) -> None:
+    """CalibrationError when a camera's detections are the same at every stop but at
+    most two: copies of one image (OpenCV's closed form then ended in "determinant(R) is
+    null"), or a camera that did not move relative to the board."""
+    if len(stops) < MIN_STOPS:
+        return
+    seen: dict[bytes, list[int]] = {}
+    for i in stops:
+        obs = observations[i][camera]
+        key = np.round(obs.corners, 3).tobytes() + np.asarray(obs.point_ids).tobytes()
+        seen.setdefault(key, []).append(i)
+    if len(seen) >= MIN_STOPS:
+        return
+    same = max(seen.values(), key=len)
+    names = ", ".join(Path(observations[i][camera].image).name for i in same[:4])
+    raise CalibrationError(
+        f"{problem.source}: camera {camera}: the board is at the same pixels in {len(same)} of"
+        f" its {len(stops)} images ({names}{', ...' if len(same) > 4 else ''}); they are copies"
+        f" of one image, or the camera did not move relative to the board: give each stop its"
+        f" own image (at least {MIN_STOPS} different views are needed)")
 
 
 def _view(obs, points):

@@ -207,13 +207,15 @@ def test_scheduler_unreachable_is_one_clear_line(tmp_path, fleet, address, messa
 
 def test_an_interrupted_process_pool_drops_the_jobs_not_started():
     """A Ctrl-C inside the runner (as the one deferred while the workers fork is raised
-    right after submit): the pool is shut down with the queued jobs cancelled, not run to
-    the end."""
+    right after submit): the pool stops its workers and the queued jobs are dropped, not
+    run to the end."""
     import time
 
+    start = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         with runner(workers=2, backend="processes") as run:
             futures = list(run.pool.submit_all(time.sleep, [(0.3,)] * 20))
             raise KeyboardInterrupt
     assert all(f.done() for f in futures)
-    assert sum(f.cancelled() for f in futures) >= 10
+    ran = sum(not f.cancelled() and f.exception() is None for f in futures)
+    assert ran < 10 and time.perf_counter() - start < 2.5, ran

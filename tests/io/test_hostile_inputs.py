@@ -185,13 +185,14 @@ def test_ground_truth_is_checked_when_loaded_not_after_the_solve(poses, truth, n
     error_line(*cli("calibrate", poses)[::2], needle)
 
 
-def test_ground_truth_null_for_eye_to_hand_fails_before_detection(poses):
-    """hand_T_board: null gave an IndexError after minutes of detection."""
+def test_ground_truth_null_for_eye_to_hand_is_skipped_with_a_note(poses):
+    """hand_T_board: null gave an IndexError after minutes of detection; then it refused
+    the whole calibration (issue 20): an unknown entry is left out, with a note."""
     _edit_json(poses / "dataset.json", lambda d: d.update(mount="eye-to-hand"))
     (poses / "ground_truth.json").write_text(json.dumps(
         {"hand_T_board": None, "camera_T_base": [np.eye(4).tolist()]}))
-    with pytest.raises(CalibrationError, match="hand_T_board"):
-        load_dataset(poses)
+    truth = load_dataset(poses).ground_truth
+    assert "hand_T_board" not in truth and "hand_T_board is null" in truth["_skipped"][0]
 
 
 def test_huge_translations_are_refused_as_a_scale_problem(poses):

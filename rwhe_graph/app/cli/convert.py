@@ -51,7 +51,7 @@ def run(args) -> int:
                                " layout there would change the dataset: write it elsewhere")
     with OutputPlan(files, dirs) as plan:
         if in_place:
-            plan.folder("OUT", out)
+            plan.folder("OUT", out, dataset_ok=True)  # --force: over an earlier conversion
             for path in (out, out / native.FILE, out / "images", out / "internal_images"):
                 plan.refuse_input("OUT", path)
             target = out

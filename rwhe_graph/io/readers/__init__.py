@@ -69,6 +69,15 @@ def load_dataset(path: str | os.PathLike, *, allow_outside: bool = False,
         f" {csv_poses.FILE} or a ROS bag")
 
 
+def layout_of(folder: str | os.PathLike) -> str | None:
+    """The name of the layout ``folder`` holds (the first reader that recognises it), or
+    None: what an output plan asks before it writes into a folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    return next((reader.NAME for reader in READERS if reader.recognises(folder)), None)
+
+
 def input_paths(folder: str | os.PathLike, problem: Problem | None = None):
     """(files, folders) a run must never write onto or into: every layout's own files in
     the dataset folder (``FILES``, present or not, so that no output turns the folder
@@ -95,5 +104,5 @@ def input_paths(folder: str | os.PathLike, problem: Problem | None = None):
     return files, dirs
 
 
-__all__ = ["READERS", "input_paths", "load_dataset", "csv_poses", "easy_handeye", "native",
-           "paper", "rosbag", "rwhe_calib", "visp"]
+__all__ = ["READERS", "input_paths", "layout_of", "load_dataset", "csv_poses", "easy_handeye",
+           "native", "paper", "rosbag", "rwhe_calib", "visp"]

@@ -8,11 +8,7 @@ Every file a reader opens goes through :func:`layout_file` / :func:`read_text` /
 ``--allow-outside``, a regular file checked before it is opened, a size bound, UTF-8
 with an error that names the line), and every number and structure through
 :mod:`..checks` (finite, in range per :mod:`..limits`, types named with the key or
-line).  YAML is read with PyYAML's safe loader, bounded in size, nesting and values,
-an alias counting as the values it stands for: a "billion laughs" document is
-refused at the alias that crosses the bound instead of being expanded, while an
-anchor and its aliases for one object written twice (what PyYAML's dumper writes)
-are read.
+line).  YAML is read safely, bounded and strictly by :mod:`.yaml_doc`.
 """
 
 from __future__ import annotations
@@ -24,7 +20,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
 from ...errors import CalibrationError
 from ...model import checks, limits
@@ -35,11 +30,12 @@ from ...model.targets import Target, target_from_dict
 from .. import inputs
 from ..writers import write_json_atomic
 from .validate import decimal, load_json, spells_number, text_number
+from .yaml_doc import parse_yaml, yaml_number  # noqa: F401 (the readers take them from here)
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
 SETTINGS_FILE = "rwhe.json"
-#: Length units a reader converts from, to millimetres.
-MM_PER = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
+#: Length units a reader converts from, to millimetres (the one list, model/checks.py's).
+MM_PER = checks.MM_PER
 
 _DIGITS = re.compile(r"(\d+)")
 
@@ -88,101 +84,6 @@ def lines_of(root: Path, path: Path, what: str = "text file") -> list[str]:
                                f" lines; at most {limits.MAX_STOPS} poses (one a line) are"
                                " accepted")
     return lines
-
-
-class _Refused(Exception):
-    def __init__(self, mark, message: str):
-        super().__init__(message)
-        self.mark = mark
-
-
-def _loader():
-    """PyYAML's safe loader, on libyaml when PyYAML has it (a 16 MiB document composed
-    by the pure-Python one takes minutes)."""
-    return getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-def _check_events(text: str) -> None:
-    """Bounds checked on the parser's events, before any node is composed: at most
-    MAX_YAML_NODES values and MAX_YAML_DEPTH levels *as expanded*, an alias counting as
-    the node it stands for (so that a "billion laughs" document of nested aliases is
-    refused at the alias that crosses the bound, after a few hundred events, instead of
-    being expanded by whoever walks the result); an alias to a node that contains it
-    (a recursive structure) is refused too.  This pass over libyaml's events costs
-    about a second at the bound."""
-    values, depth = 0, 0
-    open_nodes = []   # (anchor, values before it, deepest level inside it so far)
-    sizes = {}        # anchor -> (values, levels) of its node once complete
-    loader = _loader()(text)
-    try:
-        while loader.check_event():
-            event = loader.get_event()
-            if isinstance(event, (yaml.StreamStartEvent, yaml.StreamEndEvent,
-                                  yaml.DocumentStartEvent, yaml.DocumentEndEvent)):
-                continue
-            if isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
-                anchor, before, deepest = open_nodes.pop()
-                if anchor is not None:
-                    sizes[anchor] = (values - before, deepest - depth + 1)
-                depth -= 1
-                if open_nodes:
-                    a, b, d = open_nodes[-1]
-                    open_nodes[-1] = (a, b, max(d, deepest))
-                continue
-            if isinstance(event, yaml.AliasEvent):
-                if event.anchor not in sizes:
-                    if any(a == event.anchor for a, _, _ in open_nodes):
-                        raise _Refused(event.start_mark, f"the alias *{event.anchor} stands"
-                                       " for a node that contains it (a recursive structure)")
-                    continue  # an undefined alias: the composer says so
-                count, levels = sizes[event.anchor]
-            else:
-                count, levels = 1, 1
-            values += count
-            reach = depth + levels
-            if open_nodes:
-                a, b, d = open_nodes[-1]
-                open_nodes[-1] = (a, b, max(d, reach))
-            if values > limits.MAX_YAML_NODES:
-                raise _Refused(event.start_mark, f"more than {limits.MAX_YAML_NODES} values"
-                               " (aliases expanded); a document of aliases that stand for"
-                               " billions of values is refused")
-            if reach > limits.MAX_YAML_DEPTH:
-                raise _Refused(event.start_mark,
-                               f"nested more than {limits.MAX_YAML_DEPTH} levels deep")
-            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
-                depth += 1
-                open_nodes.append((event.anchor, values - 1, depth))
-            elif isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
-                sizes[event.anchor] = (1, 1)
-    finally:
-        loader.dispose()
-
-
-def parse_yaml(text: str, where: str):
-    """A YAML document (one) from text, with the bounds of :func:`_check_events`."""
-    loader = None
-    try:
-        _check_events(text)
-        loader = _loader()(text)  # its reader refuses control characters
-        return loader.get_single_data()
-    except _Refused as exc:
-        line = f" at line {exc.mark.line + 1}" if exc.mark is not None else ""
-        raise CalibrationError(f"{where}: refused{line}: {exc}") from None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        at = f" at line {mark.line + 1} column {mark.column + 1}" if mark is not None else ""
-        raise CalibrationError(one_line(f"{where}: invalid YAML{at}:"
-                                        f" {exc.problem or exc.context}")) from None
-    except yaml.YAMLError as exc:
-        raise CalibrationError(one_line(f"{where}: invalid YAML ({exc})")) from None
-    except (ValueError, TypeError, OverflowError, RecursionError) as exc:
-        # int('9' * 5000), a date like 2001-13-45, an unhashable key
-        raise CalibrationError(one_line(f"{where}: a value YAML cannot read"
-                                        f" ({type(exc).__name__}: {exc})")) from None
-    finally:
-        if loader is not None:
-            loader.dispose()
 
 
 def load_yaml(root: Path, path: Path, limit: int = limits.MAX_YAML_BYTES):
@@ -239,18 +140,6 @@ def matching(folder: Path, patterns) -> list[Path]:
 
 
 # -- numbers and poses ---------------------------------------------------------------
-
-def yaml_number(value, where, what: str = "a number") -> float:
-    """A number of a YAML file.  PyYAML reads YAML 1.1, where ``1e-05`` (what a C++
-    stream writes, ViSP's files among them) is a string: such a string is read as the
-    number it spells (:func:`text_number`); anything else goes to :func:`checks.real`."""
-    if isinstance(value, str):
-        token = value.strip()
-        if not spells_number(token):
-            checks.fail(where, f"expected {what}, got {checks.kind(value)}")
-        return text_number(token, where, what)
-    return checks.real(value, where, what=what)
-
 
 def line_numbers(line: str, where, split=None) -> list[float] | None:
     """The numbers of one text line (None when a field is not a number); a line longer
@@ -326,10 +215,7 @@ def scaled(pose: np.ndarray, factor: float) -> np.ndarray:
 
 def unit_factor(unit, where) -> float:
     """Millimetres per ``unit`` (one of MM_PER)."""
-    if not isinstance(unit, str) or unit not in MM_PER:
-        checks.fail(where, f"unknown length unit {checks.kind(unit)}; use one of"
-                    f" {', '.join(MM_PER)}")
-    return MM_PER[unit]
+    return MM_PER[checks.length_unit(unit, where)]
 
 
 # -- rwhe.json and the settings a layout does not hold -------------------------------

@@ -33,6 +33,10 @@ def recognises(folder: Path) -> bool:
 
 
 def _hand_T_base(stop: dict, where) -> np.ndarray:
+    if "hand_T_base" in stop and "base_T_hand" in stop:  # both: they must say one pose
+        return validate.one_pose(checks.rigid(stop["hand_T_base"], where / "hand_T_base"),
+                                 invert(checks.rigid(stop["base_T_hand"], where / "base_T_hand")),
+                                 where, ("hand_T_base", "base_T_hand"))
     if "hand_T_base" in stop:
         return checks.rigid(stop["hand_T_base"], where / "hand_T_base")
     if "base_T_hand" in stop:
@@ -87,7 +91,7 @@ def read(folder: Path) -> Problem:
                              enumerate(checks.items(paths, here / cam, limits.MAX_IMAGES, 0,
                                                     "image files"))]
     mount = checks.text(doc.get("mount", "eye-in-hand"), where / "mount")
-    units = checks.text(doc.get("units", "mm"), where / "units", max_len=32)
+    units = checks.length_unit(doc.get("units", "mm"), where / "units")
     return Problem(board=board, cameras=[Camera(**c) for c in cameras], stops=stops,
                    mount=mount, units=units, source=str(where), internal_images=internal,
                    ground_truth=ground_truth.read(folder))

@@ -29,18 +29,51 @@ from .. import inputs
 
 
 def load_json(path: Path, limit: int = limits.MAX_JSON_BYTES):
-    """A JSON document: a regular UTF-8 file of at most ``limit`` bytes, nested at most
-    MAX_JSON_DEPTH levels."""
-    text = inputs.read_text(path, limit)
+    """A JSON document: a regular UTF-8 file of at most ``limit`` bytes, parsed by
+    :func:`parse_json`."""
+    return parse_json(inputs.read_text(path, limit), path)
+
+
+class _Repeated(Exception):
+    def __init__(self, key):
+        super().__init__(key)
+        self.key = key
+
+
+def _unique(pairs) -> dict:
+    """json's object_pairs_hook: an object in which a key repeats is refused (json.loads
+    keeps the last silently: two different hand_T_base in one stop read as the second)."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise _Repeated(key)
+        out[key] = value
+    return out
+
+
+def parse_json(text: str, path) -> object:
+    """A JSON document: no key twice in one object, nested at most MAX_JSON_DEPTH levels,
+    every string valid text (no NUL, no lone surrogate: :func:`checks.document_text`)."""
+    where = shown(path)
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, object_pairs_hook=_unique)
+    except _Repeated as exc:
+        lines = [text.count("\n", 0, m.start()) + 1 for m in
+                 re.finditer(re.escape(json.dumps(exc.key)) + r"\s*:", text)]
+        # Where the key is in the text only twice, those are the two.
+        at = "" if len(lines) != 2 else f" (line {lines[0]})" if lines[0] == lines[1] else \
+            f" (lines {lines[0]} and {lines[1]})"
+        raise CalibrationError(f"{where}: the key {shown(exc.key)!r} appears twice in one"
+                               f" object{at}; keep one (a reader would take the last"
+                               " without a word)") from None
     except json.JSONDecodeError as exc:
-        raise CalibrationError(f"{shown(path)}: invalid JSON at line {exc.lineno} column"
+        raise CalibrationError(f"{where}: invalid JSON at line {exc.lineno} column"
                                f" {exc.colno}: {exc.msg}") from None
     except RecursionError:
-        raise CalibrationError(f"{shown(path)}: nested more than {limits.MAX_JSON_DEPTH}"
+        raise CalibrationError(f"{where}: nested more than {limits.MAX_JSON_DEPTH}"
                                " levels deep; a dataset needs at most 6") from None
-    checks.depth(doc, shown(path))
+    checks.depth(doc, where)
+    checks.document_text(doc, Where(path))
     return doc
 
 
@@ -120,14 +153,41 @@ def camera_entries(value, where) -> list[dict]:
 
 
 def per_camera(value, where, cameras: set[str]) -> dict:
-    """A stop's ``{camera name: value}`` object (``images``, ``corners``...); null values
-    are dropped, unknown cameras refused."""
+    """A stop's ``{camera name: value}`` object (``images``, ``corners``...), keyed by the
+    cameras' names (compared in NFC, as :func:`checks.text` gives them: ``caméra`` typed
+    as e and an accent is that camera); null values are dropped, unknown cameras and a
+    camera named twice refused."""
     checks.obj(value, where)
-    for name in value:
+    out = {}
+    for key, entry in value.items():
+        name = checks.name(key)
         if name not in cameras:
-            checks.fail(where / name, f"unknown camera {name!r}; the cameras are"
+            checks.fail(where / key, f"unknown camera {shown(key)!r}; the cameras are"
                         f" {sorted(cameras)}")
-    return {k: v for k, v in value.items() if v is not None}
+        if name in out:
+            checks.fail(where / key, f"camera {name!r} is named twice (in two Unicode"
+                        " spellings); keep one")
+        out[name] = entry
+    return {k: v for k, v in out.items() if v is not None}
+
+
+#: Largest disagreement of two entries that give one pose: rotation (degrees) and
+#: translation (dataset units, relative to the translation's size).
+POSE_AGREEMENT_DEG = 1e-3
+POSE_AGREEMENT_RELATIVE = 1e-6
+
+
+def one_pose(first: np.ndarray, second: np.ndarray, where, names: tuple[str, str]):
+    """``first``, when ``second`` (another entry for the same pose, converted to its
+    direction) says the same; CalibrationError naming both entries when they contradict."""
+    rotation = first[:3, :3].T @ second[:3, :3]
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1) / 2, -1.0, 1.0))))
+    shift = float(np.linalg.norm(first[:3, 3] - second[:3, 3]))
+    scale = max(1.0, float(np.linalg.norm(first[:3, 3])))
+    if angle > POSE_AGREEMENT_DEG or shift > POSE_AGREEMENT_RELATIVE * scale:
+        checks.fail(where, f"{names[0]} and {names[1]} give different robot poses ({angle:.3g}"
+                    f" deg and {shift:.3g} apart, {names[1]} inverted); give one of them")
+    return first
 
 
 def corners(value, where, n_points: int) -> np.ndarray:
@@ -152,12 +212,32 @@ GROUND_TRUTH_POSES = ("world_T_base", "hand_T_board")
 GROUND_TRUTH_PER_CAMERA = ("camera_T_hand", "camera_T_base")
 
 
+#: Where ground_truth.json's notes go: what was skipped, one line each (shown with the
+#: result's warnings).
+SKIPPED = "_skipped"
+
+
 def ground_truth_document(doc, path: Path) -> dict:
     """``ground_truth.json``: the known keys checked (poses rigid, intrinsics valid); other
-    keys (the simulator's settings) are kept as they are.  Counts against the dataset's
-    cameras and stops are checked by the Problem."""
+    keys (the simulator's settings) are kept as they are.  A known key that is null, or a
+    list of them with a null entry, is unknown: it is left out, with a note under
+    :data:`SKIPPED`, and the comparisons that need it are skipped (a real four-camera
+    set ships ``"hand_T_board": null``).  Counts against the dataset's cameras and stops
+    are checked by the Problem."""
     where = Where(path)
     checks.obj(doc, where)
+    doc = dict(doc)
+    notes = []
+    for key in (*GROUND_TRUTH_POSES, *GROUND_TRUTH_PER_CAMERA, "hand_T_base", "intrinsics"):
+        value = doc.get(key, ())
+        unknown = value is None or (isinstance(value, list) and any(v is None for v in value))
+        if unknown:
+            doc.pop(key)
+            at = "" if value is None else f"[{[v is None for v in value].index(True)}]"
+            notes.append(f"{shown(path)}: {key}{at} is null (unknown): the comparisons with"
+                         f" ground truth that need {key} are skipped")
+    if notes:
+        doc[SKIPPED] = notes
     for key in GROUND_TRUTH_POSES:
         if key in doc:
             checks.rigid(doc[key], where / key)

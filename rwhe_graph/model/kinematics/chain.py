@@ -19,8 +19,9 @@ from factors.lie import invert, skew
 from ...errors import CalibrationError
 from .. import checks
 
-#: Millimetres per length unit, for the units a robot model or a dataset may be given in.
-MM_PER = {"m": 1000.0, "cm": 10.0, "mm": 1.0, "in": 25.4}
+#: Millimetres per length unit, for the units a robot model or a dataset may be given in
+#: (the one list, model/checks.py's).
+MM_PER = checks.MM_PER
 CONVENTIONS = ("standard", "modified")
 JOINT_TYPES = ("revolute", "prismatic")
 #: URDF joint types a calibration chain can hold (``continuous`` is a revolute joint).
