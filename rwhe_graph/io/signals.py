@@ -61,3 +61,33 @@ def raise_signal(signum: int) -> None:
     if signum == signal.SIGINT:
         raise KeyboardInterrupt
     raise Terminated(signum)
+
+
+#: SIGINTs that arrived while :func:`note_interrupts`'s handler was in place.
+INTERRUPTS: list[int] = []
+
+
+def note_interrupts() -> None:
+    """Ctrl-C raises KeyboardInterrupt as it always does, and is noted: a library whose
+    C initialisation is interrupted reports an ImportError (or a SystemError) instead,
+    which :func:`interrupted` then tells apart (the CLI installs it at its start)."""
+    def on_interrupt(signum, frame):
+        INTERRUPTS.append(signum)
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGINT, on_interrupt)
+    except (ValueError, OSError):  # not the main thread
+        pass
+
+
+def interrupted(exc: BaseException | None = None) -> bool:
+    """Whether a Ctrl-C arrived, or ``exc`` came of one (a KeyboardInterrupt among its
+    causes)."""
+    for _ in range(16):
+        if exc is None:
+            break
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return bool(INTERRUPTS)

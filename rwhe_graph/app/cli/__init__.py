@@ -16,7 +16,7 @@ import signal
 import sys
 
 from ...errors import CalibrationError
-from ...io import oserrors
+from ...io import oserrors, signals
 from ...model import limits
 
 
@@ -27,6 +27,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     given = sys.stdout
     code = 2
+    if entry:
+        signals.note_interrupts()
     try:
         for stream in (sys.stdout, sys.stderr):  # names the OS gave as bytes print as \xff
             if hasattr(stream, "reconfigure"):
@@ -41,18 +43,29 @@ def main(argv: list[str] | None = None) -> int:
         code = _fail("interrupted", 130)
     except CalibrationError as exc:  # raised before the command ran (--help to /dev/full)
         code = _fail(str(exc), 2, isinstance(exc, oserrors.StreamError))
-    except MemoryError:
-        code = _fail(f"out of memory while starting; {oserrors.memory_fix()}", 2)
-    except ImportError as exc:
-        code = _fail(_import_failure(exc), 2)
-    except OSError as exc:
-        code = _fail(oserrors.describe(exc, action=None), 2)
+    except Exception as exc:  # before the command ran: loading the libraries, the parser
+        if signals.interrupted(exc):  # Ctrl-C inside a library's C initialisation
+            code = _fail("interrupted", 130)
+        elif isinstance(exc, MemoryError):
+            code = _fail(f"out of memory while starting; {oserrors.memory_fix()}", 2)
+        elif isinstance(exc, ImportError):
+            code = _fail(_import_failure(exc), 2)
+        elif isinstance(exc, OSError):
+            code = _fail(oserrors.describe(exc, action=None), 2)
+        else:
+            code = _fail(f"internal error while starting ({type(exc).__name__}: {exc}); report"
+                         " it", 2)
     finally:
         if isinstance(sys.stdout, oserrors.Stream):
             sys.stdout = given
         if entry:
             _late_interrupts()
+        # CPython notes a KeyboardInterrupt that passed through exec() of a string
+        # (dataclasses and namedtuples build their methods so) and, caught or not, ends
+        # the process by SIGINT instead of our exit status; evaluating a string resets it.
+        exec("None")
     return code
+
 
 
 def _check_limits() -> None:

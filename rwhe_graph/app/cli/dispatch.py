@@ -22,7 +22,7 @@ import sys
 import warnings
 
 from ...errors import CalibrationError
-from ...io import oserrors
+from ...io import oserrors, signals
 from ...io.signals import Terminated
 from . import (
     calibrate,
@@ -116,6 +116,9 @@ def run(argv: list[str]) -> int:
             fail(oserrors.describe(exc, action=None))
             return 2
         except Exception as exc:  # one line, not a traceback (unless asked)
+            if signals.interrupted(exc):  # Ctrl-C inside a library's C code
+                fail("interrupted")
+                return 130
             if args.debug:
                 raise
             fail(f"internal error ({type(exc).__name__}: {exc}); run with --debug for the"
