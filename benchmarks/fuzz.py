@@ -1,6 +1,9 @@
 """Seeded fuzzing of the readers and the CLI (issue 11); prints counts, not timings.
 
-Mutations (bytes, tokens, JSON values, the files themselves) of three seed datasets: a
+Mutations (bytes, tokens, JSON values, the files themselves, and issue 20's families:
+image headers that declare more than they hold in every format OpenCV decodes,
+duplicate keys, booleans for numbers, lone surrogates, NUL characters, YAML 1.1 number
+forms, names in two Unicode forms) of three seed datasets: a
 paper-layout copy of the sample's first stops, a pose-only native set and a native set
 with images, corners and K.  The contract: the loader raises nothing but
 CalibrationError; the CLI exits 0, or 2 with one error line that is not an internal
@@ -15,6 +18,7 @@ of numbers wherever they stand and of YAML structure besides.
 
 --cli runs ``rwhe_graph.app.cli.main`` in this process (each with a timeout);
 --subprocess runs ``python -m rwhe_graph.app.cli`` (segfaults, C-level stderr, hangs show).
+The report ends with the cases and failures of each mutation family.
 """
 
 import argparse
@@ -30,7 +34,9 @@ sys.path.insert(0, str(ROOT / "tests"))
 import fuzzing  # noqa: E402 (the engine the test suite uses)
 
 
-def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: float):
+def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: float,
+        tally: collections.Counter):
+    """The cases of one kind; ``tally`` counts (family, "cases" or "failures")."""
     codes, failures = collections.Counter(), []
     t0 = time.perf_counter()
     for seed, name, what, folder, out, rng in fuzzing.cases(seeds, work, count, seed0):
@@ -42,10 +48,23 @@ def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: f
             case = fuzzing.cli_case if kind == "cli" else fuzzing.subprocess_case
             code, why = case(args, out)
         codes[code] += 1
+        for family in set(fuzzing.families(what)):
+            tally[family, "cases"] += 1
+            tally[family, "failures"] += bool(why)
         if why:
             failures.append((seed, name, what, why))
             print(f"  FAIL seed {seed} {name} {what}: {why[:300]}", flush=True)
     return codes, failures, time.perf_counter() - t0
+
+
+def report_families(tally: collections.Counter) -> None:
+    """Cases and failures per mutation family (issue 20's among them: bomb:<format>,
+    strict:duplicate-key, strict:boolean, strict:surrogate, strict:nul, strict:yaml11,
+    strict:nfd-name)."""
+    names = sorted({family for family, _ in tally})
+    print(f"\n{'family':26s} {'cases':>7s} {'failures':>8s}")
+    for family in names:
+        print(f"{family:26s} {tally[family, 'cases']:7d} {tally[family, 'failures']:8d}")
 
 
 def main():
@@ -64,7 +83,7 @@ def main():
             seeds.update(fuzzing.seeds(tmp / "seeds", with_native_images=True))
         if args.layouts != "native":
             seeds.update(fuzzing.foreign_seeds(tmp / "foreign"))
-        total_failures = 0
+        total_failures, tally = 0, collections.Counter()
         print(f"{'run':12s} {'mutations':>9s} {'failures':>8s} {'seconds':>8s}  outcomes")
         for kind, count, offset, recording in (("loader", args.loader, 0, 0.0),
                                                ("cli", args.cli, 1_000_000, 0.1),
@@ -72,12 +91,13 @@ def main():
             if not count:
                 continue
             codes, failures, seconds = run(kind, count, seeds, tmp / "work",
-                                           args.seed + offset, recording)
+                                           args.seed + offset, recording, tally)
             total_failures += len(failures)
             outcomes = ", ".join(f"{'exit ' if isinstance(c, int) else ''}{c}: {n}"
                                  for c, n in sorted(codes.items(), key=str))
             print(f"{kind:12s} {count:9d} {len(failures):8d} {seconds:8.1f}  {outcomes}",
                   flush=True)
+        report_families(tally)
     sys.exit(1 if total_failures else 0)
 
 

@@ -24,6 +24,7 @@ import sys
 import zlib
 from pathlib import Path
 
+import hostile
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -537,10 +538,24 @@ def mutate_yaml(folder: Path, rng: random.Random) -> str:
     return f"yaml:{how}:{path.name}:{'/'.join(map(str, where))[:40]}"
 
 
-MUTATIONS = (mutate_bytes, mutate_token, mutate_json, mutate_file)
+#: Issue 20's families (tests/hostile.py): images whose header declares more than they
+#: hold, in every format OpenCV decodes; duplicate keys, booleans for numbers, lone
+#: surrogates, NUL characters, YAML 1.1 number forms, names in two Unicode forms.
+HOSTILE_MUTATIONS = (hostile.mutate_bomb, hostile.mutate_strict)
+MUTATIONS = (mutate_bytes, mutate_token, mutate_json, mutate_file, *HOSTILE_MUTATIONS)
 #: For the other tools' layouts: numbers wherever they stand, and YAML structure.
 FOREIGN_MUTATIONS = (mutate_bytes, mutate_token, mutate_number, mutate_json, mutate_yaml,
-                     mutate_file)
+                     mutate_file, *HOSTILE_MUTATIONS)
+
+
+def families(what: str) -> list[str]:
+    """The mutation families of a case's description (``bytes``, ``bomb``, ``strict:nul``
+    ...): what benchmarks/fuzz.py counts."""
+    out = []
+    for part in what.split("+"):
+        head, _, rest = part.partition(":")
+        out.append(f"{head}:{rest.partition(':')[0]}" if head in ("strict", "bomb") else head)
+    return out
 
 
 def cases(seeds: dict, work: Path, count: int, seed0: int, names=None):

@@ -35,7 +35,8 @@ def png(width: int, height: int, depth: int = 16, colour: int = 6, body: bytes =
     """A PNG whose IHDR says ``width`` x ``height`` (16-bit RGBA by default) and whose
     image data is ``body`` (a few zero bytes when not given): valid chunks, no pixels."""
     ihdr = struct.pack(">IIBBBBB", width, height, depth, colour, 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + _chunk(
+    palette = _chunk(b"PLTE", bytes(range(48))) if colour == 3 else b""
+    return b"\x89PNG\r\n\x1a\n" + _chunk(b"IHDR", ihdr) + palette + _chunk(
         b"IDAT", body or zlib.compress(b"\x00" * 64)) + _chunk(b"IEND", b"")
 
 
@@ -266,3 +267,95 @@ def mutate_strict(folder: Path, rng: random.Random) -> str:
         how, new = "nul", with_nul(text, rng)
     path.write_text(new, encoding="utf-8", errors="surrogateescape")
     return f"strict:{how}:{path.name}"
+
+
+# -- running rwhe as a user does, under limits -----------------------------------------
+
+#: The child of :func:`rwhe_measured`: runs ``rwhe`` (as ``python -m rwhe_graph.app.cli``
+#: does) and writes its peak resident memory (bytes) to the file given first.
+_PEAK_CHILD = """
+import atexit, resource, runpy, sys
+out = sys.argv.pop(1)
+atexit.register(lambda: open(out, "w").write(
+    str(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)))
+sys.argv[0] = "rwhe"
+runpy.run_module("rwhe_graph.app.cli", run_name="__main__", alter_sys=True)
+"""
+
+
+def _limits(rlimits: dict):
+    """A preexec_fn that sets ``{"NOFILE": 20, "AS": bytes, "FSIZE": bytes}``."""
+    import resource
+
+    def apply():
+        for name, value in rlimits.items():
+            kind = getattr(resource, f"RLIMIT_{name}")
+            resource.setrlimit(kind, (value, resource.getrlimit(kind)[1]))
+    return apply
+
+
+def environment() -> dict:
+    import os
+
+    return dict(os.environ, OPENBLAS_NUM_THREADS="1")
+
+
+def rwhe(*args, rlimits=None, timeout: float = 180, **popen):
+    """``rwhe ARGS`` in a process of its own (``python -m rwhe_graph.app.cli``), under
+    ``rlimits`` (see :func:`_limits`); a CompletedProcess of text."""
+    import subprocess
+    import sys
+
+    if "stdout" not in popen and "stderr" not in popen:
+        popen["capture_output"] = True
+    return subprocess.run([sys.executable, "-m", "rwhe_graph.app.cli", *map(str, args)],
+                          text=True, timeout=timeout, env=environment(),
+                          preexec_fn=_limits(rlimits or {}), **popen)
+
+
+def rwhe_measured(tmp: Path, *args, rlimits=None, timeout: float = 180):
+    """:func:`rwhe`, and the process's peak resident memory in bytes (getrusage).  Linux
+    keeps a process's peak across exec (a child of this big test process would report
+    its size): the run is a child of a shell, which is small."""
+    import subprocess
+    import sys
+
+    peak = tmp / "peak-rss"
+    proc = subprocess.run(["sh", "-c", '"$0" "$@"; exit $?', sys.executable, "-c",
+                           _PEAK_CHILD, str(peak), *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout, env=environment(),
+                          preexec_fn=_limits(rlimits or {}))
+    return proc, int(peak.read_text()) if peak.exists() else None
+
+
+#: Runs ``rwhe`` once per case in one process (the libraries load once): prints
+#: {case: [exit code, stderr, stdout]} as JSON.  C-level output would reach the real stderr.
+_BATCH_CHILD = """
+import contextlib, io, json, sys
+from rwhe_graph.app.cli import main
+done = {}
+for case, args in json.loads(sys.argv[1]):
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            code = main(args)
+        except SystemExit as exc:
+            code = exc.code
+    done[case] = [code, err.getvalue(), out.getvalue()]
+print(json.dumps(done))
+"""
+
+
+def rwhe_batch(cases: dict, rlimits=None, timeout: float = 600) -> dict:
+    """``{case: args}`` each through the CLI's main in one process of its own (under
+    ``rlimits``); {case: (exit code, stderr, stdout)}.  The process's own stderr must stay empty
+    (no library noise)."""
+    import subprocess
+    import sys
+
+    runs = [(case, [str(a) for a in args]) for case, args in cases.items()]
+    proc = subprocess.run([sys.executable, "-c", _BATCH_CHILD, json.dumps(runs)],
+                          capture_output=True, text=True, timeout=timeout, env=environment(),
+                          preexec_fn=_limits(rlimits or {}))
+    assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr[-2000:]
+    return {case: tuple(v) for case, v in json.loads(proc.stdout).items()}

@@ -159,15 +159,15 @@ def document_text(doc, where) -> None:
     lone surrogate (``"\\ud800"`` parses as one; it breaks every encoder later).  The
     surrogates U+DC80..U+DCFF pass: they stand for the bytes of a file name that is not
     UTF-8 (as Python gives it, and as native.write writes it)."""
-    stack = [(doc, ())]
+    stack = [(doc, ())]  # children pushed last first: the first bad string is named
     while stack:
         node, path = stack.pop()
         if isinstance(node, dict):
-            for key, child in node.items():
+            for key in node:
                 _valid_text(key, where, path, "key")
-                stack.append((child, (*path, key)))
+            stack.extend((child, (*path, key)) for key, child in reversed(node.items()))
         elif isinstance(node, list):
-            stack.extend((child, (*path, k)) for k, child in enumerate(node))
+            stack.extend((node[k], (*path, k)) for k in range(len(node) - 1, -1, -1))
         else:
             _valid_text(node, where, path, "value")
 

@@ -45,11 +45,14 @@ MAX_IMAGE_PIXELS = 100_000_000
 #: Images in one camera folder of the paper's layout (stops + internal images).
 MAX_IMAGES = MAX_STOPS
 #: What one image may decode to, bytes: width x height x channels x bytes per sample as
-#: its header says (io/images.py reads the header of every format it decodes).  Decoding
-#: one image then takes at most about 2.5 times this (the decoder's buffer, the grey
-#: copy, the codec's own), tests/io/test_resources.py measures it: 12 megapixels of
-#: 16-bit RGBA (96 MiB) pass, a 10000 x 10000 one (763 MiB) is refused.
+#: its decoder holds it, from its header (io/image_headers.py reads the header of every
+#: format it decodes): 12 megapixels of 16-bit RGBA (92 MiB) pass, a 10000 x 10000 one
+#: (763 MiB) or an HDR of 9000 x 9000 (927 MiB) is refused.
 MAX_DECODED_BYTES = 256 * 2**20
+#: What decoding one image may take, beyond the file's own bytes: the decoder's buffers
+#: (measured up to 1.37 x the decoded bytes, JPEG 2000; 2 bytes a pixel for grey images,
+#: within MAX_IMAGE_PIXELS) and the grey copy.  tests/io/test_resources.py measures it.
+DECODE_MEMORY = 3 * MAX_DECODED_BYTES // 2
 #: The smallest address-space limit (ulimit -v) rwhe starts under: below it gtsam,
 #: OpenCV, OpenBLAS and rerun fail while loading (or crash) where no handler can speak.
 MIN_ADDRESS_SPACE = 1_280 * 2**20
