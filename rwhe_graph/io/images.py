@@ -115,7 +115,8 @@ def decode_gray(data: bytes, where: str) -> np.ndarray:
             gray, captured.text = None, str(exc).strip().splitlines()[-1]
     if gray is None:
         said = f": {captured.text}" if captured.text else ""
-        raise CalibrationError(f"{where}: cannot decode the {fmt}{said}")
+        raise CalibrationError(f"{where}: cannot decode the {fmt}{said}; the file is damaged"
+                               " or not what its header says: copy it again, or save it as PNG")
     check_size((gray.shape[1], gray.shape[0]), where)
     return _grey_bytes(gray)
 

@@ -44,8 +44,8 @@ def fix(code: int | None, action: str = "write") -> str:
     if code == errno.EFBIG:
         fsize = limit("FSIZE")
         return ("the file-size limit (ulimit -f) is " + _size(fsize) + ": raise it"
-                if fsize is not None else "the file system cannot hold a file this large:"
-                " write it elsewhere")
+                if fsize is not None else "the file system cannot hold a file this large"
+                " (ulimit -f is unlimited): write it elsewhere")
     if code == errno.EPIPE:
         return ("the program reading rwhe's output stopped before the end: pipe it into one"
                 " that reads everything")

@@ -268,3 +268,18 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path):
                              or list(out.iterdir())):
             failures.append((k, proc.returncode, err[-500:]))
     assert not failures, failures
+
+
+@pytest.mark.parametrize("code, needle", [
+    (28, "free space"), (27, "ulimit -f"), (32, "reads everything"), (24, "ulimit -n"),
+    (13, "permissions"), (30, "read-only"), (12, "free memory")])
+def test_every_os_error_names_its_fix(code, needle):
+    """The messages the CLI gives for what the system refuses (EACCES cannot be made as
+    root, where these tests may run, so each is checked here too)."""
+    import errno
+
+    from rwhe_graph.io import oserrors
+
+    message = oserrors.describe(OSError(code, os.strerror(code)), "out.json")
+    assert message.startswith(f"out.json: cannot write ({os.strerror(code)}); "), message
+    assert needle in message and errno.errorcode[code]
