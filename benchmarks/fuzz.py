@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import fuzzing  # noqa: E402 (the engine the test suite uses)
+import hostile  # noqa: E402 (issue 20's families)
 
 
 def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: float,
@@ -48,7 +49,7 @@ def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: f
             case = fuzzing.cli_case if kind == "cli" else fuzzing.subprocess_case
             code, why = case(args, out)
         codes[code] += 1
-        for family in set(fuzzing.families(what)):
+        for family in set(hostile.families(what)):
             tally[family, "cases"] += 1
             tally[family, "failures"] += bool(why)
         if why:

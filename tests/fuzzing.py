@@ -548,15 +548,6 @@ FOREIGN_MUTATIONS = (mutate_bytes, mutate_token, mutate_number, mutate_json, mut
                      mutate_file, *HOSTILE_MUTATIONS)
 
 
-def families(what: str) -> list[str]:
-    """The mutation families of a case's description (``bytes``, ``bomb``, ``strict:nul``
-    ...): what benchmarks/fuzz.py counts."""
-    out = []
-    for part in what.split("+"):
-        head, _, rest = part.partition(":")
-        out.append(f"{head}:{rest.partition(':')[0]}" if head in ("strict", "bomb") else head)
-    return out
-
 
 def cases(seeds: dict, work: Path, count: int, seed0: int, names=None):
     """``count`` seeded mutations, case k from ``random.Random(seed0 + k)`` of the seed

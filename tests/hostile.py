@@ -359,3 +359,13 @@ def rwhe_batch(cases: dict, rlimits=None, timeout: float = 600) -> dict:
                           preexec_fn=_limits(rlimits or {}))
     assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr[-2000:]
     return {case: tuple(v) for case, v in json.loads(proc.stdout).items()}
+
+
+def families(what: str) -> list[str]:
+    """The mutation families of a fuzz case's description (``bytes``, ``bomb:tiff``,
+    ``strict:nul`` ...): what benchmarks/fuzz.py counts."""
+    out = []
+    for part in what.split("+"):
+        head, _, rest = part.partition(":")
+        out.append(f"{head}:{rest.partition(':')[0]}" if head in ("strict", "bomb") else head)
+    return out
