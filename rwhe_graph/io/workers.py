@@ -4,9 +4,10 @@ A :class:`Pool` ends the run with one :class:`~rwhe_graph.errors.CalibrationErro
 it cannot start its workers (too many open files, no memory for a fork: ``ulimit -n
 20`` once printed an internal error and then blocked on a pipe forever) or loses one
 (killed, out of memory): the workers left are terminated before the error goes on, so
-that nothing waits for them.  Workers ignore SIGINT (a Ctrl-C at a terminal reaches
-every process of the group; the parent alone answers it, and stops them) and take
-SIGTERM's default (not the handler the parent's output plan had when they forked).
+that nothing waits for them; and a worker ends when rwhe does, even by ``kill -9``.
+Workers ignore SIGINT (a Ctrl-C at a terminal reaches every process of the group; the
+parent alone answers it, and stops them) and take SIGTERM's default (not the handler
+the parent's output plan had when they forked).
 """
 
 from __future__ import annotations
@@ -48,8 +49,22 @@ def worker_context(preload: list[str] = ()):
     return context
 
 
+def _end_with_parent() -> None:
+    """On Linux a worker is sent SIGTERM when the process that made it ends: after a
+    ``kill -9`` of rwhe its workers waited on their queue for ever."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # DEATHSIG
+    except (OSError, AttributeError, TypeError):
+        return
+    if os.getppid() == 1:  # the parent ended before that was set
+        os._exit(1)
+
+
 def _worker_start(initializer, initargs) -> None:
     """Each worker's first call: the signals of a worker, then the caller's initializer."""
+    _end_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in ("SIGTERM", "SIGHUP"):
         if hasattr(signal, name):

@@ -89,18 +89,25 @@ def _with_image(base: Path, name: str, data: bytes) -> Path:
     return folder
 
 
-def test_a_bomb_of_every_format_is_refused_by_its_header(tmp_path):
+@pytest.fixture(scope="module")
+def bombs(tmp_path_factory):
+    """A dataset per bomb (hostile.BOMBS, hostile.UNREAD), each calibrated once, in one
+    process under a 1.5 GB address-space cap: {name: (exit code, stderr)}."""
+    base = tmp_path_factory.mktemp("bombs")
+    made = {**{name: make() for name, make in hostile.BOMBS.items()}, **hostile.UNREAD}
+    cases = {name: ["calibrate", _with_image(base, name, data), "-q", "--jobs", 1]
+             for name, data in made.items()}
+    return hostile.rwhe_batch(cases, rlimits={"AS": 3 * GiB // 2})
+
+
+@pytest.mark.parametrize("name", sorted(hostile.BOMBS) + sorted(hostile.UNREAD))
+def test_a_bomb_of_every_format_is_refused_by_its_header(bombs, name):
     """TIFF, WebP, HDR and PAM headers were not read before decoding; images within the
     pixel bound (16-bit RGBA 10000^2 PNG, HDR 9000^2) still took about 2 GB.  Each format
     OpenCV decodes, under a 1.5 GB address-space cap: one line, before any decoding."""
-    cases = {name: ["calibrate", _with_image(tmp_path, name, make()), "-q", "--jobs", 1]
-             for name, make in hostile.BOMBS.items()}
-    cases.update({name: ["calibrate", _with_image(tmp_path, name, data), "-q", "--jobs", 1]
-                  for name, data in hostile.UNREAD.items()})
-    done = hostile.rwhe_batch(cases, rlimits={"AS": 3 * GiB // 2})
-    for name, (code, err, _) in done.items():
-        line = error_line(code, err, "002.png")
-        assert any(w in line for w in ("decodes to", "pixels", "are not read")), (name, line)
+    code, err, _ = bombs[name]
+    line = error_line(code, err, "002.png")
+    assert any(w in line for w in ("decodes to", "pixels", "are not read")), line
 
 
 def test_a_1_mb_tiff_of_a_billion_pixels_takes_no_memory(tmp_path):
@@ -222,9 +229,13 @@ def test_a_recording_into_a_pipe_closed_early_is_one_line():
                             stderr=subprocess.PIPE, env=hostile.environment())
     os.read(proc.stdout.fileno(), 10)
     proc.stdout.close()
-    err = proc.stderr.read().decode()
-    proc.wait(timeout=180)
-    error_line(proc.returncode, err, "--stdout", "Broken pipe")
+    try:
+        _, err = proc.communicate(timeout=180)
+    except subprocess.TimeoutExpired:  # rerun's stdout sink waited for ever
+        proc.kill()
+        proc.communicate()
+        pytest.fail("no answer after 180 s")
+    error_line(proc.returncode, err.decode(), "--stdout", "Broken pipe")
 
 
 # -- item 5: start-up ---------------------------------------------------------------------

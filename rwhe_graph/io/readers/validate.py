@@ -16,6 +16,7 @@ here are a few functions, and one dependency fewer.
 from __future__ import annotations
 
 import json
+import json.scanner
 import math
 import re
 from pathlib import Path
@@ -51,6 +52,34 @@ def _unique(pairs) -> dict:
     return out
 
 
+def _repeated_lines(text: str, key: str) -> tuple[int, int] | None:
+    """The lines of ``key``'s two entries in the first object that holds it twice: the
+    text parsed again by json's Python scanner, which says where each object is (only
+    once a key repeated: it is slower)."""
+    found = []
+
+    def parse_object(s_and_end, *rest):
+        start = s_and_end[1]
+        strict, scan_once, _, _, memo = rest  # as the scanner passes them
+        pairs, end = json.decoder.JSONObject(s_and_end, strict, scan_once, None, list, memo)
+        keys = [k for k, _ in pairs]
+        if not found and keys.count(key) > 1:
+            spots = [m.start() for m in re.finditer(re.escape(json.dumps(key)) + r"\s*:",
+                                                    text[start:end])]
+            if len(spots) >= 2:
+                found.append(tuple(text.count("\n", 0, start + at) + 1 for at in spots[:2]))
+        return dict(pairs), end
+
+    decoder = json.JSONDecoder()
+    decoder.parse_object = parse_object
+    decoder.scan_once = json.scanner.py_make_scanner(decoder)
+    try:
+        decoder.decode(text)
+    except (ValueError, RecursionError):
+        pass
+    return found[0] if found else None
+
+
 def parse_json(text: str, path) -> object:
     """A JSON document: no key twice in one object, nested at most MAX_JSON_DEPTH levels,
     every string valid text (no NUL, no lone surrogate: :func:`checks.document_text`)."""
@@ -58,10 +87,8 @@ def parse_json(text: str, path) -> object:
     try:
         doc = json.loads(text, object_pairs_hook=_unique)
     except _Repeated as exc:
-        lines = [text.count("\n", 0, m.start()) + 1 for m in
-                 re.finditer(re.escape(json.dumps(exc.key)) + r"\s*:", text)]
-        # Where the key is in the text only twice, those are the two.
-        at = "" if len(lines) != 2 else f" (line {lines[0]})" if lines[0] == lines[1] else \
+        lines = _repeated_lines(text, exc.key)
+        at = "" if lines is None else f" (line {lines[0]})" if lines[0] == lines[1] else \
             f" (lines {lines[0]} and {lines[1]})"
         raise CalibrationError(f"{where}: the key {shown(exc.key)!r} appears twice in one"
                                f" object{at}; keep one (a reader would take the last"
