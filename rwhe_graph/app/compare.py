@@ -16,8 +16,11 @@ def methods_for(problem: Problem, include_baselines: bool | None = None) -> list
     """The paper runs its comparison methods on one-camera datasets only."""
     if include_baselines is None:
         include_baselines = len(problem.cameras) == 1
+    # The kinematic method needs the robot's model and joint readings; without them its
+    # row would only say so.
     return [name for name, m in METHODS.items()
-            if m.family != "comparison" or include_baselines]
+            if (m.family != "comparison" or include_baselines)
+            and (name != "kinematic" or problem.has_joints)]
 
 
 def compare(problem: Problem, methods: list[str] | None = None, start: str = "closed-form",
