@@ -44,6 +44,22 @@ MAX_IMAGE_SIDE = 65_535
 MAX_IMAGE_PIXELS = 100_000_000
 #: Images in one camera folder of the paper's layout (stops + internal images).
 MAX_IMAGES = MAX_STOPS
+#: What one image may decode to, bytes: width x height x channels x bytes per sample as
+#: its decoder holds it, from its header (io/image_headers.py reads the header of every
+#: format it decodes): 12 megapixels of 16-bit RGBA (92 MiB) pass, a 10000 x 10000 one
+#: (763 MiB) or an HDR of 9000 x 9000 (927 MiB) is refused.
+MAX_DECODED_BYTES = 256 * 2**20
+#: What decoding one image may take, beyond the file's own bytes: the decoder's buffers
+#: (measured up to 1.37 x the decoded bytes, JPEG 2000; 2 bytes a pixel for grey images,
+#: within MAX_IMAGE_PIXELS) and the grey copy.  tests/io/test_resources.py measures it.
+DECODE_MEMORY = 3 * MAX_DECODED_BYTES // 2
+#: The smallest address-space limit (ulimit -v) rwhe starts under: below it gtsam,
+#: OpenCV, OpenBLAS and rerun fail while loading (or crash) where no handler can speak.
+MIN_ADDRESS_SPACE = 1_280 * 2**20
+#: The smallest limit of open files (ulimit -n) rwhe starts under (rerun's runtime
+#: aborts below 9, Python's tempfile fails below 12); worker processes need more, and
+#: a pool that cannot get them says so (io/workers.py).
+MIN_OPEN_FILES = 16
 
 #: Other tools' layouts (readers/visp.py, easy_handeye.py, rosbag.py, common.py): a YAML
 #: file (ViSP's pose files, easy_handeye's samples, a ROS 2 bag's metadata.yaml), its

@@ -37,6 +37,10 @@ def recognises(folder: Path) -> bool:
 
 def _hand_T_base(stop: dict, where, joints: bool = False) -> np.ndarray | None:
     """The stop's pose as hand_T_base; None where it gives ``joints`` instead."""
+    if "hand_T_base" in stop and "base_T_hand" in stop:  # both: they must say one pose
+        return validate.one_pose(checks.rigid(stop["hand_T_base"], where / "hand_T_base"),
+                                 invert(checks.rigid(stop["base_T_hand"], where / "base_T_hand")),
+                                 where, ("hand_T_base", "base_T_hand"))
     if "hand_T_base" in stop:
         return checks.rigid(stop["hand_T_base"], where / "hand_T_base")
     if "base_T_hand" in stop:
@@ -80,7 +84,7 @@ def read(folder: Path) -> Problem:
     names = {c["name"] for c in cameras}
     raw_stops = checks.items(checks.require(doc, "stops", where), where / "stops",
                              limits.MAX_STOPS, 0, "stops")
-    units = checks.text(doc.get("units", "mm"), where / "units", max_len=32)
+    units = checks.length_unit(doc.get("units", "mm"), where / "units")
     robot = None
     if doc.get("robot") is not None:
         robot = robot_io.read_robot(doc["robot"], folder, units, where / "robot",
