@@ -32,10 +32,14 @@ def one_line(proc, *needles) -> str:
 @pytest.mark.parametrize("files", [16, 20])
 def test_too_few_open_files_for_the_workers_is_one_line_not_a_hang(files):
     """``ulimit -n 20; rwhe calibrate DIR --jobs 2`` printed an internal error, then
-    blocked on a pipe for ever (and survived SIGTERM)."""
-    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", 2, "-q", rlimits={"NOFILE": files},
+    blocked on a pipe for ever (and survived SIGTERM).  Two workers now fit in 16 files
+    (calibrate no longer loads rerun unless it records); eight do not."""
+    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", 8, "-q", rlimits={"NOFILE": files},
                         timeout=90)
     one_line(proc, "worker processes", f"ulimit -n is {files}", "--jobs 1")
+    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", 2, "-q", rlimits={"NOFILE": files},
+                        timeout=90)
+    assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr[-1000:]
 
 
 def test_too_few_open_files_to_start_is_one_line():

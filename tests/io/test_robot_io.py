@@ -138,7 +138,7 @@ def test_a_wrong_joint_count_is_refused(arm_folder):
      ("stops[3].joints[0]", "a joint reading (rad)")),
     (lambda doc: doc["stops"][3].update(joints=5), ("stops[3].joints",)),
     (lambda doc: doc["robot"].update(model="screw"), ("robot.model", "dh", "urdf")),
-    (lambda doc: doc.update(units="px"), ("dataset.json: units", "a robot model needs")),
+    (lambda doc: doc.update(units="px"), ("dataset.json: units", "unknown length unit")),
     (lambda doc: [s.pop("hand_T_base") for s in doc["stops"][:2]] and
      doc["stops"][0].pop("joints"), ("stops[0]", "neither hand_T_base nor base_T_hand",
                                      "its joints")),
