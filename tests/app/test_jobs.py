@@ -157,7 +157,7 @@ def test_calibrate_many_all_ok_and_method(tmp_path, fleet):
 @pytest.mark.parametrize("args, message, into_fleet", [
     (("--method", "c2", "--geodesic-sigmas", "1", "1"), "--geodesic-sigmas applies to", False),
     (("--jobs", "0"), "--jobs", False),
-    ((), "inside the input folder", True),  # OUT/cell_a/result.json would be in a dataset
+    ((), "holds a dataset", True),  # OUT/cell_a/result.json would be in a dataset
 ])
 def test_calibrate_many_bad_arguments_write_nothing(tmp_path, fleet, args, message, into_fleet):
     out = fleet if into_fleet else tmp_path / "out"

@@ -24,8 +24,9 @@ def _worst(result):
     return max(p.angle_deg for p in parts), max(p.e_t for p in parts)
 
 
-@pytest.mark.parametrize("method", [m for m in method_names()
-                                    if m not in method_names(family="comparison")])
+@pytest.mark.parametrize("method", [m for m in method_names()  # kinematic needs joints
+                                    if m not in method_names(family="comparison")
+                                    and m != "kinematic"])
 @pytest.mark.parametrize("n_cameras", [1, 2])
 def test_method_recovers_ground_truth_with_noise(method, n_cameras):
     result = calibrate(_corner_problem(n_cameras, seed=3), method)
