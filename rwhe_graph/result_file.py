@@ -337,9 +337,10 @@ def summary(doc: dict) -> str:
             lines.append(f"(sigmas: {cov['basis']}; intrinsics {cov['intrinsics']})")
     gt = met.get("ground_truth")
     if gt:
-        lines.append(f"vs ground truth: X {gt['X']['angle_deg']:.4f} deg {gt['X']['e_t']:.4f}; "
-                     + "; ".join(f"Z{d} {z['angle_deg']:.4f} deg {z['e_t']:.4f}"
-                                 for d, z in enumerate(gt["Z"])) + f" ({units})")
+        parts = [("X", gt["X"])] + [(f"Z{d}", z) for d, z in enumerate(gt["Z"])]
+        lines.append("vs ground truth: " + "; ".join(
+            f"{name} {e['angle_deg']:.4f} deg {e['e_t']:.4f}" if e else f"{name} unknown"
+            for name, e in parts) + f" ({units})")
     for name, det in (doc.get("detection") or {}).items():
         if det["missing_images"]:
             lines.append(f"{name}: board not found in {len(det['missing_images'])} images: "

@@ -63,9 +63,11 @@ def row_of(result: Result) -> dict:
         row[f"rmse_px_{name}"] = value
     gt = m.ground_truth
     if gt:
-        row["gt_X_deg"], row["gt_X_t"] = gt.X.angle_deg, gt.X.e_t
+        if gt.X is not None:
+            row["gt_X_deg"], row["gt_X_t"] = gt.X.angle_deg, gt.X.e_t
         for name, z in zip(result.problem.camera_names, gt.Z):
-            row[f"gt_Z_{name}_deg"], row[f"gt_Z_{name}_t"] = z.angle_deg, z.e_t
+            if z is not None:
+                row[f"gt_Z_{name}_deg"], row[f"gt_Z_{name}_t"] = z.angle_deg, z.e_t
     return row
 
 

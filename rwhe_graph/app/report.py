@@ -252,8 +252,9 @@ def _metrics_section(doc: dict) -> str:
                      _num(met.get("e_R1")), _num(met.get("e_C"))]], text_columns=0)
     gt = met.get("ground_truth")
     if gt:
-        rows = [["X", _num(gt["X"]["angle_deg"]), _num(gt["X"]["e_t"])]]
-        rows += [[f"Z{d}", _num(z["angle_deg"]), _num(z["e_t"])] for d, z in enumerate(gt["Z"])]
+        rows = [["X", _num(gt["X"]["angle_deg"]), _num(gt["X"]["e_t"])]] if gt["X"] else []
+        rows += [[f"Z{d}", _num(z["angle_deg"]), _num(z["e_t"])] for d, z in enumerate(gt["Z"])
+                 if z]  # a part the ground truth does not know is left out
         text += "<h3>Against the ground truth</h3>" + _table(
             ["", "rotation (deg)", f"translation ({units})"], rows)
     noise = doc.get("noise")

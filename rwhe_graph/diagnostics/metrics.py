@@ -383,13 +383,15 @@ class PoseError:
 
 @dataclass(frozen=True)
 class GroundTruthErrors:
-    """Errors of the paper's X and of each Z_d against ``ground_truth.json``."""
+    """Errors of the paper's X and of each Z_d against ``ground_truth.json``; None where
+    it does not know that one."""
 
-    X: PoseError
-    Z: list[PoseError]
+    X: PoseError | None
+    Z: list[PoseError | None]
 
     def to_dict(self) -> dict:
-        return {"X": asdict(self.X), "Z": [asdict(z) for z in self.Z]}
+        return {"X": None if self.X is None else asdict(self.X),
+                "Z": [None if z is None else asdict(z) for z in self.Z]}
 
 
 @dataclass(frozen=True)
@@ -490,9 +492,10 @@ def evaluate(problem, X, Zs, estimated_robot: dict | None = None):
                 if o.corners is not None:
                     views[o.point_ids] += 1
         missed = left_out(views, triangulated)
-    truth = problem.mount.truth(problem.ground_truth)
+    truth = problem.mount.partial_truth(problem.ground_truth)
     gt = None if truth is None else GroundTruthErrors(
-        pose_error(X, truth[0]), [pose_error(z, t) for z, t in zip(Zs, truth[1])])
+        None if truth[0] is None else pose_error(X, truth[0]),
+        [None if t is None else pose_error(z, t) for z, t in zip(Zs, truth[1])])
     return Metrics(rrmse_px, per_stop, e_r1(*loops), e_r2_deg(*loops), e_t(*loops),
                    e_c(*loops), rae_value, gt, loop_per_stop, missed,
                    through_estimate if estimated_robot is not None else None), triangulated

@@ -146,14 +146,25 @@ class Mount:
                 self.z_name: [self.named_z(z).tolist() for z in Zs]}
 
     def truth(self, ground_truth: dict | None):
-        """(X, [Z_d]) from a ground-truth document in the result's names, or None."""
-        if not ground_truth or self.x_name not in ground_truth or \
-                self.z_name not in ground_truth:
+        """(X, [Z_d]) from a ground-truth document in the result's names, or None unless
+        it holds all of them."""
+        known = self.partial_truth(ground_truth)
+        if known is None or known[0] is None or not known[1] or \
+                any(z is None for z in known[1]):
+            return None
+        return known
+
+    def partial_truth(self, ground_truth: dict | None):
+        """(X or None, [Z_d or None per camera]) from a ground-truth document: what it
+        knows (a real set may give one and not the other); None when it knows neither."""
+        if not ground_truth or (self.x_name not in ground_truth
+                                and self.z_name not in ground_truth):
             return None
         try:
-            X = self.x_from_named(np.asarray(ground_truth[self.x_name], dtype=float))
-            Zs = [self.z_from_named(np.asarray(z, dtype=float))
-                  for z in ground_truth[self.z_name]]
+            X = None if ground_truth.get(self.x_name) is None else \
+                self.x_from_named(np.asarray(ground_truth[self.x_name], dtype=float))
+            Zs = [None if z is None else self.z_from_named(np.asarray(z, dtype=float))
+                  for z in ground_truth.get(self.z_name) or []]
         except (TypeError, ValueError, IndexError):
             raise CalibrationError(
                 f"ground truth: {self.x_name} / {self.z_name} must be 4x4 matrices") from None

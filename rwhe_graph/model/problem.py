@@ -253,7 +253,8 @@ class Problem:
                                        f" {count} {what}; give one per {what[:-1]}")
             if key != "intrinsics":
                 for k, pose in enumerate(entries):
-                    _checked_pose(pose, f"{where}: {key}[{k}]")
+                    if pose is not None or key == "hand_T_base":  # a camera's may be unknown
+                        _checked_pose(pose, f"{where}: {key}[{k}]")
 
     def _checked_stop(self, i: int, stop: Stop, names: list[str]) -> Stop:
         where = f"{self.source}: stop {i}"

@@ -15,7 +15,9 @@ from conftest import SAMPLE, SHARED_DATASETS, error_line, run_cli
 from fuzzing import paper_subset, pose_only
 
 from rwhe_graph.errors import CalibrationError
-from rwhe_graph.io.readers import load_dataset
+from rwhe_graph.io.readers import load_dataset, native
+from rwhe_graph.model.problem import Camera, Stop
+from rwhe_graph.pipeline import calibrate
 
 cli = run_cli
 
@@ -195,6 +197,27 @@ def test_ground_truth_null_for_eye_to_hand_is_skipped_with_a_note(poses):
         {"hand_T_board": None, "camera_T_base": [np.eye(4).tolist()]}))
     truth = load_dataset(poses).ground_truth
     assert "hand_T_board" not in truth and "hand_T_board is null" in truth["_skipped"][0]
+    # what is known is still compared: Z (camera_T_base) without X
+    # (the poses are eye-in-hand ones: no check, only the comparison matters here)
+    gt = calibrate(load_dataset(poses), "shah", checks=False).metrics.ground_truth
+    assert gt.X is None and gt.Z[0] is not None and gt.Z[0].e_t > 0
+
+
+def test_one_cameras_unknown_truth_leaves_the_others_compared(poses):
+    """A per-camera list with one null entry: that camera is skipped, not every camera."""
+    problem = load_dataset(poses)
+    Z = problem.ground_truth["camera_T_hand"][0]
+    two = problem.replace(ground_truth=None, cameras=[*problem.cameras, Camera("camera1")], stops=[
+        Stop(s.hand_T_base, {**s.observations, "camera1": s.observations["camera0"]})
+        for s in problem.stops])
+    native.write(two, poses.parent / "two")
+    (poses.parent / "two" / "ground_truth.json").write_text(json.dumps(
+        {"world_T_base": problem.ground_truth["world_T_base"], "camera_T_hand": [Z, None]}))
+    loaded = load_dataset(poses.parent / "two")
+    assert "camera_T_hand[1] is null" in loaded.ground_truth["_skipped"][0]
+    gt = calibrate(loaded, "c2-separable").metrics.ground_truth
+    assert gt.X is not None and gt.Z[0] is not None and gt.Z[1] is None
+    assert "Z1 unknown" in calibrate(loaded, "c2-separable").summary()
 
 
 def test_huge_translations_are_refused_as_a_scale_problem(poses):

@@ -258,11 +258,19 @@ def ground_truth_document(doc, path: Path) -> dict:
     for key in (*GROUND_TRUTH_POSES, *GROUND_TRUTH_PER_CAMERA, "hand_T_base", "intrinsics"):
         value = doc.get(key, ())
         unknown = value is None or (isinstance(value, list) and any(v is None for v in value))
-        if unknown:
-            doc.pop(key)
-            at = "" if value is None else f"[{[v is None for v in value].index(True)}]"
-            notes.append(f"{shown(path)}: {key}{at} is null (unknown): the comparisons with"
-                         f" ground truth that need {key} are skipped")
+        if not unknown:
+            continue
+        if value is not None and key in GROUND_TRUTH_PER_CAMERA \
+                and not all(v is None for v in value):
+            # One camera's pose unknown: the others' are still compared.
+            at = ", ".join(f"[{d}]" for d, v in enumerate(value) if v is None)
+            notes.append(f"{shown(path)}: {key}{at} is null (unknown): that camera's"
+                         " comparison with ground truth is skipped")
+            continue
+        doc.pop(key)
+        at = "" if value is None else f"[{[v is None for v in value].index(True)}]"
+        notes.append(f"{shown(path)}: {key}{at} is null (unknown): the comparisons with"
+                     f" ground truth that need {key} are skipped")
     if notes:
         doc[SKIPPED] = notes
     for key in GROUND_TRUTH_POSES:
@@ -273,7 +281,8 @@ def ground_truth_document(doc, path: Path) -> dict:
             poses = checks.items(doc[key], where / key, limits.MAX_CAMERAS, 1,
                                  "4x4 poses (one per camera)")
             for d, pose in enumerate(poses):
-                checks.rigid(pose, where / key / d)
+                if pose is not None:
+                    checks.rigid(pose, where / key / d)
     if "hand_T_base" in doc:
         poses = checks.items(doc["hand_T_base"], where / "hand_T_base", limits.MAX_STOPS, 0,
                              "4x4 poses (one per stop)")
