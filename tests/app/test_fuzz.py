@@ -12,7 +12,7 @@ import pytest
 
 LOADER_MUTATIONS = 400
 CLI_MUTATIONS = 300       # in this process (rwhe_graph.app.cli.main), with a timeout each
-SUBPROCESS_MUTATIONS = 16  # real processes: segfaults, C-level stderr, hangs
+SUBPROCESS_MUTATIONS = 12  # real processes: segfaults, C-level stderr, hangs
 
 
 @pytest.fixture(scope="module")

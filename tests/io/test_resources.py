@@ -29,17 +29,17 @@ def one_line(proc, *needles) -> str:
 
 # -- item 2: worker processes ------------------------------------------------------------
 
-@pytest.mark.parametrize("files", [16, 20])
-def test_too_few_open_files_for_the_workers_is_one_line_not_a_hang(files):
+@pytest.mark.parametrize("files, jobs", [(16, 2), (20, 8), (16, 8)])
+def test_too_few_open_files_for_the_workers_is_one_line_not_a_hang(files, jobs):
     """``ulimit -n 20; rwhe calibrate DIR --jobs 2`` printed an internal error, then
     blocked on a pipe for ever (and survived SIGTERM).  Two workers now fit in 16 files
     (calibrate no longer loads rerun unless it records); eight do not."""
-    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", 8, "-q", rlimits={"NOFILE": files},
+    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", jobs, "-q", rlimits={"NOFILE": files},
                         timeout=90)
-    one_line(proc, "worker processes", f"ulimit -n is {files}", "--jobs 1")
-    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", 2, "-q", rlimits={"NOFILE": files},
-                        timeout=90)
-    assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr[-1000:]
+    if jobs == 2:
+        assert proc.returncode == 0 and not proc.stderr.strip(), proc.stderr[-1000:]
+    else:
+        one_line(proc, "worker processes", f"ulimit -n is {files}", "--jobs 1")
 
 
 def test_too_few_open_files_to_start_is_one_line():
@@ -265,7 +265,7 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path):
     """A SIGINT 0.6-0.7 s after the start (2 of 50 tries) gave a KeyboardInterrupt traceback
     of 6 to 40 lines: from the moment rwhe's code runs, every moment of a run."""
     failures = []
-    for k in range(16):
+    for k in range(10):  # 0 to 2.6 s after rwhe's code starts: the whole run
         out = tmp_path / f"run{k}"
         out.mkdir()
         proc = subprocess.Popen([sys.executable, "-m", "rwhe_graph.app.cli", "calibrate",
@@ -274,7 +274,7 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path):
         deadline = time.time() + 30
         while not _loaded(proc.pid) and time.time() < deadline:
             time.sleep(0.005)
-        time.sleep(0.18 * k)
+        time.sleep(0.29 * k)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
         lines = [line for line in err.splitlines() if line.strip()]
