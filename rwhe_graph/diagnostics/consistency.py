@@ -84,42 +84,64 @@ def _partners(poses: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, 
 
 @dataclass(frozen=True)
 class Pairs:
-    """The pairs compared, per pair: camera, stops i and j, and the differences of the
+    """The pairs compared, per pair: camera, stops i and j, the differences of the
     camera's and the robot's motion angle (deg) and pitch (units; NaN where they turn
-    too little for an axis)."""
+    too little for an axis), and the robot's and the camera's motion angles (deg)."""
 
     camera: np.ndarray
     i: np.ndarray
     j: np.ndarray
     angle_deg: np.ndarray
     pitch: np.ndarray
+    turn_deg: np.ndarray
+    camera_turn_deg: np.ndarray
+
+
+def _differences(problem: Problem, robot, camera: np.ndarray, i: np.ndarray, j: np.ndarray):
+    """Per pair (camera index, stops i and j): the differences of the camera's and the
+    robot's (``robot``: every stop's B_i) motion angle (deg) and pitch, and the robot's
+    and the camera's angles (deg)."""
+    names = problem.camera_names
+    angle, pitch, turn, camera_turn = (np.empty(len(i)) for _ in range(4))
+    for d in np.unique(camera):
+        mine = camera == d
+        As = {k: problem.stops[k].observations[names[d]].camera_T_world
+              for k in np.r_[i[mine], j[mine]]}
+        angle_c, pitch_c = _motions(np.array([As[k] for k in i[mine]]),
+                                    np.array([As[k] for k in j[mine]]))
+        angle_h, pitch_h = _motions(np.array([robot[k] for k in i[mine]]),
+                                    np.array([robot[k] for k in j[mine]]))
+        turned = np.minimum(angle_c, angle_h) > np.radians(PITCH_MIN_ANGLE_DEG)
+        angle[mine] = np.degrees(np.abs(angle_c - angle_h))
+        pitch[mine] = np.where(turned, np.abs(pitch_c - pitch_h), np.nan)
+        turn[mine] = np.degrees(angle_h)
+        camera_turn[mine] = np.degrees(angle_c)
+    return angle, pitch, turn, camera_turn
+
+
+def _robot(problem: Problem) -> list[np.ndarray]:
+    """Every stop's B_i as reported."""
+    return [problem.mount.robot_pose(s.hand_T_base) for s in problem.stops]
 
 
 def pairs_of(problem: Problem, robot=None, seed: int = 0) -> Pairs:
     """Each stop against its neighbours and random partners, camera by camera, with the
     robot poses ``robot`` (per stop, the paper's B_i; default the problem's)."""
     rng = np.random.default_rng(seed)
-    mount = problem.mount
-    Bs = np.array(robot if robot is not None else
-                  [mount.robot_pose(s.hand_T_base) for s in problem.stops])
-    out = {k: [] for k in ("camera", "i", "j", "angle_deg", "pitch")}
+    Bs = np.array(robot if robot is not None else _robot(problem))
+    camera, first, second = [], [], []
     for d, name in enumerate(problem.camera_names):
         stops = np.array(problem.pose_stops(name))
         if len(stops) < 3:
             continue
-        As = np.array([problem.stops[i].observations[name].camera_T_world for i in stops])
         a, b = _partners(Bs[stops], rng)
-        angle_c, pitch_c = _motions(As[a], As[b])
-        angle_h, pitch_h = _motions(Bs[stops[a]], Bs[stops[b]])
-        turned = np.minimum(angle_c, angle_h) > np.radians(PITCH_MIN_ANGLE_DEG)
-        out["camera"].append(np.full(len(a), d))
-        out["i"].append(stops[a])
-        out["j"].append(stops[b])
-        out["angle_deg"].append(np.degrees(np.abs(angle_c - angle_h)))
-        out["pitch"].append(np.where(turned, np.abs(pitch_c - pitch_h), np.nan))
-    if not out["i"]:
-        return Pairs(*(np.zeros(0) for _ in range(5)))
-    return Pairs(*(np.concatenate(v) for v in out.values()))
+        camera.append(np.full(len(a), d))
+        first.append(stops[a])
+        second.append(stops[b])
+    if not first:
+        return Pairs(*(np.zeros(0) for _ in range(7)))
+    camera, first, second = (np.concatenate(v) for v in (camera, first, second))
+    return Pairs(camera, first, second, *_differences(problem, Bs, camera, first, second))
 
 
 @dataclass(frozen=True)
@@ -150,10 +172,12 @@ class Consistency:
                       and self.median_deg.get(i, np.inf) > STANDS_OUT * reference)
 
 
-def consistency(problem: Problem, robot=None, tolerances=None) -> Consistency:
+def consistency(problem: Problem, robot=None, tolerances=None,
+                pairs: Pairs | None = None) -> Consistency:
     """Every stop's share of agreeing pairs (module docstring); ``tolerances`` (angle
-    deg, pitch units): what agrees, else from the data's own noise."""
-    pairs = pairs_of(problem, robot)
+    deg, pitch units): what agrees, else from the data's own noise; ``pairs``: those of
+    ``robot`` when the caller made them."""
+    pairs = pairs if pairs is not None else pairs_of(problem, robot)
     if len(pairs.i) == 0:
         return Consistency({}, float("nan"), float("nan"))
     if tolerances is None:
@@ -176,17 +200,19 @@ def consistency(problem: Problem, robot=None, tolerances=None) -> Consistency:
 
 @dataclass(frozen=True)
 class Verdict:
-    """Which stops do not agree with the rest, and what most likely happened to them."""
+    """Which stops do not agree with the rest (``stops``; None: those of
+    ``consistency``), and what most likely happened to them."""
 
     consistency: Consistency
     cause: str | None = None
+    stops: tuple | None = None
 
     @property
     def inconsistent(self) -> list[int]:
-        return self.consistency.inconsistent
+        return list(self.stops) if self.stops is not None else self.consistency.inconsistent
 
 
-def _mended(problem: Problem, stops: list[int], mend) -> list[np.ndarray]:
+def _mended(problem: Problem, stops, mend) -> list[np.ndarray]:
     """The paper's B_i of every stop, ``mend(hand_T_base)`` applied to ``stops``'."""
     mount, bad = problem.mount, set(stops)
     return [mount.robot_pose(mend(s.hand_T_base) if i in bad else s.hand_T_base)
@@ -199,10 +225,21 @@ def _transposed(hand_T_base: np.ndarray) -> np.ndarray:
     return out
 
 
+MENDINGS = {"transposed": _transposed, "inverted": invert}
+
 #: Every stop wrong alike leaves no good pairs to scale the noise by: a mending of all
-#: stops (transposed, shifted) that shrinks the median angle difference this many times
-#: (from at least WHOLE_MIN_DEG) says what happened to them all.
+#: stops (transposed, shifted, reversed) that shrinks the median angle difference this
+#: many times (from at least WHOLE_MIN_DEG) says what happened to them all.
 WHOLE_RATIO, WHOLE_MIN_DEG = 5.0, 0.5
+#: Poses that belong to other images turn by angles unrelated to the camera's: the
+#: pairs' median angle difference beyond this share of the robot's angle, or (where the
+#: robot's angles spread by UNPAIRED_SPREAD_DEG) a correlation of the two below
+#: UNPAIRED_CORRELATION, says that the poses as a whole do not go with the images (the
+#: shared real sets: at most 0.09 and at least 0.987, Shah's eta = 0.1 noise 0.13 and
+#: 0.88; wrong orders: at least 0.2 or at most 0.69; benchmarks/README.md).
+UNPAIRED_RELATIVE = 0.3
+UNPAIRED_CORRELATION = 0.7
+UNPAIRED_SPREAD_DEG = 3.0
 
 
 def _whole(problem: Problem, reported: list[np.ndarray]) -> str | None:
@@ -211,33 +248,114 @@ def _whole(problem: Problem, reported: list[np.ndarray]) -> str | None:
     given = float(np.median(pairs_of(problem, reported).angle_deg))
     if not given > WHOLE_MIN_DEG or n < 4:
         return None
-    trials = {"transposed": _mended(problem, list(range(n)), _transposed),
+    trials = {"transposed": _mended(problem, range(n), _transposed),
               "off by one": reported[1:] + reported[:1],
-              "off by one (the other way)": reported[-1:] + reported[:-1]}
+              "off by one (the other way)": reported[-1:] + reported[:-1],
+              "reversed": reported[::-1],
+              "off by two": reported[2:] + reported[:2],
+              "off by two (the other way)": reported[-2:] + reported[:-2]}
     for cause, robot in trials.items():
         if float(np.median(pairs_of(problem, robot).angle_deg)) * WHOLE_RATIO < given:
             return cause
     return None
 
 
+def unpaired(pairs: Pairs, leaving_out=()) -> bool:
+    """Do the robot's motions, as a whole, not follow the camera's (the pairs without
+    the stops ``leaving_out``)?"""
+    kept = ~(np.isin(pairs.i, list(leaving_out)) | np.isin(pairs.j, list(leaving_out)))
+    turn, camera_turn = pairs.turn_deg[kept], pairs.camera_turn_deg[kept]
+    if len(turn) < 6:
+        return False
+    relative = pairs.angle_deg[kept] / np.maximum(turn, 1.0)
+    if float(np.median(relative)) > UNPAIRED_RELATIVE:
+        return True
+    if np.std(turn) < UNPAIRED_SPREAD_DEG:
+        return False
+    return float(np.corrcoef(turn, camera_turn)[0, 1]) < UNPAIRED_CORRELATION
+
+
+#: A stop agreeing with fewer than MENDABLE_BELOW of its pairs is mended alone (its pose
+#: inverted or transposed) and named so when its pairs with stops that agree (at least
+#: MENDABLE_PAIRS) then disagree MENDED_RATIO times less: their median discrepancy (the
+#: larger of angle and pitch difference over its tolerance) from at least MENDABLE_FROM
+#: to below 1.  (Wrong stops: 4 to 280 down to 0.07-0.7; heavy random noise: 1.2 to 0.8.)
+MENDABLE_BELOW, MENDABLE_PAIRS, MENDED_RATIO, MENDABLE_FROM = 0.6, 3, 10.0, 2.0
+
+
+def _discrepancy(angle_deg, pitch, tolerances) -> float:
+    """The median over pairs of the larger of angle and pitch difference over its
+    tolerance (pitch 0 where there is no axis)."""
+    return float(np.median(np.fmax(angle_deg / tolerances[0],
+                                   np.nan_to_num(pitch, nan=0.0) / tolerances[1])))
+
+
+#: Rounds of mending (each mends the stops it can, and their partners' pairs then count).
+MENDING_ROUNDS = 5
+
+
+def _mendable(problem: Problem, found: Consistency, pairs: Pairs,
+              reported: list[np.ndarray]) -> dict[int, str]:
+    """Stops whose own pose, mended alone, agrees with their partners: {stop: cause}, in
+    rounds (a wrong stop's partners that are wrong too count once mended).  (An inverted
+    pose of a hand that looks down turns by nearly the right angles, and only the pitch,
+    on fewer pairs, gives it away.)"""
+    out: dict[int, str] = {}
+    tolerances = found.angle_tolerance_deg, found.pitch_tolerance
+    robot = list(reported)
+    for _ in range(MENDING_ROUNDS):
+        now = consistency(problem, tolerances=tolerances, pairs=pairs)
+        candidates = [k for k, share in now.agreeing.items()
+                      if share < MENDABLE_BELOW and k not in out]
+        found_now = {}
+        for k in candidates:
+            # Its pairs with stops that agree (another wrong stop's pair cannot agree).
+            mine = ((pairs.i == k) & ~np.isin(pairs.j, candidates)) \
+                | ((pairs.j == k) & ~np.isin(pairs.i, candidates))
+            if mine.sum() < MENDABLE_PAIRS:
+                continue
+            before = _discrepancy(pairs.angle_deg[mine], pairs.pitch[mine], tolerances)
+            if before < MENDABLE_FROM:
+                continue
+            for cause, mend in MENDINGS.items():
+                trial = list(robot)
+                trial[k] = problem.mount.robot_pose(mend(problem.stops[k].hand_T_base))
+                angle, pitch, *_ = _differences(problem, trial, pairs.camera[mine],
+                                                pairs.i[mine], pairs.j[mine])
+                after = _discrepancy(angle, pitch, tolerances)
+                if after < 1.0 and after * MENDED_RATIO <= before:
+                    found_now[k] = cause
+                    break
+        if not found_now:
+            break
+        out.update(found_now)
+        for k, cause in found_now.items():
+            robot[k] = problem.mount.robot_pose(MENDINGS[cause](problem.stops[k].hand_T_base))
+        pairs = Pairs(pairs.camera, pairs.i, pairs.j,
+                      *_differences(problem, robot, pairs.camera, pairs.i, pairs.j))
+    return out
+
+
 def diagnose(problem: Problem) -> Verdict:
     """The inconsistent stops, and the likeliest cause among the mistakes that make them:
     their rotations transposed, their poses inverted, or the poses shifted by one stop
     against the images (a join off by one); else "shuffled" (the poses belong to other
-    images).  A mistake every stop shares is tested first, on all of them."""
-    mount = problem.mount
-    reported = [mount.robot_pose(s.hand_T_base) for s in problem.stops]
+    images).  A mistake every stop shares is tested first, on all of them; poses that as
+    a whole do not go with the images, with no stop standing out, are "unpaired"."""
+    reported = _robot(problem)
     whole = _whole(problem, reported)
-    found = consistency(problem)
+    pairs = pairs_of(problem, reported)
+    found = consistency(problem, pairs=pairs)
+    everyone = tuple(sorted(found.agreeing))
     if whole is not None:
-        every = dict.fromkeys(found.agreeing, 0.0)
-        return Verdict(Consistency(every, found.angle_tolerance_deg, found.pitch_tolerance),
-                       whole)
-    bad = found.inconsistent
+        return Verdict(found, whole, everyone)
+    mendable = _mendable(problem, found, pairs, reported)
+    bad = sorted(set(found.inconsistent) | set(mendable))
+    if unpaired(pairs, bad):  # what is left does not go with the images either
+        return Verdict(found, "unpaired", everyone)
     if not bad:
         return Verdict(found)
-    trials = {"transposed": _mended(problem, bad, _transposed),
-              "inverted": _mended(problem, bad, invert)}
+    trials = {cause: _mended(problem, bad, mend) for cause, mend in MENDINGS.items()}
     n = len(reported)
     if n > 3:
         trials["off by one"] = reported[1:] + reported[:1]
@@ -249,8 +367,8 @@ def diagnose(problem: Problem) -> Verdict:
         # standing out, but few pairs agreeing).
         if mended.overall >= max(MENDED_AGREEMENT, found.overall) \
                 and len(mended.inconsistent) <= len(bad) // 4:
-            return Verdict(found, cause)
-    return Verdict(found, "shuffled")
+            return Verdict(found, cause, tuple(bad))
+    return Verdict(found, "shuffled", tuple(bad))
 
 
 def repeated_poses(problem: Problem) -> list[list[int]]:

@@ -365,8 +365,15 @@ _CAUSES = {
                   " off by one)",
     "off by one (the other way)": "the robot poses are shifted by one stop against the"
                                   " images (a log joined off by one)",
-    "shuffled": "their poses seem to belong to other images (a log joined to the images"
-                " by name or time in another order, or a stop skipped)"}
+    "reversed": "the robot poses are in the reverse order of the images",
+    "off by two": "the robot poses are shifted by two stops against the images",
+    "off by two (the other way)": "the robot poses are shifted by two stops against the"
+                                  " images",
+    "shuffled": "their poses seem to belong to other images (a log joined to the images by"
+                " name or time in another order, or a stop skipped)",
+    "unpaired": "the robot poses as a whole do not go with the images (the robot turns by"
+                " angles unrelated to the camera's: another order, another recording, or"
+                " another robot's or camera's poses)"}
 
 
 def stop_consistency(problem: Problem) -> Finding | None:

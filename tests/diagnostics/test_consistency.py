@@ -100,3 +100,48 @@ def test_heavy_random_noise_and_a_smooth_arm_error_are_not_called_inconsistent()
     arm = configuration_error(corner_problem(1, seed=0, n_stops=24), 0.5, 5.0,
                               np.random.default_rng(0))
     assert not consistency(arm).inconsistent
+
+
+def _with_robot(problem, hand_T_base):
+    return problem.replace(stops=[Stop(h, dict(s.observations))
+                                  for s, h in zip(problem.stops, hand_T_base)],
+                           ground_truth=None)
+
+
+def _diagnosed(problem):
+    """The verdict on a problem after detection (board poses from its corners)."""
+    from rwhe_graph.vision.detect import detect
+    return diagnose(detect(problem)[0])
+
+
+def test_poses_in_reverse_order_are_refused_with_the_cause(clean, tmp_path):
+    """A log read backwards: every stop wrong alike, so none stands out against the rest
+    (before, `rwhe check` said every stop's motions agree and calibrate answered)."""
+    reversed_ = _with_robot(clean, [s.hand_T_base for s in clean.stops][::-1])
+    assert _diagnosed(reversed_).cause == "reversed"
+    code, _, err = run_cli("calibrate", _written(reversed_, tmp_path / "d"))
+    assert code == 2 and "reverse order" in err, err
+
+
+def test_poses_that_do_not_go_with_the_images_are_refused(clean, tmp_path):
+    """Poses permuted at random (another recording's order): the robot's turns do not
+    follow the camera's, whichever stops one leaves out."""
+    order = np.random.default_rng(4).permutation(len(clean.stops))
+    permuted = _with_robot(clean, [clean.stops[k].hand_T_base for k in order])
+    verdict = _diagnosed(permuted)
+    assert len(verdict.inconsistent) > 0.2 * len(clean.stops), verdict
+    code, _, err = run_cli("calibrate", _written(permuted, tmp_path / "d"))
+    assert code == 2 and "stop consistency" in err, err
+
+
+@pytest.mark.parametrize("mistake", ["inverted", "transposed"])
+def test_a_few_inverted_or_transposed_poses_are_named(clean, mistake):
+    """A hand that looks down turns by nearly the same angles with its pose inverted:
+    only the pitch of its motions gives it away, on fewer pairs; mended alone, such a stop
+    agrees with its partners, and it is named with the cause."""
+    from rwhe_graph.diagnostics.consistency import MENDINGS
+    bad = [3, 8, 15, 17]
+    faulty = _with_robot(clean, [MENDINGS[mistake](s.hand_T_base) if i in bad else s.hand_T_base
+                                 for i, s in enumerate(clean.stops)])
+    verdict = _diagnosed(faulty)
+    assert verdict.inconsistent == bad and verdict.cause == mistake, verdict
