@@ -12,6 +12,7 @@ the parent's output plan had when they forked).
 
 from __future__ import annotations
 
+import errno
 import multiprocessing
 import os
 import signal
@@ -25,6 +26,13 @@ from .signals import deferred_signals
 
 #: Seconds a terminated worker gets to exit before it is killed.
 STOP_SECONDS = 5.0
+#: Free file descriptors a pool needs: FILES_PER_WORKER for each worker and the spare of
+#: its start method (queues, the fork server's connections and its imports).  Measured
+#: on the sample: forked workers ran with 16, 20, 28 open files for 2, 4, 8 workers, a
+#: fork server (with rerun's threads) with 26, 30, 38; short of that the fork server and
+#: the workers printed tracebacks of their own before the pool's error.
+FILES_PER_WORKER = 2
+SPARE_FILES = {"fork": 6, "forkserver": 16, "spawn": 16}
 
 
 def default_jobs() -> int:
@@ -88,6 +96,7 @@ class Pool:
     def __init__(self, workers: int, context, what: str, initializer=None, initargs=()):
         self.workers, self.what = workers, what
         self._processes: list = []
+        self._check_files(context.get_start_method())
         try:  # its queues and locks take file descriptors too
             self._executor = ProcessPoolExecutor(workers, mp_context=context,
                                                  initializer=_worker_start,
@@ -118,6 +127,19 @@ class Pool:
             if not future.cancelled() and isinstance(future.exception(), BrokenProcessPool):
                 raise self._lost()
             yield future
+
+    def _check_files(self, method: str) -> None:
+        """Refuse before any process starts when the open files cannot hold the pool."""
+        allowed = oserrors.limit("NOFILE")
+        try:
+            in_use = len(os.listdir("/proc/self/fd"))
+        except OSError:  # not Linux, or no file left even for that
+            in_use = None
+        if allowed is None or in_use is None:
+            return
+        needed = in_use + FILES_PER_WORKER * self.workers + SPARE_FILES.get(method, 16)
+        if needed > allowed:
+            raise self._not_started(OSError(errno.EMFILE, os.strerror(errno.EMFILE)))
 
     def _not_started(self, exc: OSError) -> CalibrationError:
         return CalibrationError(f"cannot start {self.workers} worker processes to {self.what}"

@@ -42,6 +42,17 @@ def test_too_few_open_files_for_the_workers_is_one_line_not_a_hang(files, jobs):
         one_line(proc, "worker processes", f"ulimit -n is {files}", "--jobs 1")
 
 
+@pytest.mark.parametrize("files, jobs", [(21, 4), (23, 2), (25, 4)])
+def test_too_few_open_files_for_workers_beside_a_recording_is_one_line(tmp_path, files, jobs):
+    """With a recording (rerun's threads: the workers come from a fork server) the fork
+    server and the workers printed tracebacks of their own (EOFError in recvfds, an
+    OSError importing) before the pool's one line: the pool now counts its files first."""
+    proc = hostile.rwhe("calibrate", SAMPLE, "--jobs", jobs, "-q", "-o", tmp_path / "r.json",
+                        "--rerun", tmp_path / "r.rrd", rlimits={"NOFILE": files}, timeout=90)
+    one_line(proc, "worker processes", f"ulimit -n is {files}", "--jobs 1")
+    assert not list(tmp_path.iterdir())
+
+
 def test_too_few_open_files_to_start_is_one_line():
     """Below 9 open files rerun's runtime aborted (a Rust panic, exit 134)."""
     proc = hostile.rwhe("calibrate", SAMPLE, "-q", rlimits={"NOFILE": 8}, timeout=60)
