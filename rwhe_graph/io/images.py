@@ -139,6 +139,14 @@ def read_gray(path) -> np.ndarray:
     return decode_gray(read_bytes(path, limits.MAX_IMAGE_BYTES, "image file"), shown(path))
 
 
+def read_checked(path) -> bytes:
+    """The bytes of an image file with the checks of :func:`read_gray` but no decoding
+    (its size, its header, what the decoder would hold): what a copy of it may hold."""
+    data = read_bytes(path, limits.MAX_IMAGE_BYTES, "image file")
+    check_header(read_header(data, shown(path)), shown(path))
+    return data
+
+
 MEDIA_TYPES = {"PNG": "image/png", "JPEG": "image/jpeg"}
 
 

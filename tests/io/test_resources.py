@@ -125,6 +125,17 @@ def test_a_bomb_of_every_format_is_refused_by_its_header(bombs, name):
     assert any(w in line for w in ("decodes to", "pixels", "are not read")), line
 
 
+@pytest.mark.parametrize("name", ["tiff", "webp", "hdr"])
+def test_convert_refuses_a_bomb_it_would_copy(tmp_path, name):
+    """`rwhe convert` copied images unread (exit 0), handing the bomb on to the converted
+    dataset: each image is now checked as a calibration would, and nothing is written."""
+    folder = _with_image(tmp_path, name, hostile.BOMBS[name]())
+    proc = hostile.rwhe("convert", folder, tmp_path / "out", rlimits={"AS": 3 * GiB // 2})
+    line = one_line(proc, "002.png")
+    assert any(w in line for w in ("decodes to", "pixels")), line
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_1_mb_tiff_of_a_billion_pixels_takes_no_memory(tmp_path):
     """A 1 MB TIFF declaring 32000 x 32000 reached 2.1 GB before its refusal: under a 1.5
     GB address-space cap it is refused with one line, and the run's peak memory is what

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +20,7 @@ from ...model.checks import Where
 from ...model.geometry import invert
 from ...model.problem import Camera, Observation, Problem, Stop
 from ...model.targets import target_from_dict
+from .. import images
 from ..writers import write_json_atomic
 from . import ground_truth, validate
 from . import robot as robot_io
@@ -177,9 +177,10 @@ def copy_images(problem: Problem, folder: str | os.PathLike) -> Problem:
     folder = Path(folder)
 
     def place(src: Path, into: Path, k: int) -> Path:
+        data = images.read_checked(src)  # a copy must load: no bomb, no damaged header
         into.mkdir(parents=True, exist_ok=True)
         dst = into / f"{k:03d}{Path(src).suffix.lower()}"
-        shutil.copyfile(src, dst)
+        dst.write_bytes(data)
         return dst
 
     stops = []
