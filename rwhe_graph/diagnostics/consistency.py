@@ -234,11 +234,13 @@ WHOLE_RATIO, WHOLE_MIN_DEG = 5.0, 0.5
 #: Poses that belong to other images turn by angles unrelated to the camera's: the
 #: pairs' median angle difference beyond this share of the robot's angle, or (where the
 #: robot's angles spread by UNPAIRED_SPREAD_DEG) a correlation of the two below
-#: UNPAIRED_CORRELATION, says that the poses as a whole do not go with the images (the
-#: shared real sets: at most 0.09 and at least 0.987, Shah's eta = 0.1 noise 0.13 and
-#: 0.88; wrong orders: at least 0.2 or at most 0.69; benchmarks/README.md).
-UNPAIRED_RELATIVE = 0.3
-UNPAIRED_CORRELATION = 0.7
+#: UNPAIRED_CORRELATION, says that the poses as a whole do not go with the images.  The
+#: shared real sets: at most 0.09 and at least 0.987; the paper's heaviest noise (Shah's
+#: eta = 0.25, 20 seeds) 0.33 and 0.41; permuted logs: at least 0.40 with a
+#: correlation of at most 0.17 (reversed and shifted ones are found by mending all
+#: stops, in _whole; benchmarks/README.md).
+UNPAIRED_RELATIVE = 0.4
+UNPAIRED_CORRELATION = 0.25
 UNPAIRED_SPREAD_DEG = 3.0
 
 

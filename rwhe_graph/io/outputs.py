@@ -196,6 +196,7 @@ class OutputPlan:
         self.outputs: list[Output] = []
         self._folders: list[Path] = []   # folders with outputs, swept once each
         self._created: list[Path] = []   # folders this plan made (removed if it fails)
+        self._dataset_ok: list[Path] = []  # output folders that may hold a dataset
         self._published = False
         self._handlers: dict = {}
         self.add_inputs(inputs, input_folders)
@@ -220,13 +221,16 @@ class OutputPlan:
         (unless ``dataset_ok``: ``convert --force`` over a converted set); a missing one is
         made when ``create`` (and removed again if the run fails), or refused."""
         path = _absolute(path)
+        if dataset_ok:
+            self._dataset_ok.append(path)
+        else:
+            _refuse_dataset(flag, path)
+            self._check_not_input(flag, path)
         if os.path.lexists(path):
             if not path.is_dir():
                 what = file_kind(os.stat(path).st_mode) if path.exists() else \
                     "a broken symbolic link"
                 raise CalibrationError(f"{flag} {shown(path)}: is {what}, not a folder")
-            if not dataset_ok:
-                _refuse_dataset(flag, path)
             return path.resolve()
         if not create:
             raise CalibrationError(f"{flag} {shown(path)}: folder does not exist; create it"
@@ -258,6 +262,8 @@ class OutputPlan:
             raise CalibrationError(f"{flag} {shown(path)}: folder {what} ({shown(parent)});"
                                    " create it first")
         final = parent.resolve() / given.name
+        if not any(final.parent.is_relative_to(f) for f in self._dataset_ok):
+            _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder")
         for out in self.outputs:
             if out.path == final:
                 raise CalibrationError(f"{flag} {shown(path)}: {out.flag} writes the same file;"
@@ -286,8 +292,10 @@ class OutputPlan:
         parent = Path(os.path.abspath(os.fspath(given))).parent
         final = parent.resolve() / given.name if parent.is_dir() else None
         if final is None:
+            _refuse_dataset(flag, _absolute(parent))
             self._make(flag, parent)
             final = parent.resolve() / given.name
+        _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder")
         if os.path.lexists(final) and not (final.is_dir() and not final.is_symlink()
                                            and not any(final.iterdir())):
             what = "a folder that is not empty" if final.is_dir() else "not a folder"
@@ -387,7 +395,7 @@ class OutputPlan:
         for out in self.outputs:
             _remove(out.temporary)
             LIVE.discard(out.temporary)
-        for folder in self._created:
+        for folder in sorted(self._created, key=lambda f: len(f.parts), reverse=True):
             with contextlib.suppress(OSError):
                 folder.rmdir()
 
@@ -430,16 +438,21 @@ class OutputPlan:
                                    ) from None
 
 
-def _refuse_dataset(flag: str, folder: Path) -> None:
-    """A folder that holds a dataset is no output folder: outputs there would change it
-    (calibrate-many once wrote its summaries into one of its own datasets, and left that
-    dataset out)."""
+def _refuse_dataset(flag: str, folder: Path, what: str | None = None) -> None:
+    """A folder that holds a dataset, or lies inside one, is no output folder: outputs
+    there would change it (calibrate-many once wrote its summaries into one of its own
+    datasets, and left that dataset out).  ``what``: how the message names ``folder``."""
     from .readers import layout_of  # the readers write through this module
 
-    layout = layout_of(folder)
-    if layout is not None:
-        raise CalibrationError(f"{flag} {shown(folder)}: holds a dataset (the {layout} layout);"
-                               " writing there would change it: write the outputs elsewhere")
+    what = what or f"{flag} {shown(folder)}:"
+    for above in (folder, *folder.parents):
+        layout = layout_of(above)
+        if layout is None:
+            continue
+        where = f"holds a dataset (the {layout} layout)" if above == folder else \
+            f"is inside the dataset folder {shown(above)} (the {layout} layout)"
+        raise CalibrationError(f"{what} {where}; writing it would change the dataset: write"
+                               " the outputs elsewhere")
 
 
 def _absolute(path) -> Path:

@@ -56,8 +56,8 @@ def test_output_onto_the_dataset_is_refused(tmp_path, target):
 
 def test_output_onto_the_native_dataset_json_is_refused(poses):
     before = (poses / "dataset.json").read_bytes()
-    error_line(*cli("calibrate", poses, "-o", poses / "dataset.json")[::2], "input")
-    error_line(*cli("calibrate", poses, "-o", poses / "ground_truth.json")[::2], "input")
+    error_line(*cli("calibrate", poses, "-o", poses / "dataset.json")[::2], "would change")
+    error_line(*cli("calibrate", poses, "-o", poses / "ground_truth.json")[::2], "would change")
     assert (poses / "dataset.json").read_bytes() == before
 
 

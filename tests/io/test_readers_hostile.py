@@ -453,7 +453,7 @@ def test_ros2_metadata_naming_files_that_are_not_there(copy):
 
 @pytest.mark.parametrize("layout", LAYOUTS)
 @pytest.mark.parametrize("damage", ["utf8", "fifo", "bomb"])
-def test_cli_one_error_line_and_nothing_written(copy, tmp_path, layout, damage):
+def test_cli_one_error_line_and_nothing_written(copy, tmp_path_factory, layout, damage):
     folder = copy(layout)
     name = MAIN[layout] if damage != "utf8" or layout != "rosbag1" else "rwhe.json"
     path = folder / name
@@ -464,8 +464,7 @@ def test_cli_one_error_line_and_nothing_written(copy, tmp_path, layout, damage):
         os.mkfifo(path)
     else:
         (folder / "rwhe.json").write_text('{"_a": ' + "[" * 50_000 + "]" * 50_000 + "}")
-    out = tmp_path / "out"
-    out.mkdir()
+    out = tmp_path_factory.mktemp("out")  # beside, not in, the folder that holds the bag
     for args in (["calibrate", folder, "-o", out / "result.json", "-q"],
                  ["convert", folder, out / "converted"]):
         with fuzzing.time_limit(30):
@@ -803,13 +802,14 @@ def test_convert_into_the_dataset_is_refused(copy, layout, out, force):
 
 
 @pytest.mark.parametrize("layout", ["visp", "rwhe_calib"])
-def test_convert_into_a_new_subfolder_of_a_flat_layout(copy, layout):
-    """A subfolder is no file of these layouts: allowed, and the dataset reads the same."""
+def test_convert_into_a_new_subfolder_of_a_dataset_is_refused(copy, layout):
+    """A subfolder is no file of these layouts, but it lies inside the dataset: nothing is
+    written into a dataset folder (issue 20), the folder is not even made."""
     folder = copy(layout)
-    stops = len(load_dataset(folder).stops)
+    before = _tree(folder)
     code, _, err = cli("convert", folder, folder / "native")
-    assert code == 0, err
-    assert len(load_dataset(folder).stops) == stops == len(load_dataset(folder / "native").stops)
+    error_line(code, err, "holds a dataset", "would change the dataset")
+    assert _tree(folder) == before and not (folder / "native").exists()
 
 
 def test_convert_that_fails_midway_leaves_no_half_written_out(copy, tmp_path, monkeypatch):
