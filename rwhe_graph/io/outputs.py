@@ -221,7 +221,8 @@ class OutputPlan:
         (unless ``dataset_ok``: ``convert --force`` over a converted set); a missing one is
         made when ``create`` (and removed again if the run fails), or refused."""
         path = _absolute(path)
-        if dataset_ok:
+        if dataset_ok:  # an earlier output in the native layout, no other dataset
+            refuse_foreign_dataset(flag, path)
             self._dataset_ok.append(path)
         else:
             _refuse_dataset(flag, path)
@@ -453,6 +454,21 @@ def _refuse_dataset(flag: str, folder: Path, what: str | None = None) -> None:
             f"is inside the dataset folder {shown(above)} (the {layout} layout)"
         raise CalibrationError(f"{what} {where}; writing it would change the dataset: write"
                                " the outputs elsewhere")
+
+
+def refuse_foreign_dataset(flag: str, folder) -> None:
+    """A folder written over with --force may hold an earlier output in the native layout
+    (``rwhe convert``, ``rwhe simulate``) but no dataset of another layout, and must not lie
+    inside a dataset folder."""
+    from .readers import layout_of, native
+
+    folder = _absolute(folder)
+    layout = layout_of(folder)
+    if layout not in (None, native.NAME):
+        raise CalibrationError(f"{flag} {shown(folder)}: holds a dataset (the {layout}"
+                               " layout); --force writes over an earlier output in the native"
+                               " layout only: write the outputs elsewhere")
+    _refuse_dataset(flag, folder.parent, f"{flag} {shown(folder)}: its folder")
 
 
 def _absolute(path) -> Path:

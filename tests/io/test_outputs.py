@@ -368,3 +368,47 @@ def test_a_signal_inside_deferred_signals_is_raised_after_it(tmp_path):
             reached.append("after the block")
     assert reached == ["end of block"]
     assert list(tmp_path.iterdir()) == []
+
+
+def _files(folder: Path) -> dict:
+    return {p: (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+@pytest.mark.parametrize("where", ["result.json", "images/camera0/x.json", "sub/r.json"])
+def test_no_output_goes_into_a_dataset_folder_or_below_it(tmp_path, where):
+    """`calibrate -o DS/result.json` added a file to the dataset, `-o DS/images/...` one to
+    its camera folder (another dataset's too): nothing is written at or below a folder
+    that holds a dataset, and no folder is made there."""
+    data = paper_subset(tmp_path / "data" / "paper")
+    other = pose_only(tmp_path / "data" / "poses", seed=2)
+    (data / "sub").mkdir()
+    before = _files(data)
+    for dataset in (data, other):
+        code, _, err = cli("calibrate", dataset, "--method", "c2", "-o", data / where, "-q")
+        error_line(code, err, "would change the dataset")
+        assert _files(data) == before
+    code, _, err = cli("calibrate", other, "--method", "c2", "-o", tmp_path / "data" / "r.json")
+    assert code == 0, err  # beside the datasets, in a folder that holds none: allowed
+
+
+def test_a_refused_output_folder_inside_a_fleet_dataset_leaves_nothing(tmp_path):
+    """calibrate-many FLEET --output-dir FLEET/a/out refused, but left an empty a/out."""
+    fleet = tmp_path / "fleet"
+    for name in ("a", "b"):
+        pose_only(fleet / name, seed=3)
+    before = _files(fleet)
+    code, _, err = cli("calibrate-many", fleet, "--output-dir", fleet / "a" / "out", "-q")
+    error_line(code, err, "inside the dataset folder", "would change the dataset")
+    assert _files(fleet) == before
+
+
+def test_force_writes_over_an_earlier_output_not_over_another_layouts_dataset(tmp_path):
+    """`simulate shah DS --force` replaced a paper-layout dataset's files with a native
+    one beside them; over an earlier simulation it is what --force is for."""
+    data = paper_subset(tmp_path / "paper")
+    before = _files(data)
+    code, _, err = cli("simulate", "shah", data, "--force")
+    error_line(code, err, "holds a dataset", "native layout only")
+    assert _files(data) == before
+    assert cli("simulate", "shah", tmp_path / "sim")[0] == 0
+    assert cli("simulate", "shah", tmp_path / "sim", "--force", "--seed", "3")[0] == 0

@@ -100,6 +100,9 @@ def run(args) -> int:
     if out.is_dir() and any(out.iterdir()):
         if not args.force:
             raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
+        from ...io.outputs import refuse_foreign_dataset
+
+        refuse_foreign_dataset("OUT", out)
         _simulate(args, out)  # into the folder as asked; each file is written atomically
     else:
         from ...io.outputs import OutputPlan
