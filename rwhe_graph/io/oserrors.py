@@ -63,6 +63,8 @@ def fix(code: int | None, action: str = "write") -> str:
         return "the disk or device failed: check it and copy the files again"
     if code == errno.ENAMETOOLONG:
         return "give a shorter name"
+    if code == errno.EBADF:
+        return "it is closed (>&-): give it somewhere to write, e.g. > /dev/null"
     return f"check that you can {action} it"
 
 
@@ -118,15 +120,23 @@ class Stream:
 
     def write(self, text):
         try:
-            return self._stream.write(text)
+            return self._open().write(text)
         except OSError as exc:
             raise StreamError(describe(exc, self._name)) from None
 
     def flush(self):
+        if self._stream is None:  # nothing was written (write raised)
+            return None
         try:
             return self._stream.flush()
         except OSError as exc:
             raise StreamError(describe(exc, self._name)) from None
+
+    def _open(self):
+        """The stream; Python gives None for one the shell closed (``>&-``)."""
+        if self._stream is None:
+            raise OSError(errno.EBADF, os.strerror(errno.EBADF))
+        return self._stream
 
     def __getattr__(self, name):
         return getattr(self._stream, name)

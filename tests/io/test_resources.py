@@ -247,6 +247,18 @@ def test_stdout_that_cannot_be_written_is_one_line():
     one_line(proc, "stdout", "No space left")
 
 
+def test_a_closed_stdout_is_one_line_and_quiet_runs_need_none(tmp_path):
+    """``rwhe calibrate DIR >&-`` (Python's stdout is then None) was an internal error."""
+    def closed(*args):
+        return subprocess.run(["bash", "-c", 'exec "$@" >&-', "rwhe", sys.executable, "-m",
+                               "rwhe_graph.app.cli", *map(str, args)], text=True,
+                              capture_output=True, timeout=180, env=hostile.environment())
+
+    one_line(closed("calibrate", SAMPLE, "--method", "c2"), "stdout", "closed (>&-)")
+    proc = closed("calibrate", SAMPLE, "--method", "c2", "-q", "-o", tmp_path / "r.json")
+    assert proc.returncode == 0 and (tmp_path / "r.json").is_file(), proc.stderr
+
+
 def test_a_recording_into_a_pipe_closed_early_is_one_line():
     """``rwhe calibrate DIR --stdout | head -c 10`` gave five lines of a broken pipe (and,
     as a pipe takes part of a large write, could lose the rest without a word)."""
