@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import CalibrationError
 from .estimation.estimates import Covariance, Sigma
-from .model.checks import shown
+from .model.checks import json_integer, shown
 from .model.frames import MOUNTS, Mount
 from .model.frames import mount as mount_named
 from .model.geometry import rotation_problem
@@ -230,7 +230,7 @@ def read_result(path: str | os.PathLike) -> SavedResult:
     except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{shown(path)}: cannot read it ({exc})") from None
     try:
-        doc = json.loads(text)
+        doc = json.loads(text, parse_int=json_integer)
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"{shown(path)}: not JSON ({exc})") from None
     return SavedResult.from_json(doc, shown(path))

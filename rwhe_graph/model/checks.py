@@ -356,3 +356,10 @@ def choice(value, where, choices) -> str:
     if name not in choices:
         fail(where, f"{shown(name)!r} is not one of {', '.join(map(repr, choices))}")
     return name
+
+
+def json_integer(token: str):
+    """json's parse_int: a whole number, or (beyond any float's range and Python's own
+    limit on digits, which raised a ValueError) the float it rounds to, infinite: the
+    checks on numbers then refuse it where it stands."""
+    return int(token) if len(token) <= 300 else float(token)

@@ -72,6 +72,16 @@ def _(copy):
     return folder
 
 
+@refused("integer-of-5000-digits", "dataset.json", "hand_T_base", "infinite")
+def _(copy):
+    """Python's own limit on an integer's digits raised a ValueError: an internal error."""
+    folder = copy("poses")
+    _edit(folder / "dataset.json", lambda doc: doc["stops"][0]["hand_T_base"][0].__setitem__(
+        0, "BIG"))
+    _replace(folder / "dataset.json", '"BIG"', "1" + "0" * 5000)
+    return folder
+
+
 @refused("identical-images", "camera0", "same pixels", "copies of one image")
 def _(copy):
     """calibrateCamera / the closed form's "determinant(R) is null" as an internal error."""

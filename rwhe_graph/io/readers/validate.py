@@ -85,7 +85,7 @@ def parse_json(text: str, path) -> object:
     every string valid text (no NUL, no lone surrogate: :func:`checks.document_text`)."""
     where = shown(path)
     try:
-        doc = json.loads(text, object_pairs_hook=_unique)
+        doc = json.loads(text, object_pairs_hook=_unique, parse_int=checks.json_integer)
     except _Repeated as exc:
         lines = _repeated_lines(text, exc.key)
         at = "" if lines is None else f" (line {lines[0]})" if lines[0] == lines[1] else \
