@@ -10,9 +10,11 @@ Where the jobs run (:func:`runner`):
 - ``scheduler`` given: an existing ``dask.distributed`` cluster at that address (its
   workers must import ``rwhe_graph`` and read the same paths);
 - one worker: in this process, one job after another;
-- otherwise a ``LocalCluster`` (one process per worker, one thread each, no dashboard,
-  listening on 127.0.0.1 only) when Dask is installed (``pip install 'rwhe-graph[dask]'``)
-  and the limit of open files allows one, else a local process pool.
+- otherwise a local process pool (:class:`~rwhe_graph.io.workers.Pool`); ``backend="dask"``
+  starts a ``LocalCluster`` instead (one process per worker, one thread each, no
+  dashboard, listening on 127.0.0.1 only).  The pool is the default because a Ctrl-C
+  while a LocalCluster starts or stops printed 30-120 lines of its nannies' tracebacks
+  around the one error line, and a pool does on one machine what the cluster did.
 
 A pool or a cluster that cannot start, or loses a worker, ends the run with one
 CalibrationError (:class:`~rwhe_graph.io.workers.Pool`), never a hang.
@@ -172,8 +174,7 @@ def runner(workers: int | None = None, scheduler: str | None = None, backend: st
             client.close()
         return
     if backend is None:
-        backend = "serial" if workers == 1 else "dask" if dask_available() and \
-            _files_enough(workers) else "processes"
+        backend = "serial" if workers == 1 else "processes"
     if backend not in BACKENDS:
         raise ValueError(f"backend {backend!r}: expected one of {BACKENDS}")
     if backend == "serial":

@@ -319,6 +319,31 @@ def test_ctrl_c_at_any_moment_is_one_line_and_130(tmp_path):
     assert not failures, failures
 
 
+def test_ctrl_c_while_the_jobs_of_calibrate_many_start_is_one_line(tmp_path):
+    """Ctrl-C while a local Dask cluster started or stopped printed 30-120 lines of its
+    nannies' tracebacks around the one line: local jobs now run on the process pool."""
+    fleet = tmp_path / "fleet"
+    for name in "abc":
+        pose_only(fleet / name, seed=3)
+    failures = []
+    for k, delay in enumerate((0.0, 0.3, 0.8)):
+        proc = subprocess.Popen([sys.executable, "-m", "rwhe_graph.app.cli", "calibrate-many",
+                                 fleet, "--output-dir", tmp_path / f"out{k}", "--jobs", "2",
+                                 "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True, env=hostile.environment())
+        deadline = time.time() + 30
+        while not _loaded(proc.pid) and time.time() < deadline:
+            time.sleep(0.005)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        lines = [line for line in err.splitlines() if line.strip()]
+        if not (proc.returncode == 0 and not lines) and (
+                proc.returncode != 130 or lines != ["rwhe: error: interrupted"]):
+            failures.append((delay, proc.returncode, err[-500:]))
+    assert not failures, failures
+
+
 @pytest.mark.parametrize("code, needle", [
     (28, "free space"), (27, "ulimit -f"), (32, "reads everything"), (24, "ulimit -n"),
     (13, "permissions"), (30, "read-only"), (12, "free memory")])
