@@ -239,6 +239,14 @@ def test_a_file_size_limit_is_one_line_naming_the_output(tmp_path, flag, name, s
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", [["convert", SAMPLE], ["simulate", "shah"]])
+def test_a_file_size_limit_names_the_folder_convert_and_simulate_write(tmp_path, command):
+    """convert named the image it copied from (the source), simulate no path at all."""
+    proc = hostile.rwhe(*command, tmp_path / "out", rlimits={"FSIZE": 1024})
+    one_line(proc, "OUT", f"{tmp_path / 'out'}: cannot write", "File too large", "ulimit -f")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_stdout_that_cannot_be_written_is_one_line():
     """``rwhe calibrate DIR > /dev/full`` was an internal error, then Python's own lines."""
     with open("/dev/full", "w") as full:

@@ -35,6 +35,7 @@ def run(args) -> int:
     file a layout reads: the conversion never changes the dataset it reads."""
     import os
 
+    from ...io import oserrors
     from ...io.outputs import OutputPlan
     from ...io.readers import input_paths, load_dataset, native
     from ...model.checks import shown
@@ -61,8 +62,11 @@ def run(args) -> int:
             target = plan.new_folder("OUT", out).temporary
         problem = load_dataset(args.dataset, **common.reader_settings(args))
         plan.add_inputs(*input_paths(dataset, problem))
-        problem = native.copy_images(problem, target)
-        native.write(problem, target)
+        try:
+            problem = native.copy_images(problem, target)
+            native.write(problem, target)
+        except OSError as exc:  # a full disk, a file-size limit: named as the output
+            raise oserrors.error(exc, f"OUT {shown(out)}", "write the dataset") from None
         plan.publish()
     images = sum(o.image is not None for s in problem.stops for o in s.observations.values())
     print(f"wrote {out / native.FILE}: {len(problem.stops)} stops, {len(problem.cameras)}"

@@ -103,15 +103,26 @@ def run(args) -> int:
         from ...io.outputs import refuse_foreign_dataset
 
         refuse_foreign_dataset("OUT", out)
-        _simulate(args, out)  # into the folder as asked; each file is written atomically
+        _written(args, out, out)  # into the folder as asked; each file is written atomically
     else:
         from ...io.outputs import OutputPlan
 
         with OutputPlan() as plan:
-            _simulate(args, plan.new_folder("OUT", out).temporary)
+            _written(args, plan.new_folder("OUT", out).temporary, out)
             plan.publish()
     print(f"wrote {args.kind} dataset to {out}")
     return 0
+
+
+def _written(args, into: Path, out: Path) -> None:
+    """:func:`_simulate` into ``into``; an OS error names the output folder ``out``."""
+    from ...io import oserrors
+    from ...model.checks import shown
+
+    try:
+        _simulate(args, into)
+    except OSError as exc:  # a full disk, a file-size limit
+        raise oserrors.error(exc, f"OUT {shown(out)}", "write the dataset") from None
 
 
 def _simulate(args, out: Path) -> None:
