@@ -41,8 +41,11 @@ MIN_AGREEING = 0.25
 STANDS_OUT = 4.0
 #: A mending that explains the inconsistent stops leaves this share of all pairs agreeing.
 MENDED_AGREEMENT = 0.8
-#: Two robot poses closer than this (deg, board squares) are the same pose.
-SAME_POSE = (0.01, 0.001)
+#: Two robot poses closer than this (deg, board squares) are (nearly) the same pose: a
+#: stop there adds its images' noise and next to nothing about X and Z.  (The shared real
+#: sets' closest stops: 8 deg and 1.8 squares apart at least; copies of a pose with a
+#: robot's 0.03 deg / 0.2 mm of noise each went unnamed at 0.01 deg / 0.001 squares.)
+SAME_POSE = (0.5, 0.05)
 
 
 def _angle_axis(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,11 +236,11 @@ MENDINGS = {"transposed": _transposed, "inverted": invert}
 WHOLE_RATIO, WHOLE_MIN_DEG = 5.0, 0.5
 #: Poses that belong to other images turn by angles unrelated to the camera's: the
 #: pairs' median angle difference beyond this share of the robot's angle, or (where the
-#: robot's angles spread by UNPAIRED_SPREAD_DEG) a correlation of the two below
+#: robot's angles spread by UNPAIRED_SPREAD_DEG) a rank correlation of the two below
 #: UNPAIRED_CORRELATION, says that the poses as a whole do not go with the images.  The
-#: shared real sets: at most 0.09 and at least 0.987; the paper's heaviest noise (Shah's
-#: eta = 0.25, 20 seeds) 0.33 and 0.41; permuted logs: at least 0.40 with a
-#: correlation of at most 0.17 (reversed and shifted ones are found by mending all
+#: shared real sets: at most 0.09 and at least 0.83; the paper's heaviest noise (Shah's
+#: eta = 0.25, 20 seeds) 0.33 and 0.41; permuted logs: at least 0.40 with a rank
+#: correlation of at most 0.20 (reversed and shifted ones are found by mending all
 #: stops, in _whole; benchmarks/README.md).
 UNPAIRED_RELATIVE = 0.4
 UNPAIRED_CORRELATION = 0.25
@@ -274,7 +277,10 @@ def unpaired(pairs: Pairs, leaving_out=()) -> bool:
         return True
     if np.std(turn) < UNPAIRED_SPREAD_DEG:
         return False
-    return float(np.corrcoef(turn, camera_turn)[0, 1]) < UNPAIRED_CORRELATION
+    # Of the ranks (Spearman's): two flipped boards' pairs, turning 180 deg apart, took
+    # the plain correlation from 1.0 to 0.11.
+    ranks = [np.argsort(np.argsort(v)) for v in (turn, camera_turn)]
+    return float(np.corrcoef(*ranks)[0, 1]) < UNPAIRED_CORRELATION
 
 
 #: A stop agreeing with fewer than MENDABLE_BELOW of its pairs is mended alone (its pose
@@ -374,8 +380,9 @@ def diagnose(problem: Problem) -> Verdict:
 
 
 def repeated_poses(problem: Problem) -> list[list[int]]:
-    """Groups of stops (two or more) whose robot poses are the same (:data:`SAME_POSE`):
-    candidates share a cell of a grid on the hand's position (O(N))."""
+    """Groups of stops (two or more) whose robot poses are (nearly) the same
+    (:data:`SAME_POSE`): candidates share a cell of a grid on the hand's position
+    (O(N))."""
     cell = SAME_POSE[1] * problem.board.scale
     poses = [s.hand_T_base for s in problem.stops]
     cells: dict = {}

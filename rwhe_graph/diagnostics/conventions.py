@@ -34,7 +34,7 @@ from ..model.problem import Problem
 from ..model.targets import Chessboard
 from ..vision.detect import detect, needs_detection
 from . import metrics
-from .consistency import corners_outside, diagnose, repeated_poses
+from .consistency import SAME_POSE, corners_outside, diagnose, repeated_poses
 from .findings import OK, PROBLEM, WARNING, Finding
 from .loop_fit import (
     DEFINITE_RATIO,
@@ -414,7 +414,8 @@ def repeated_stops(problem: Problem) -> Finding | None:
     if not groups:
         return None
     distinct = len(problem.stops) - sum(len(g) - 1 for g in groups)
-    evidence = (f"{sum(len(g) for g in groups)} stops repeat {len(groups)} robot pose(s): "
+    evidence = (f"{sum(len(g) for g in groups)} stops repeat {len(groups)} robot pose(s)"
+                f" (within {SAME_POSE[0]:g} deg and {SAME_POSE[1]:g} board squares): "
                 + "; ".join(f"stops {_listed(g, 6)}" for g in groups[:6])
                 + f" ({distinct} distinct poses of {len(problem.stops)} stops)")
     fix = ("move the robot to a new pose for every stop (repeated poses add no information"
