@@ -4,8 +4,9 @@ wrong, which the check names, and the cause it gives; clean sets must name none.
 
     python benchmarks/consistency.py [--shared ../shared/datasets]
 
-Mistakes: the robot poses reversed, shifted by two, permuted; 20% / 30% of the stops'
-poses inverted, transposed, or shuffled among themselves.  A set refused as a whole
+Mistakes: the robot poses reversed, shifted by two, permuted; one stop's translation
+12 board squares off; 20% / 30% of the stops' poses inverted, transposed, or shuffled
+among themselves.  A set refused as a whole
 (every stop named) counts as right for the whole-set mistakes.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from rwhe_graph import load_dataset
 from rwhe_graph.diagnostics.consistency import MENDINGS, diagnose
+from rwhe_graph.model.geometry import invert
 from rwhe_graph.model.problem import Stop
 from rwhe_graph.sim.faults import configuration_error
 from rwhe_graph.sim.simulate import corner_problem, shah_protocol
@@ -38,6 +40,11 @@ def mistakes(problem, rng):
     yield "off by two", _with_robot(problem, poses[2:] + poses[:2]), everyone
     order = rng.permutation(n)
     yield "permuted", _with_robot(problem, [poses[k] for k in order]), everyone
+    k = int(rng.integers(n))  # one number mistyped: the hand 12 squares off along x
+    moved = invert(poses[k])
+    moved[0, 3] -= 12 * problem.board.scale
+    yield "one translation", _with_robot(problem, [invert(moved) if i == k else h
+                                                   for i, h in enumerate(poses)]), [k]
     for share in (0.2, 0.3):
         bad = sorted(rng.choice(n, max(1, round(share * n)), replace=False).tolist())
         for name, mend in MENDINGS.items():

@@ -13,6 +13,7 @@ Also: stops that repeat one robot pose, and corners that lie outside their image
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,11 @@ PITCH_FLOOR = 0.1
 #: angle difference is STANDS_OUT times that of the better-agreeing half, is inconsistent.
 MIN_AGREEING = 0.25
 STANDS_OUT = 4.0
+#: Or: agreeing with fewer than DISCREPANT_BELOW of its partners, and its discrepancy
+#: (angle and pitch over their tolerances) DISCREPANT times that of the better half and
+#: at least DISCREPANT_FLOOR (wrong stops: 4.8-11; the others <= 1.1, Shah's eta = 0.1
+#: noise up to 3.2).
+DISCREPANT_BELOW, DISCREPANT, DISCREPANT_FLOOR = 0.5, 5.0, 4.0
 #: A mending that explains the inconsistent stops leaves this share of all pairs agreeing.
 MENDED_AGREEMENT = 0.8
 #: Two robot poses closer than this (deg, board squares) are (nearly) the same pose: a
@@ -157,6 +163,8 @@ class Consistency:
     angle_tolerance_deg, pitch_tolerance : what "agree" meant
     median_deg : {stop: the median angle difference of its pairs}
     overall : the share of all pairs that agree
+    discrepancy : {stop: the median over its pairs of the larger of angle and pitch
+        difference over its tolerance}
     """
 
     agreeing: dict
@@ -164,15 +172,66 @@ class Consistency:
     pitch_tolerance: float
     median_deg: dict = field(default_factory=dict)
     overall: float = 1.0
+    discrepancy: dict = field(default_factory=dict)
+
+    named: tuple | None = None
 
     @property
     def inconsistent(self) -> list[int]:
         """The stops that disagree with most partners and by far more than the stops that
-        agree best do (heavy noise on every stop makes no stop stand out)."""
-        medians = sorted(self.median_deg.values())
-        reference = float(np.median(medians[:max(1, len(medians) // 2)])) if medians else 0.0
-        return sorted(i for i, share in self.agreeing.items() if share < MIN_AGREEING
-                      and self.median_deg.get(i, np.inf) > STANDS_OUT * reference)
+        agree best do (heavy noise on every stop makes no stop stand out): in angle, or
+        in angle and pitch together (one stop's translation off by 30 cm in a real set
+        of 8 turns as the others do; only its pitch, on every pair, gives it away).  A
+        good stop among wrong ones disagrees with them too: the worst is taken first and
+        its pairs left out before the rest are judged again (``named``)."""
+        if self.named is not None:
+            return list(self.named)
+        by_angle, by_both = (_reference(v) for v in (self.median_deg, self.discrepancy))
+        return sorted(i for i, share in self.agreeing.items()
+                      if _stands_out(share, self.median_deg.get(i, np.inf),
+                                     self.discrepancy.get(i, 0.0), by_angle, by_both))
+
+
+def _stands_out(share, angle, discrepancy, by_angle, by_both) -> bool:
+    return (share < MIN_AGREEING and angle > STANDS_OUT * by_angle) or (
+        share < DISCREPANT_BELOW and discrepancy > max(DISCREPANT * by_both, DISCREPANT_FLOOR))
+
+
+#: Peeling (Consistency.inconsistent) is done for at most this many candidates (more: the
+#: set is refused whole anyway).
+MAX_PEELED = 64
+
+
+def _peeled(found: Consistency, pairs: Pairs, agree: np.ndarray,
+            discrepancy: np.ndarray) -> tuple:
+    """The candidates of ``found`` that still stand out once the worst ones' pairs are
+    left out, worst first."""
+    candidates = found.inconsistent
+    if len(candidates) > MAX_PEELED:
+        return tuple(candidates)
+    by_angle, by_both = (_reference(v) for v in (found.median_deg, found.discrepancy))
+    rows = {k: np.flatnonzero((pairs.i == k) | (pairs.j == k)) for k in candidates}
+    left = np.ones(len(pairs.i), bool)
+    out: list[int] = []
+    while True:
+        judged = {}
+        for k in candidates:
+            mine = rows[k][left[rows[k]]]
+            if k not in out and len(mine):
+                judged[k] = (float(np.mean(agree[mine])), float(np.median(pairs.angle_deg[mine])),
+                             float(np.median(discrepancy[mine])))
+        standing = [k for k, v in judged.items() if _stands_out(*v, by_angle, by_both)]
+        if not standing:
+            return tuple(sorted(out))
+        worst = max(standing, key=lambda k: judged[k][2])
+        out.append(worst)
+        left[rows[worst]] = False
+
+
+def _reference(medians: dict) -> float:
+    """The median of the better half of the stops' medians."""
+    values = sorted(medians.values())
+    return float(np.median(values[:max(1, len(values) // 2)])) if values else 0.0
 
 
 def consistency(problem: Problem, robot=None, tolerances=None,
@@ -193,12 +252,17 @@ def consistency(problem: Problem, robot=None, tolerances=None,
                 if len(pitched) else 0.0))
     angle_tol, pitch_tol = tolerances
     agree = (pairs.angle_deg < angle_tol) & ~(pairs.pitch > pitch_tol)
-    shares, medians = {}, {}
+    pair_discrepancy = np.fmax(pairs.angle_deg / angle_tol,
+                               np.nan_to_num(pairs.pitch, nan=0.0) / pitch_tol)
+    shares, medians, discrepancy = {}, {}, {}
     for stop in np.unique(np.r_[pairs.i, pairs.j]):
         mine = (pairs.i == stop) | (pairs.j == stop)
         shares[int(stop)] = float(np.mean(agree[mine]))
         medians[int(stop)] = float(np.median(pairs.angle_deg[mine]))
-    return Consistency(shares, angle_tol, pitch_tol, medians, float(np.mean(agree)))
+        discrepancy[int(stop)] = float(np.median(pair_discrepancy[mine]))
+    found = Consistency(shares, angle_tol, pitch_tol, medians, float(np.mean(agree)),
+                        discrepancy)
+    return dataclasses.replace(found, named=_peeled(found, pairs, agree, pair_discrepancy))
 
 
 @dataclass(frozen=True)
@@ -376,6 +440,10 @@ def diagnose(problem: Problem) -> Verdict:
         if mended.overall >= max(MENDED_AGREEMENT, found.overall) \
                 and len(mended.inconsistent) <= len(bad) // 4:
             return Verdict(found, cause, tuple(bad))
+    turning_alike = [float(np.mean(pairs.angle_deg[(pairs.i == k) | (pairs.j == k)]
+                                   < found.angle_tolerance_deg)) for k in bad]
+    if min(turning_alike) >= MENDED_AGREEMENT:  # the rotations agree; the pitch does not
+        return Verdict(found, "translation", tuple(bad))
     return Verdict(found, "shuffled", tuple(bad))
 
 

@@ -371,6 +371,8 @@ _CAUSES = {
                                   " images",
     "shuffled": "their poses seem to belong to other images (a log joined to the images by"
                 " name or time in another order, or a stop skipped)",
+    "translation": "their translations are wrong (their rotations agree with the images;"
+                   " a number mistyped, or a unit mixed up)",
     "unpaired": "the robot poses as a whole do not go with the images (the robot turns by"
                 " angles unrelated to the camera's: another order, another recording, or"
                 " another robot's or camera's poses)"}

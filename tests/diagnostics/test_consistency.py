@@ -166,3 +166,16 @@ def test_nearly_repeated_poses_are_named(tmp_path):
                                                              for k in range(3)]
     code, out, err = run_cli("calibrate", _written(repeated, tmp_path / "d"))
     assert code == 0 and "repeated stops" in out and "3 distinct poses" in out, (out, err)
+
+
+def test_one_stop_with_a_wrong_translation_is_named(clean):
+    """One number mistyped (the hand 300 mm off, its rotation right): it turns as the
+    others do, and only its pitch, on every pair, gives it away (ViSP's 8-stop real set:
+    two innocent stops were flagged and X came out 26 deg off)."""
+    from rwhe_graph.model.geometry import invert
+    poses = [s.hand_T_base for s in clean.stops]
+    moved = invert(poses[6])
+    moved[0, 3] -= 300.0
+    verdict = _diagnosed(_with_robot(clean, [invert(moved) if i == 6 else h
+                                             for i, h in enumerate(poses)]))
+    assert verdict.inconsistent == [6] and verdict.cause == "translation", verdict
