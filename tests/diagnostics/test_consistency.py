@@ -73,9 +73,20 @@ def test_poses_off_by_one_are_refused_with_the_cause(clean, tmp_path):
     assert code == 2 and "off by one" in err, err
 
 
-def test_repeated_poses_are_named(tmp_path):
+@pytest.mark.parametrize("noise_deg, noise_mm", [(0.0, 0.0), (0.03, 0.2)])
+def test_repeated_poses_are_named(tmp_path, noise_deg, noise_mm):
+    """3 poses 7 times each: exact copies, and copies with a robot's 0.03 deg / 0.2 mm of
+    noise each (those went without a word)."""
+    import gtsam
+
     few = corner_problem(1, seed=2, n_stops=3, detected=False)
-    stops = [Stop(few.stops[i % 3].hand_T_base, dict(few.stops[i % 3].observations))
+    rng = np.random.default_rng(0)
+
+    def jiggled(hand_T_base):  # in the hand frame, RMS over the axes
+        xi = np.r_[np.radians(noise_deg) * rng.normal(size=3), noise_mm * rng.normal(size=3)]
+        return gtsam.Pose3.Expmap(xi / np.sqrt(3)).inverse().matrix() @ hand_T_base
+
+    stops = [Stop(jiggled(few.stops[i % 3].hand_T_base), dict(few.stops[i % 3].observations))
              for i in range(21)]
     repeated = few.replace(stops=stops, ground_truth=None)
     assert sorted(map(sorted, repeated_poses(repeated))) == [list(range(k, 21, 3))
@@ -145,27 +156,6 @@ def test_a_few_inverted_or_transposed_poses_are_named(clean, mistake):
                                  for i, s in enumerate(clean.stops)])
     verdict = _diagnosed(faulty)
     assert verdict.inconsistent == bad and verdict.cause == mistake, verdict
-
-
-def test_nearly_repeated_poses_are_named(tmp_path):
-    """3 poses 7 times each, every copy with a robot's 0.03 deg / 0.2 mm of noise of its
-    own: exact repeats were named, these went without a word."""
-    import gtsam
-
-    few = corner_problem(1, seed=2, n_stops=3, detected=False)
-    rng = np.random.default_rng(0)
-
-    def jiggled(hand_T_base):  # in the hand frame: 0.03 deg and 0.2 mm RMS
-        xi = np.r_[np.radians(0.03) * rng.normal(size=3), 0.2 * rng.normal(size=3)] / np.sqrt(3)
-        return gtsam.Pose3.Expmap(xi).inverse().matrix() @ hand_T_base
-
-    stops = [Stop(jiggled(few.stops[i % 3].hand_T_base), dict(few.stops[i % 3].observations))
-             for i in range(21)]
-    repeated = few.replace(stops=stops, ground_truth=None)
-    assert sorted(map(sorted, repeated_poses(repeated))) == [list(range(k, 21, 3))
-                                                             for k in range(3)]
-    code, out, err = run_cli("calibrate", _written(repeated, tmp_path / "d"))
-    assert code == 0 and "repeated stops" in out and "3 distinct poses" in out, (out, err)
 
 
 def test_one_stop_with_a_wrong_translation_is_named(clean):
