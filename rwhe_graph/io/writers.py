@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibrationError
-from .outputs import LIVE, sweep, temporary_path
+from .temporaries import LIVE, sweep, temporary_path
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
