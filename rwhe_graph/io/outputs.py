@@ -7,6 +7,9 @@ when the run has succeeded.  The plan refuses, before any work:
 
 - an input of the run (the dataset's own files and images, any file a reader would
   read in the dataset folder, and the image folders), by path or by inode;
+- any output at or below a folder that holds a dataset (of any layout: a file there
+  would change it, or turn it into another layout); ``--force`` may write over an
+  earlier output in the native layout only;
 - a directory, a symbolic link, a FIFO, a device, a read-only file;
 - the same path twice;
 - a folder that does not exist (files), or a folder it cannot write in.
