@@ -47,7 +47,7 @@ def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: f
         else:
             args = fuzzing.cli_args(folder, out, rng, recording)
             case = fuzzing.cli_case if kind == "cli" else fuzzing.subprocess_case
-            code, why = case(args, out)
+            code, why = case(args, out, what=what)
         codes[code] += 1
         for family in set(hostile.families(what)):
             tally[family, "cases"] += 1
@@ -61,7 +61,7 @@ def run(kind: str, count: int, seeds: dict, work: Path, seed0: int, recording: f
 def report_families(tally: collections.Counter) -> None:
     """Cases and failures per mutation family (issue 20's among them: bomb:<format>,
     strict:duplicate-key, strict:boolean, strict:surrogate, strict:nul, strict:yaml11,
-    strict:nfd-name)."""
+    strict:nfd-name, stops:<mistake>: refused or the wrong stops named)."""
     names = sorted({family for family, _ in tally})
     print(f"\n{'family':26s} {'cases':>7s} {'failures':>8s}")
     for family in names:

@@ -98,7 +98,7 @@ def native_images(folder: Path, paper: Path) -> Path:
 def seeds(base: Path, with_native_images: bool = False) -> dict[str, Path]:
     """The seed datasets under ``base``: {name: folder}."""
     base = Path(base)
-    out = {"paper": paper_subset(base / "paper"), "poses": pose_only(base / "poses")}
+    out = {"paper": paper_subset(base / "paper"), "poses": pose_only(base / "poses", n_stops=12)}
     if with_native_images:
         out["native"] = native_images(base / "native", out["paper"])
     (base / "outside.txt").write_text("a text file outside the dataset folder\n")
@@ -541,7 +541,7 @@ def mutate_yaml(folder: Path, rng: random.Random) -> str:
 #: Issue 20's families (tests/hostile.py): images whose header declares more than they
 #: hold, in every format OpenCV decodes; duplicate keys, booleans for numbers, lone
 #: surrogates, NUL characters, YAML 1.1 number forms, names in two Unicode forms.
-HOSTILE_MUTATIONS = (hostile.mutate_bomb, hostile.mutate_strict)
+HOSTILE_MUTATIONS = (hostile.mutate_bomb, hostile.mutate_strict, hostile.mutate_stops)
 MUTATIONS = (mutate_bytes, mutate_token, mutate_json, mutate_file, *HOSTILE_MUTATIONS)
 #: For the other tools' layouts: numbers wherever they stand, and YAML structure.
 FOREIGN_MUTATIONS = (mutate_bytes, mutate_token, mutate_number, mutate_json, mutate_yaml,
@@ -659,15 +659,16 @@ def _outputs(out: Path) -> list[Path]:
     return [p for p in out.parent.iterdir() if p.name in names or p.name.startswith(".")]
 
 
-def check_outcome(code, stderr: str, out: Path) -> str | None:
+def check_outcome(code, stderr: str, out: Path, what: str = "") -> str | None:
     """None when the CLI kept the contract: exit 0 with its outputs, or exit 2 with one
-    error line (not an internal error) and no output, and no temporary left."""
+    error line (not an internal error) and no output, and no temporary left; and where
+    ``what`` made stops wrong (hostile.mutate_stops), refused or those stops named."""
     lines = [line for line in stderr.splitlines() if line.strip()]
     left = _outputs(out)
     if any(p.name.startswith(".") for p in left):
         return f"temporary left: {left}"
     if code == 0:
-        return None if left else "exit 0 without output"
+        return (check_named(what, out) if left else "exit 0 without output")
     if code != 2:
         return f"exit {code}: {stderr[-300:]!r}"
     if len(lines) != 1 or not lines[0].startswith("rwhe: error:"):
@@ -679,7 +680,32 @@ def check_outcome(code, stderr: str, out: Path) -> str | None:
     return None
 
 
-def cli_case(args: list[str], out: Path, timeout: float = 60.0) -> tuple[int | str, str | None]:
+_NUMBERS = re.compile(r"\d+")
+
+
+def check_named(what: str, out: Path) -> str | None:
+    """After exit 0: at least half of the stops a ``stops:`` mutation made wrong named in
+    the result's warnings (stop consistency, the loop test) or its outliers."""
+    made = [part.split(":")[2] for part in what.split("+")
+            if part.startswith("stops:") and part.count(":") == 2]
+    if len(made) != 1:  # none, or two that may undo each other (reversed twice)
+        return None
+    bad = {int(k) for k in made[0].split(",")}
+    if not out.is_file():  # compare: its JSON has no warnings to read
+        return None
+    doc = json.loads(out.read_text())
+    named = set((doc.get("outliers") or {}).get("stops") or [])
+    for warning in doc.get("warnings") or []:
+        if warning.startswith(("stop consistency", "stops:")):
+            named |= {int(k) for k in _NUMBERS.findall(warning.split(" move unlike")[0]
+                                                            .split(" do not fit")[0])}
+    if 2 * len(named & bad) < len(bad):
+        return f"answered (exit 0) with {len(named & bad)} of the wrong stops {sorted(bad)} named"
+    return None
+
+
+def cli_case(args: list[str], out: Path, timeout: float = 60.0,
+             what: str = "") -> tuple[int | str, str | None]:
     """Run ``rwhe ARGS`` in this process; (exit code, None or why the contract failed)."""
     from rwhe_graph.app.cli import main
 
@@ -694,10 +720,10 @@ def cli_case(args: list[str], out: Path, timeout: float = 60.0) -> tuple[int | s
         code = exc.code
     except BaseException as exc:  # the contract: main returns
         return "raised", f"{type(exc).__name__}: {exc}"
-    return code, check_outcome(code, stderr.getvalue(), out)
+    return code, check_outcome(code, stderr.getvalue(), out, what)
 
 
-def subprocess_case(args: list[str], out: Path, timeout: float = 120.0
+def subprocess_case(args: list[str], out: Path, timeout: float = 120.0, what: str = ""
                     ) -> tuple[int | str, str | None]:
     """Run ``python -m rwhe_graph.app.cli ARGS``: real stderr, signals and hangs show."""
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
@@ -709,4 +735,4 @@ def subprocess_case(args: list[str], out: Path, timeout: float = 120.0
     stderr = proc.stderr.decode("utf-8", "replace")
     if proc.returncode < 0:
         return proc.returncode, f"killed by signal {-proc.returncode}: {stderr[-300:]!r}"
-    return proc.returncode, check_outcome(proc.returncode, stderr, out)
+    return proc.returncode, check_outcome(proc.returncode, stderr, out, what)

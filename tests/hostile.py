@@ -273,6 +273,48 @@ def mutate_strict(folder: Path, rng: random.Random) -> str:
 
 #: The child of :func:`rwhe_measured`: runs ``rwhe`` (as ``python -m rwhe_graph.app.cli``
 #: does) and writes its peak resident memory (bytes) to the file given first.
+#: Issue 20's wrong stops.
+#: (One wrong translation is benchmarks/consistency.py's: in these seeds' Shah-style
+#: poses, a degree of rotation noise on half-metre arms, it hides in the pitch's noise.)
+STOP_MISTAKES = ("shuffled", "transposed", "inverted", "reversed")
+
+
+def mutate_stops(folder: Path, rng: random.Random) -> str:
+    """Robot poses that do not go with their images in a native dataset.json: a third of
+    the stops shuffled among themselves, transposed or inverted, or all of them reversed:
+    ``stops:<mistake>:<stops made wrong>``; the contract (fuzzing.check_named): refused,
+    or those stops named."""
+    import numpy as np
+
+    path = folder / "dataset.json"
+    if not path.is_file():
+        return "stops:none"
+    doc = json.loads(path.read_text())
+    stops = [s for s in doc.get("stops", []) if isinstance(s, dict) and "hand_T_base" in s]
+    if len(stops) != len(doc.get("stops", [])) or len(stops) < 10:
+        return "stops:none"
+    n, mistake = len(stops), rng.choice(STOP_MISTAKES)
+    poses = [np.array(s["hand_T_base"], float) for s in stops]
+    bad = sorted(rng.sample(range(n), max(2, n // 3)))
+    if mistake == "shuffled":
+        new = list(poses)
+        for a, b in zip(bad, bad[1:] + bad[:1]):
+            new[a] = poses[b]
+    elif mistake in ("transposed", "inverted"):
+        new = [p.copy() for p in poses]
+        for k in bad:
+            if mistake == "transposed":
+                new[k][:3, :3] = poses[k][:3, :3].T
+            else:
+                new[k] = np.linalg.inv(poses[k])
+    else:
+        new, bad = poses[::-1], list(range(n))
+    for s, pose in zip(stops, new):
+        s["hand_T_base"] = pose.tolist()
+    path.write_text(json.dumps(doc))
+    return f"stops:{mistake}:{','.join(map(str, bad))}"
+
+
 _PEAK_CHILD = """
 import atexit, resource, runpy, sys
 out = sys.argv.pop(1)
@@ -367,5 +409,6 @@ def families(what: str) -> list[str]:
     out = []
     for part in what.split("+"):
         head, _, rest = part.partition(":")
-        out.append(f"{head}:{rest.partition(':')[0]}" if head in ("strict", "bomb") else head)
+        out.append(f"{head}:{rest.partition(':')[0]}" if head in ("strict", "bomb", "stops")
+                   else head)
     return out

@@ -37,7 +37,7 @@ def test_cli_mutations_in_process(seeds, tmp_path):
     failures, codes = [], collections.Counter()
     for seed, name, what, folder, out, rng in _cases(seeds, tmp_path, CLI_MUTATIONS, 10_000):
         args = fuzzing.cli_args(folder, out, rng, recording=0.05)
-        code, why = fuzzing.cli_case(args, out)
+        code, why = fuzzing.cli_case(args, out, what=what)
         codes[code] += 1
         if why:
             failures.append((seed, name, what, args[0], why))
@@ -50,7 +50,7 @@ def test_cli_mutations_in_subprocesses(seeds, tmp_path):
     for seed, name, what, folder, out, rng in _cases(seeds, tmp_path, SUBPROCESS_MUTATIONS,
                                                      20_000):
         args = fuzzing.cli_args(folder, out, rng)
-        code, why = fuzzing.subprocess_case(args, out)
+        code, why = fuzzing.subprocess_case(args, out, what=what)
         codes[code] += 1
         if why:
             failures.append((seed, name, what, args[0], why))
