@@ -356,16 +356,18 @@ def _refuse_dataset(flag: str, folder: Path, what: str | None = None) -> None:
                                " the outputs elsewhere")
 
 
-def refuse_foreign_dataset(flag: str, folder) -> None:
+def refuse_foreign_dataset(flag: str, folder, native_ok: bool = True) -> None:
     """A folder written over with --force may hold an earlier output in the native layout
-    (``rwhe convert``, ``rwhe simulate``) but no dataset of another layout, and must not lie
-    inside a dataset folder."""
+    (``rwhe convert``; not with ``native_ok`` False) but no dataset of another layout, and
+    must not lie inside a dataset folder."""
     folder = _absolute(folder)
     layout = layout_of(folder)
-    if layout not in (None, native.NAME):
+    if layout is not None and not (native_ok and layout == native.NAME):
+        only = " over an earlier output in the native layout only" if native_ok else \
+            " into a folder that holds no dataset (its files would mix with the old ones)"
         raise CalibrationError(f"{flag} {shown(folder)}: holds a dataset (the {layout}"
-                               " layout); --force writes over an earlier output in the native"
-                               " layout only: write the outputs elsewhere")
+                               f" layout); --force writes{only}: remove it first or write"
+                               " elsewhere")
     _refuse_dataset(flag, folder.parent, f"{flag} {shown(folder)}: its folder")
 
 

@@ -402,13 +402,20 @@ def test_a_refused_output_folder_inside_a_fleet_dataset_leaves_nothing(tmp_path)
     assert _files(fleet) == before
 
 
-def test_force_writes_over_an_earlier_output_not_over_another_layouts_dataset(tmp_path):
+def test_force_writes_over_an_earlier_conversion_not_over_a_dataset(tmp_path):
     """`simulate shah DS --force` replaced a paper-layout dataset's files with a native
-    one beside them; over an earlier simulation it is what --force is for."""
+    one beside them, and over another simulation mixed its files with the old ones
+    (a 2-camera set's images with a 1-camera ground truth); `convert --force` over an
+    earlier conversion (written whole) is what --force is for."""
     data = paper_subset(tmp_path / "paper")
     before = _files(data)
     code, _, err = cli("simulate", "shah", data, "--force")
-    error_line(code, err, "holds a dataset", "native layout only")
+    error_line(code, err, "holds a dataset", "remove it first")
     assert _files(data) == before
     assert cli("simulate", "shah", tmp_path / "sim")[0] == 0
-    assert cli("simulate", "shah", tmp_path / "sim", "--force", "--seed", "3")[0] == 0
+    before = _files(tmp_path / "sim")
+    code, _, err = cli("simulate", "shah", tmp_path / "sim", "--force", "--seed", "3")
+    error_line(code, err, "holds a dataset", "would mix")
+    assert _files(tmp_path / "sim") == before
+    assert cli("convert", data, tmp_path / "conv")[0] == 0
+    assert cli("convert", data, tmp_path / "conv", "--force")[0] == 0

@@ -102,7 +102,7 @@ def run(args) -> int:
             raise CalibrationError(f"{out}: not empty; choose a new folder or pass --force")
         from ...io.outputs import refuse_foreign_dataset
 
-        refuse_foreign_dataset("OUT", out)
+        refuse_foreign_dataset("OUT", out, native_ok=False)  # written file by file
         _written(args, out, out)  # into the folder as asked; each file is written atomically
     else:
         from ...io.outputs import OutputPlan
