@@ -120,10 +120,15 @@ def _late_interrupts() -> None:
 
 
 def _interrupted_at_exit(signum, frame) -> None:
-    _fail("interrupted", 130)
     try:
         sys.stdout.flush()
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
+        pass
+    # Straight to the descriptor: while the interpreter exits, sys.stderr may be gone
+    # already (the line was lost, the status 130 alone).
+    try:
+        os.write(2, b"rwhe: error: interrupted\n")
+    except OSError:
         pass
     os._exit(130)
 
