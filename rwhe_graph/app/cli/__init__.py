@@ -11,6 +11,7 @@ The parser and the run of a command: :mod:`.dispatch`.
 
 from __future__ import annotations
 
+import atexit
 import os
 import signal
 import sys
@@ -28,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     given = sys.stdout
     code = 2
     if entry:
+        atexit.register(_blocked_to_the_end)  # first registered: the last to run
         signals.note_interrupts()
     try:
         for stream in (sys.stdout, sys.stderr):  # names the OS gave as bytes print as \xff
@@ -116,6 +118,16 @@ def _late_interrupts() -> None:
     try:
         signal.signal(signal.SIGINT, _interrupted_at_exit)
     except (ValueError, OSError):
+        pass
+
+
+def _blocked_to_the_end() -> None:
+    """The last at-exit hook: from here the interpreter only tears itself down, and puts
+    the default SIGINT back on the way; a Ctrl-C then ended the process by the signal
+    (status -2, no line) after its outputs were complete.  Blocked, it is not delivered."""
+    try:
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    except (AttributeError, OSError, ValueError):  # not POSIX
         pass
 
 
