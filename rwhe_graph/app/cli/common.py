@@ -151,7 +151,7 @@ def planned_sink(plan, sink):
 
     if sink is None or sink.kind != "file":
         return sink
-    return dataclasses.replace(sink, output=plan.file("--rerun", sink.path))
+    return dataclasses.replace(sink, output=plan.file("--rerun/--save", sink.path))
 
 
 def load_planned(args, plan):
