@@ -42,20 +42,20 @@ def main(argv: list[str] | None = None) -> int:
 
         code = run(argv)
     except KeyboardInterrupt:
-        code = _fail("interrupted", 130)
+        code = fail("interrupted", 130)
     except CalibrationError as exc:  # raised before the command ran (--help to /dev/full)
-        code = _fail(str(exc), 2, isinstance(exc, oserrors.StreamError))
+        code = fail(str(exc), 2, isinstance(exc, oserrors.StreamError))
     except Exception as exc:  # before the command ran: loading the libraries, the parser
         if signals.interrupted(exc):  # Ctrl-C inside a library's C initialisation
-            code = _fail("interrupted", 130)
+            code = fail("interrupted", 130)
         elif isinstance(exc, MemoryError):
-            code = _fail(f"out of memory while starting; {oserrors.memory_fix()}", 2)
+            code = fail(f"out of memory while starting; {oserrors.memory_fix()}", 2)
         elif isinstance(exc, ImportError):
-            code = _fail(_import_failure(exc), 2)
+            code = fail(_import_failure(exc), 2)
         elif isinstance(exc, OSError):
-            code = _fail(oserrors.describe(exc, action=None), 2)
+            code = fail(oserrors.describe(exc, action=None), 2)
         else:
-            code = _fail(f"internal error while starting ({type(exc).__name__}: {exc}); report"
+            code = fail(f"internal error while starting ({type(exc).__name__}: {exc}); report"
                          " it", 2)
     finally:
         if isinstance(sys.stdout, oserrors.Stream):
@@ -97,7 +97,9 @@ def _import_failure(exc: ImportError) -> str:
             " rwhe-graph)")
 
 
-def _fail(message: str, code: int, stdout_failed: bool = False) -> int:
+def fail(message: str, code: int = 2, stdout_failed: bool = False) -> int:
+    """The one error line on stderr (a stderr that cannot be written is let be); returns
+    ``code``, the exit status that goes with it."""
     if stdout_failed:
         oserrors.silence_stdout()
     try:

@@ -33,6 +33,7 @@ from . import (
     convert,
     experiment,
     export,
+    fail,  # the start-up guard's: one line for every error
     simulate,
     suggest,
     validate,
@@ -110,7 +111,7 @@ def run(argv: list[str]) -> int:
             sys.stdout.flush()  # a full disk or a closed pipe is this run's error
             return code
         except CalibrationError as exc:
-            fail(str(exc), isinstance(exc, oserrors.StreamError))
+            fail(str(exc), stdout_failed=isinstance(exc, oserrors.StreamError))
             return 2
         except KeyboardInterrupt:
             fail("interrupted")
@@ -140,16 +141,6 @@ def run(argv: list[str]) -> int:
                 for w in caught:
                     print(f"rwhe: warning: {w.category.__name__}: {w.message} ({w.filename}:"
                           f"{w.lineno})", file=sys.stderr)
-
-
-def fail(message: str, stdout_failed: bool = False) -> None:
-    """The one error line on stderr (a stderr that cannot be written is let be)."""
-    if stdout_failed:
-        oserrors.silence_stdout()
-    try:
-        print("rwhe: error: " + " ".join(message.split()), file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass
 
 
 def _quiet_opencv() -> None:
