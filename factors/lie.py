@@ -5,11 +5,19 @@ import numpy as np
 
 
 def invert(a_T_b: np.ndarray) -> np.ndarray:
-    """Exact inverse b_T_a of a (4, 4) rigid transform (the one implementation; geometry
-    re-exports it)."""
-    b_T_a = np.eye(4)
-    b_T_a[:3, :3] = a_T_b[:3, :3].T
-    b_T_a[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
+    """Exact inverse b_T_a of a (4, 4) rigid transform, or of each of (..., 4, 4) (the
+    one implementation; geometry re-exports it)."""
+    a_T_b = np.asarray(a_T_b)
+    if a_T_b.ndim == 2:
+        b_T_a = np.eye(4)
+        b_T_a[:3, :3] = a_T_b[:3, :3].T
+        b_T_a[:3, 3] = -a_T_b[:3, :3].T @ a_T_b[:3, 3]
+        return b_T_a
+    rotation_T = np.swapaxes(a_T_b[..., :3, :3], -1, -2)
+    b_T_a = np.zeros(a_T_b.shape)
+    b_T_a[..., :3, :3] = rotation_T
+    b_T_a[..., :3, 3] = -np.einsum("...ij,...j->...i", rotation_T, a_T_b[..., :3, 3])
+    b_T_a[..., 3, 3] = 1.0
     return b_T_a
 
 

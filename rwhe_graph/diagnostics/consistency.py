@@ -66,7 +66,7 @@ def _angle_axis(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _motions(poses_i: np.ndarray, poses_j: np.ndarray):
     """Angle (rad) and pitch (units) of the relative motions P_j P_i^-1, (n,) each."""
-    relative = poses_j @ np.array([invert(p) for p in poses_i])
+    relative = poses_j @ invert(poses_i)
     angle, axis = _angle_axis(relative[:, :3, :3])
     return angle, np.einsum("ij,ij->i", relative[:, :3, 3], axis)
 
@@ -151,6 +151,29 @@ def pairs_of(problem: Problem, robot=None, seed: int = 0) -> Pairs:
         return Pairs(*(np.zeros(0) for _ in range(7)))
     camera, first, second = (np.concatenate(v) for v in (camera, first, second))
     return Pairs(camera, first, second, *_differences(problem, Bs, camera, first, second))
+
+
+def with_robot(problem: Problem, pairs: Pairs, robot) -> Pairs:
+    """The same pairs of stops compared with other robot poses (a mending's): the pairs
+    are chosen once, their differences computed again."""
+    return Pairs(pairs.camera, pairs.i, pairs.j,
+                 *_differences(problem, robot, pairs.camera, pairs.i, pairs.j))
+
+
+def _by_stop(pairs: Pairs, values: np.ndarray, how: str) -> dict:
+    """{stop: the mean or the median of ``values`` over its pairs}, by one sort (a mask
+    per stop over every pair was quadratic in the stops)."""
+    stops = np.r_[pairs.i, pairs.j].astype(int)
+    values = np.r_[values, values].astype(float)
+    order = np.lexsort((values, stops))
+    stops, values = stops[order], values[order]
+    starts = np.flatnonzero(np.r_[True, stops[1:] != stops[:-1]])
+    ends = np.r_[starts[1:], len(stops)]
+    if how == "mean":
+        result = np.add.reduceat(values, starts) / (ends - starts)
+    else:  # the middle one (or the two middle ones) of each sorted group
+        result = (values[(starts + ends - 1) // 2] + values[(starts + ends) // 2]) / 2
+    return dict(zip(stops[starts].tolist(), result.tolist()))
 
 
 @dataclass(frozen=True)
@@ -252,14 +275,10 @@ def consistency(problem: Problem, robot=None, tolerances=None,
                 if len(pitched) else 0.0))
     angle_tol, pitch_tol = tolerances
     agree = (pairs.angle_deg < angle_tol) & ~(pairs.pitch > pitch_tol)
-    pair_discrepancy = np.fmax(pairs.angle_deg / angle_tol,
-                               np.nan_to_num(pairs.pitch, nan=0.0) / pitch_tol)
-    shares, medians, discrepancy = {}, {}, {}
-    for stop in np.unique(np.r_[pairs.i, pairs.j]):
-        mine = (pairs.i == stop) | (pairs.j == stop)
-        shares[int(stop)] = float(np.mean(agree[mine]))
-        medians[int(stop)] = float(np.median(pairs.angle_deg[mine]))
-        discrepancy[int(stop)] = float(np.median(pair_discrepancy[mine]))
+    pair_discrepancy = _pair_discrepancy(pairs.angle_deg, pairs.pitch, tolerances)
+    shares, medians, discrepancy = (
+        _by_stop(pairs, values, how) for values, how in (
+            (agree, "mean"), (pairs.angle_deg, "median"), (pair_discrepancy, "median")))
     found = Consistency(shares, angle_tol, pitch_tol, medians, float(np.mean(agree)),
                         discrepancy)
     return dataclasses.replace(found, named=_peeled(found, pairs, agree, pair_discrepancy))
@@ -311,10 +330,10 @@ UNPAIRED_CORRELATION = 0.25
 UNPAIRED_SPREAD_DEG = 3.0
 
 
-def _whole(problem: Problem, reported: list[np.ndarray]) -> str | None:
-    """The mistake every stop shares, if mending it for all makes the pairs agree."""
+def _whole(problem: Problem, reported: list[np.ndarray], pairs: Pairs) -> str | None:
+    """The mistake every stop shares, if mending it for all makes the ``pairs`` agree."""
     n = len(reported)
-    given = float(np.median(pairs_of(problem, reported).angle_deg))
+    given = float(np.median(pairs.angle_deg))
     if not given > WHOLE_MIN_DEG or n < 4:
         return None
     trials = {"transposed": _mended(problem, range(n), _transposed),
@@ -324,7 +343,8 @@ def _whole(problem: Problem, reported: list[np.ndarray]) -> str | None:
               "off by two": reported[2:] + reported[:2],
               "off by two (the other way)": reported[-2:] + reported[:-2]}
     for cause, robot in trials.items():
-        if float(np.median(pairs_of(problem, robot).angle_deg)) * WHOLE_RATIO < given:
+        if float(np.median(with_robot(problem, pairs, robot).angle_deg)) * WHOLE_RATIO \
+                < given:
             return cause
     return None
 
@@ -355,11 +375,15 @@ def unpaired(pairs: Pairs, leaving_out=()) -> bool:
 MENDABLE_BELOW, MENDABLE_PAIRS, MENDED_RATIO, MENDABLE_FROM = 0.6, 3, 10.0, 2.0
 
 
+def _pair_discrepancy(angle_deg, pitch, tolerances) -> np.ndarray:
+    """Per pair, the larger of angle and pitch difference over its tolerance (pitch 0
+    where there is no axis)."""
+    return np.fmax(angle_deg / tolerances[0], np.nan_to_num(pitch, nan=0.0) / tolerances[1])
+
+
 def _discrepancy(angle_deg, pitch, tolerances) -> float:
-    """The median over pairs of the larger of angle and pitch difference over its
-    tolerance (pitch 0 where there is no axis)."""
-    return float(np.median(np.fmax(angle_deg / tolerances[0],
-                                   np.nan_to_num(pitch, nan=0.0) / tolerances[1])))
+    """The median over pairs of :func:`_pair_discrepancy`."""
+    return float(np.median(_pair_discrepancy(angle_deg, pitch, tolerances)))
 
 
 #: Rounds of mending (each mends the stops it can, and their partners' pairs then count).
@@ -403,8 +427,7 @@ def _mendable(problem: Problem, found: Consistency, pairs: Pairs,
         out.update(found_now)
         for k, cause in found_now.items():
             robot[k] = problem.mount.robot_pose(MENDINGS[cause](problem.stops[k].hand_T_base))
-        pairs = Pairs(pairs.camera, pairs.i, pairs.j,
-                      *_differences(problem, robot, pairs.camera, pairs.i, pairs.j))
+        pairs = with_robot(problem, pairs, robot)
     return out
 
 
@@ -415,8 +438,8 @@ def diagnose(problem: Problem) -> Verdict:
     images).  A mistake every stop shares is tested first, on all of them; poses that as
     a whole do not go with the images, with no stop standing out, are "unpaired"."""
     reported = _robot(problem)
-    whole = _whole(problem, reported)
     pairs = pairs_of(problem, reported)
+    whole = _whole(problem, reported, pairs)
     found = consistency(problem, pairs=pairs)
     everyone = tuple(sorted(found.agreeing))
     if whole is not None:
@@ -434,7 +457,8 @@ def diagnose(problem: Problem) -> Verdict:
         trials["off by one (the other way)"] = reported[-1:] + reported[:-1]
     tolerances = (found.angle_tolerance_deg, found.pitch_tolerance)
     for cause, robot in trials.items():
-        mended = consistency(problem, robot, tolerances)
+        mended = consistency(problem, tolerances=tolerances,
+                             pairs=with_robot(problem, pairs, robot))
         # Mended, nearly every pair must agree (a wrong mending of all stops leaves none
         # standing out, but few pairs agreeing).
         if mended.overall >= max(MENDED_AGREEMENT, found.overall) \
