@@ -99,6 +99,7 @@ class OutputPlan:
         self._folders: list[Path] = []   # folders with outputs, swept once each
         self._created: list[Path] = []   # folders this plan made (removed if it fails)
         self._dataset_ok: list[Path] = []  # output folders that may hold a dataset
+        self._clear: set[Path] = set()     # folders found to hold no dataset
         self._published = False
         self._handlers: dict = {}
         self.add_inputs(inputs, input_folders)
@@ -127,7 +128,7 @@ class OutputPlan:
             refuse_foreign_dataset(flag, path)
             self._dataset_ok.append(path)
         else:
-            _refuse_dataset(flag, path)
+            _refuse_dataset(flag, path, clear=self._clear)
             self._check_not_input(flag, path)
         if os.path.lexists(path):
             if not path.is_dir():
@@ -166,7 +167,8 @@ class OutputPlan:
                                    " create it first")
         final = parent.resolve() / given.name
         if not any(final.parent.is_relative_to(f) for f in self._dataset_ok):
-            _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder")
+            _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder",
+                            self._clear)
         for out in self.outputs:
             if out.path == final:
                 raise CalibrationError(f"{flag} {shown(path)}: {out.flag} writes the same file;"
@@ -195,10 +197,10 @@ class OutputPlan:
         parent = Path(os.path.abspath(os.fspath(given))).parent
         final = parent.resolve() / given.name if parent.is_dir() else None
         if final is None:
-            _refuse_dataset(flag, _absolute(parent))
+            _refuse_dataset(flag, _absolute(parent), clear=self._clear)
             self._make(flag, parent)
             final = parent.resolve() / given.name
-        _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder")
+        _refuse_dataset(flag, final.parent, f"{flag} {shown(path)}: its folder", self._clear)
         if os.path.lexists(final) and not (final.is_dir() and not final.is_symlink()
                                            and not any(final.iterdir())):
             what = "a folder that is not empty" if final.is_dir() else "not a folder"
@@ -341,14 +343,21 @@ class OutputPlan:
                                    ) from None
 
 
-def _refuse_dataset(flag: str, folder: Path, what: str | None = None) -> None:
+def _refuse_dataset(flag: str, folder: Path, what: str | None = None,
+                    clear: set | None = None) -> None:
     """A folder that holds a dataset, or lies inside one, is no output folder: outputs
     there would change it (calibrate-many once wrote its summaries into one of its own
-    datasets, and left that dataset out).  ``what``: how the message names ``folder``."""
+    datasets, and left that dataset out).  ``what``: how the message names ``folder``;
+    ``clear``: folders already found to hold none, with all above them (a plan's: each
+    check lists the folders up to the root, 20-odd ms, once per output otherwise)."""
     what = what or f"{flag} {shown(folder)}:"
     for above in (folder, *folder.parents):
+        if clear is not None and above in clear:
+            break
         layout = layout_of(above)
         if layout is None:
+            if clear is not None:
+                clear.add(above)
             continue
         where = f"holds a dataset (the {layout} layout)" if above == folder else \
             f"is inside the dataset folder {shown(above)} (the {layout} layout)"
